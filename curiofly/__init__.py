@@ -1,0 +1,3 @@
+"""curiofly: curiosity-driven RL for low-level quadcopter flight control."""
+
+__version__ = "0.1.0"

@@ -1,0 +1,51 @@
+"""The `curiofly` command: one verb per module, imported only when that verb runs."""
+
+from __future__ import annotations
+
+import importlib
+import sys
+
+__all__ = ["main"]
+
+# (verb, sub-verb or "") -> (module with `main(argv: list[str]) -> int`, one-line description)
+COMMANDS: dict[tuple[str, str], tuple[str, str]] = {
+    ("train", ""): ("curiofly.train.cli", "train an agent (ppo, ppo-icm, ppo-hcm, sac) on a task"),
+    ("eval", ""): ("curiofly.train.evaluate", "evaluate a run's deterministic policy on fresh episodes"),
+    ("validate", "physics"): ("curiofly.validate.physics", "check the simulator against SPEC and MuJoCo"),
+    ("bench", "sim"): ("curiofly.bench.sim", "env-steps/s of physics + motor layer"),
+    ("bench", "env"): ("curiofly.bench.env", "env-steps/s of the full task env step"),
+    ("bench", "train"): ("curiofly.bench.train", "end-to-end env-steps/s of training"),
+}
+
+
+def _usage() -> str:
+    lines = ["usage: curiofly <verb> [<sub-verb>] [options]  (curiofly <verb> ... --help for options)", "", "verbs:"]
+    for (verb, sub), (_, text) in COMMANDS.items():
+        lines.append(f"  {(verb + ' ' + sub).strip():<18} {text}")
+    return "\n".join(lines)
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Dispatch ``curiofly <verb> [<sub-verb>] ...`` to the verb's module."""
+    args = list(sys.argv[1:] if argv is None else argv)
+    if not args or args[0] in ("-h", "--help"):
+        print(_usage())
+        return 0
+    verb, rest = args[0], args[1:]
+    subs = [sub for (v, sub) in COMMANDS if v == verb]
+    if not subs:
+        print(f"curiofly: unknown verb {verb!r}\n\n{_usage()}", file=sys.stderr)
+        return 2
+    sub = ""
+    if "" not in subs:
+        if not rest or rest[0] not in subs:
+            given = rest[0] if rest else "nothing"
+            print(f"curiofly {verb}: expected one of {', '.join(subs)}, got {given}", file=sys.stderr)
+            return 2
+        sub, rest = rest[0], rest[1:]
+    module = importlib.import_module(COMMANDS[(verb, sub)][0])
+    return int(module.main(rest) or 0)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,81 @@
+"""Rotor forces and torques, and the motor model of RotorS (SPEC §1).
+
+Layout "+": rotor 0 at +x (cw), 1 at +y (ccw), 2 at -x (cw), 3 at -y (ccw), hubs ``rotor_height`` above
+the body origin. Everything here is a pure function of tensors, so it fuses under torch.compile.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import torch
+from torch import Tensor
+
+from curiofly.config import VehicleConfig
+
+__all__ = ["RotorGeometry", "body_wrench", "motor_filter"]
+
+
+@dataclass(frozen=True)
+class RotorGeometry:
+    """Constant tensors of the rotor layout, each (4,), on one device and dtype."""
+
+    x: Tensor  # hub x in the body frame, m
+    y: Tensor  # hub y in the body frame, m
+    yaw_sign: Tensor  # +1 for cw rotors (0, 2), -1 for ccw (1, 3): tau_z = k_m * sum(sign * T)
+
+    @classmethod
+    def build(cls, cfg: VehicleConfig, device: torch.device, dtype: torch.dtype) -> RotorGeometry:
+        length = cfg.arm_length
+
+        def t(values: tuple[float, ...]) -> Tensor:
+            return torch.tensor(values, device=device, dtype=dtype)
+
+        return cls(x=t((length, 0.0, -length, 0.0)), y=t((0.0, length, 0.0, -length)), yaw_sign=t((1.0, -1.0, 1.0, -1.0)))
+
+
+def body_wrench(
+    vel_body: Tensor, omega: Tensor, rotor_speed: Tensor, cfg: VehicleConfig, geo: RotorGeometry
+) -> tuple[Tensor, Tensor]:
+    """Total rotor force and torque in the body frame.
+
+    Args:
+        vel_body: (N, 3) linear velocity of the body origin in the body frame.
+        omega: (N, 3) body angular velocity.
+        rotor_speed: (N, 4) rotor speeds (RotorS uses the speed *before* the motor update).
+        cfg: vehicle constants.
+        geo: rotor layout.
+
+    Returns:
+        force (N, 3) and torque (N, 3), both in the body frame, about the body origin.
+    """
+    h = cfg.rotor_height
+    wx, wy, wz = omega[:, 0:1], omega[:, 1:2], omega[:, 2:3]  # (N, 1) each
+    # Hub velocity v + omega x r_i, with its component along the rotor axis (body z) removed: (N, 4).
+    hub_vx = vel_body[:, 0:1] + wy * h - wz * geo.y
+    hub_vy = vel_body[:, 1:2] + wz * geo.x - wx * h
+    speed = rotor_speed.abs()
+    thrust = cfg.motor_constant * rotor_speed * rotor_speed  # (N, 4)
+    drag_x = -cfg.rotor_drag_coefficient * speed * hub_vx  # rotor drag opposes the hub's in-plane motion
+    drag_y = -cfg.rotor_drag_coefficient * speed * hub_vy
+    # r_i x (drag_x, drag_y, thrust) with r_i = (x_i, y_i, h), plus yaw reaction and rolling moment.
+    torque_x = geo.y * thrust - h * drag_y - cfg.rolling_moment_coefficient * speed * hub_vx
+    torque_y = h * drag_x - geo.x * thrust - cfg.rolling_moment_coefficient * speed * hub_vy
+    torque_z = geo.x * drag_y - geo.y * drag_x + cfg.moment_constant * geo.yaw_sign * thrust
+    force = torch.stack((drag_x.sum(-1), drag_y.sum(-1), thrust.sum(-1)), dim=-1)
+    torque = torch.stack((torque_x.sum(-1), torque_y.sum(-1), torque_z.sum(-1)), dim=-1)
+    return force, torque
+
+
+def motor_filter(rotor_speed: Tensor, command: Tensor, dt: float, cfg: VehicleConfig) -> Tensor:
+    """One exactly discretised first-order motor step, asymmetric up/down (RotorS's motor model).
+
+    w <- a w + (1 - a) w_cmd with a = exp(-dt / tau); tau_up when the command is above the speed.
+    The command is clamped to [0, max_rotor_speed] first.
+    """
+    command = command.clamp(0.0, cfg.max_rotor_speed)
+    alpha_up = math.exp(-dt / cfg.time_constant_up)
+    alpha_down = math.exp(-dt / cfg.time_constant_down)
+    alpha = torch.where(command > rotor_speed, alpha_up, alpha_down)
+    return alpha * rotor_speed + (1.0 - alpha) * command

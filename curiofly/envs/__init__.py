@@ -1,0 +1,1 @@
+"""Task environments: the motor command layer, L2FC and Hover, batched and as Gymnasium envs."""
