@@ -13,7 +13,7 @@ from torch import Tensor
 
 from curiofly.config import MotorLayerConfig
 
-__all__ = ["MotorLayer", "MotorLayerState"]
+__all__ = ["MotorLayer", "MotorLayerState", "motor_layer_step"]
 
 
 class MotorLayerState(NamedTuple):
@@ -68,11 +68,20 @@ class MotorLayer:
 
     def step(self, state: MotorLayerState, action: Tensor) -> tuple[MotorLayerState, Tensor]:
         """One control step: ``action`` (N, 4) -> (new state, rotor speed command (N, 4) in rad/s)."""
-        cfg = self.config
-        u = (action.clamp(-1.0, 1.0) + 1.0) * 0.5
-        filtered = state.filtered + self.gain * (u.sqrt() - state.filtered)
         white = torch.randn(state.noise.shape, generator=self.generator, device=self.device, dtype=self.dtype)
-        noise = state.noise + cfg.noise_theta * (0.0 - state.noise) + cfg.noise_sigma * white
-        thrust = (filtered * filtered + u * noise).clamp(0.0, 1.0)
-        omega_cmd = (cfg.speed_scale * thrust).clamp(cfg.min_speed, cfg.max_speed)
-        return MotorLayerState(filtered, noise, u), omega_cmd
+        return motor_layer_step(state, action, white, self.config, self.gain)
+
+
+def motor_layer_step(
+    state: MotorLayerState, action: Tensor, white: Tensor, cfg: MotorLayerConfig, gain: float
+) -> tuple[MotorLayerState, Tensor]:
+    """Pure form of `MotorLayer.step`, with the standard-normal draw ``white`` (N, 4) passed in.
+
+    Kept free of random draws so that a caller can fuse it under torch.compile (generators do not trace).
+    """
+    u = (action.clamp(-1.0, 1.0) + 1.0) * 0.5
+    filtered = state.filtered + gain * (u.sqrt() - state.filtered)
+    noise = state.noise + cfg.noise_theta * (0.0 - state.noise) + cfg.noise_sigma * white
+    thrust = (filtered * filtered + u * noise).clamp(0.0, 1.0)
+    omega_cmd = (cfg.speed_scale * thrust).clamp(cfg.min_speed, cfg.max_speed)
+    return MotorLayerState(filtered, noise, u), omega_cmd

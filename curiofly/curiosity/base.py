@@ -1,0 +1,50 @@
+"""The one small interface between the run loop and a curiosity module (ICM, HCM).
+
+The run loop calls, once per rollout and in this order: `intrinsic_reward(block)` for the whole (T, N)
+block, `observe(block)` to add the block's experience to the module's buffer, and `update(ppo_update)`,
+which trains on the module's own schedule with its own optimiser(s) and returns metrics to log.
+"""
+
+from __future__ import annotations
+
+from abc import ABC, abstractmethod
+from typing import Any, NamedTuple
+
+from torch import Tensor
+
+__all__ = ["CuriosityBlock", "CuriosityModule"]
+
+
+class CuriosityBlock(NamedTuple):
+    """One rollout as a curiosity module sees it; time-major, on the run's device."""
+
+    obs: Tensor  # (T, N, O) raw (unnormalised) observation s_t the action was taken in
+    actions: Tensor  # (T, N, A) action a_t as sampled by the policy (before the env's clip)
+    next_obs: Tensor  # (T, N, O) raw s_{t+1}; the final observation where the episode ended at t
+    rewards: Tensor  # (T, N) extrinsic reward r_ext,t
+    terminated: Tensor  # (T, N) bool: episode ended at t by crash or success
+    truncated: Tensor  # (T, N) bool: episode ended at t by the time limit
+
+
+class CuriosityModule(ABC):
+    """A source of intrinsic reward r_int that trains itself on its own schedule."""
+
+    @abstractmethod
+    def intrinsic_reward(self, block: CuriosityBlock) -> Tensor:
+        """r_int for every step of the block, (T, N), without changing any state."""
+
+    @abstractmethod
+    def observe(self, block: CuriosityBlock) -> None:
+        """Add the block's experience (transitions or segments) to the module's buffer."""
+
+    @abstractmethod
+    def update(self, ppo_update: int) -> dict[str, float]:
+        """Train if the schedule says so at PPO update number ``ppo_update`` (0-based); return metrics."""
+
+    @abstractmethod
+    def state_dict(self) -> dict[str, Any]:
+        """Networks, optimisers, buffer contents and position, counters: everything to resume."""
+
+    @abstractmethod
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        """Restore what `state_dict` returned."""
