@@ -19,7 +19,11 @@ COMMANDS: dict[tuple[str, str], tuple[str, str]] = {
 
 
 def _usage() -> str:
-    lines = ["usage: curiofly <verb> [<sub-verb>] [options]  (curiofly <verb> ... --help for options)", "", "verbs:"]
+    lines = [
+        "usage: curiofly <verb> [<sub-verb>] [options]  (curiofly <verb> ... --help for options)",
+        "",
+        "verbs:",
+    ]
     for (verb, sub), (_, text) in COMMANDS.items():
         lines.append(f"  {(verb + ' ' + sub).strip():<18} {text}")
     return "\n".join(lines)

@@ -60,7 +60,9 @@ def _rk4(state: VehicleState, h: float, cfg: VehicleConfig, geo: RotorGeometry) 
     return VehicleState(combine(p, 0), q_new, combine(v, 2), combine(w, 3), rotor)
 
 
-def _semi_implicit_euler(state: VehicleState, h: float, cfg: VehicleConfig, geo: RotorGeometry) -> VehicleState:
+def _semi_implicit_euler(
+    state: VehicleState, h: float, cfg: VehicleConfig, geo: RotorGeometry
+) -> VehicleState:
     """Velocities first, then positions and attitude from the new velocities (symplectic Euler)."""
     p, q, v, w, rotor = state
     _, _, acc, omega_dot = derivatives(q, v, w, rotor, cfg, geo)

@@ -32,7 +32,11 @@ class RotorGeometry:
         def t(values: tuple[float, ...]) -> Tensor:
             return torch.tensor(values, device=device, dtype=dtype)
 
-        return cls(x=t((length, 0.0, -length, 0.0)), y=t((0.0, length, 0.0, -length)), yaw_sign=t((1.0, -1.0, 1.0, -1.0)))
+        return cls(
+            x=t((length, 0.0, -length, 0.0)),
+            y=t((0.0, length, 0.0, -length)),
+            yaw_sign=t((1.0, -1.0, 1.0, -1.0)),
+        )
 
 
 def body_wrench(
@@ -77,5 +81,6 @@ def motor_filter(rotor_speed: Tensor, command: Tensor, dt: float, cfg: VehicleCo
     command = command.clamp(0.0, cfg.max_rotor_speed)
     alpha_up = math.exp(-dt / cfg.time_constant_up)
     alpha_down = math.exp(-dt / cfg.time_constant_down)
-    alpha = torch.where(command > rotor_speed, alpha_up, alpha_down)
+    # Arithmetic rather than torch.where on Python floats, which would yield float32 under float64.
+    alpha = alpha_down + (alpha_up - alpha_down) * (command > rotor_speed).to(rotor_speed.dtype)
     return alpha * rotor_speed + (1.0 - alpha) * command

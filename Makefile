@@ -1,0 +1,29 @@
+# Two entry points (see README): `make demo` runs the main job, `make test` the test suite.
+# Both create the virtual environment at .venv on first use and reuse it afterwards.
+PYTHON ?= python3
+VENV := .venv
+STAMP := $(VENV)/.installed
+
+.PHONY: demo test lint setup
+
+setup: $(STAMP)
+
+# torch==2.13.0 first: on this machine kind pip takes its CPU build from the local disk; any other
+# version (or an unpinned torch pulled in by a dependency) would download a multi-GB CUDA build.
+$(STAMP): pyproject.toml
+	test -x $(VENV)/bin/python || $(PYTHON) -m venv $(VENV)
+	$(VENV)/bin/python -m pip install --quiet --upgrade pip
+	$(VENV)/bin/python -m pip install --quiet torch==2.13.0
+	$(VENV)/bin/python -m pip install --quiet -e '.[dev]'
+	touch $(STAMP)
+
+demo: $(STAMP)
+	$(VENV)/bin/curiofly validate physics
+	$(VENV)/bin/curiofly bench sim --num-envs 4096
+
+test: $(STAMP)
+	$(VENV)/bin/python -m pytest -q
+
+lint: $(STAMP)
+	$(VENV)/bin/ruff check curiofly tests
+	$(VENV)/bin/mypy
