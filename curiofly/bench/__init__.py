@@ -1,0 +1,1 @@
+"""Benchmarks behind `curiofly bench ...`: each module has `main(argv) -> int` and prints JSON on request."""
