@@ -13,7 +13,7 @@ from torch import Tensor
 
 from curiofly.config import SimConfig, VehicleConfig
 from curiofly.dynamics.rotations import quat_mul, quat_to_rotmat
-from curiofly.dynamics.rotors import RotorGeometry, body_wrench, motor_filter
+from curiofly.dynamics.rotors import RotorGeometry, body_wrench, lagged_rotor_means, motor_filter
 from curiofly.dynamics.state import VehicleState
 
 __all__ = ["build_control_step", "derivatives"]
@@ -22,15 +22,20 @@ Derivative = tuple[Tensor, Tensor, Tensor, Tensor]  # d/dt of (pos, quat, vel, o
 
 
 def derivatives(
-    quat: Tensor, vel: Tensor, omega: Tensor, rotor_speed: Tensor, cfg: VehicleConfig, geo: RotorGeometry
+    quat: Tensor,
+    vel: Tensor,
+    omega: Tensor,
+    rotors: tuple[Tensor, Tensor],
+    cfg: VehicleConfig,
+    geo: RotorGeometry,
 ) -> Derivative:
-    """Newton-Euler equations of the vehicle with rotor speeds held fixed.
+    """Newton-Euler equations of the vehicle with the rotors' (speed, squared speed) held fixed.
 
     Returns d/dt of (pos (N, 3), quat (N, 4), vel (N, 3), omega (N, 3)).
     """
     rot = quat_to_rotmat(quat)  # (N, 3, 3) body -> world
     vel_body = (rot * vel.unsqueeze(-1)).sum(-2)  # R^T v
-    force_body, torque = body_wrench(vel_body, omega, rotor_speed, cfg, geo)
+    force_body, torque = body_wrench(vel_body, omega, *rotors, cfg, geo)
     acc = (rot * force_body.unsqueeze(-2)).sum(-1) / cfg.mass  # R f / m
     acc = acc - torch.tensor((0.0, 0.0, cfg.gravity), dtype=acc.dtype, device=acc.device)
     inertia = torch.tensor(cfg.inertia, dtype=omega.dtype, device=omega.device)
@@ -40,12 +45,17 @@ def derivatives(
     return vel, quat_dot, acc, omega_dot
 
 
-def _rk4(state: VehicleState, h: float, cfg: VehicleConfig, geo: RotorGeometry) -> VehicleState:
-    """Classic RK4 over one substep; rotor speeds are constant over it (RotorS's one-step lag)."""
+Rotors = tuple[Tensor, Tensor]  # (speed, squared speed), each (N, 4), held over one integration step
+
+
+def _rk4(
+    state: VehicleState, rotors: Rotors, h: float, cfg: VehicleConfig, geo: RotorGeometry
+) -> VehicleState:
+    """Classic RK4 over one substep with the rotors' forcing held constant over it."""
     p, q, v, w, rotor = state
 
     def f(q_: Tensor, v_: Tensor, w_: Tensor) -> Derivative:
-        return derivatives(q_, v_, w_, rotor, cfg, geo)
+        return derivatives(q_, v_, w_, rotors, cfg, geo)
 
     k1 = f(q, v, w)
     k2 = f(q + 0.5 * h * k1[1], v + 0.5 * h * k1[2], w + 0.5 * h * k1[3])
@@ -61,11 +71,11 @@ def _rk4(state: VehicleState, h: float, cfg: VehicleConfig, geo: RotorGeometry) 
 
 
 def _semi_implicit_euler(
-    state: VehicleState, h: float, cfg: VehicleConfig, geo: RotorGeometry
+    state: VehicleState, rotors: Rotors, h: float, cfg: VehicleConfig, geo: RotorGeometry
 ) -> VehicleState:
     """Velocities first, then positions and attitude from the new velocities (symplectic Euler)."""
     p, q, v, w, rotor = state
-    _, _, acc, omega_dot = derivatives(q, v, w, rotor, cfg, geo)
+    _, _, acc, omega_dot = derivatives(q, v, w, rotors, cfg, geo)
     v_new = v + h * acc
     w_new = w + h * omega_dot
     pure = torch.cat((torch.zeros_like(w_new[:, :1]), w_new), dim=-1)
@@ -93,19 +103,21 @@ def build_control_step(
 ) -> Callable[[VehicleState, Tensor], VehicleState]:
     """Build `step(state, rotor_speed_command (N, 4)) -> state` for one control step of ``sim.dt``.
 
-    Each substep evaluates forces from the rotor speeds before the motor update (RotorS's lag), integrates
-    the rigid body, applies ground contact, then advances the motor filter with the substep's length.
-    Because the filter is discretised exactly, its speeds at control-step boundaries do not depend on the
-    number of substeps.
+    The motor model runs at ``sim.motor_substeps`` steps per control step (RotorS's physics step, whose
+    one-step force lag it reproduces); the rigid body is integrated in ``sim.substeps`` steps, each holding
+    the mean rotor forcing of the motor steps it spans (`lagged_rotor_means`), then ground contact.
+    The filter is discretised exactly, so rotor speeds at control-step boundaries depend on neither.
     """
     h = sim.physics_dt
     integrate = {"rk4": _rk4, "euler": _semi_implicit_euler}[sim.integrator]
-    substeps = sim.substeps
+    substeps, per_substep = sim.substeps, sim.motor_substeps // sim.substeps
+    motor_dt = sim.dt / sim.motor_substeps
 
     def control_step(state: VehicleState, command: Tensor) -> VehicleState:
-        for _ in range(substeps):
-            state = _ground_contact(integrate(state, h, vehicle, geo))
-            state = state._replace(rotor_speed=motor_filter(state.rotor_speed, command, h, vehicle))
-        return state
+        start_speed = state.rotor_speed
+        for j in range(substeps):
+            rotors = lagged_rotor_means(start_speed, command, j * per_substep, per_substep, motor_dt, vehicle)
+            state = _ground_contact(integrate(state, rotors, h, vehicle, geo))
+        return state._replace(rotor_speed=motor_filter(start_speed, command, sim.dt, vehicle))
 
     return control_step

@@ -14,7 +14,7 @@ from torch import Tensor
 
 from curiofly.config import VehicleConfig
 
-__all__ = ["RotorGeometry", "body_wrench", "motor_filter"]
+__all__ = ["RotorGeometry", "body_wrench", "lagged_rotor_means", "motor_filter"]
 
 
 @dataclass(frozen=True)
@@ -40,14 +40,15 @@ class RotorGeometry:
 
 
 def body_wrench(
-    vel_body: Tensor, omega: Tensor, rotor_speed: Tensor, cfg: VehicleConfig, geo: RotorGeometry
+    vel_body: Tensor, omega: Tensor, speed: Tensor, speed_sq: Tensor, cfg: VehicleConfig, geo: RotorGeometry
 ) -> tuple[Tensor, Tensor]:
     """Total rotor force and torque in the body frame.
 
     Args:
         vel_body: (N, 3) linear velocity of the body origin in the body frame.
         omega: (N, 3) body angular velocity.
-        rotor_speed: (N, 4) rotor speeds (RotorS uses the speed *before* the motor update).
+        speed: (N, 4) rotor speeds |w| acting over the integration step (drag and rolling moment).
+        speed_sq: (N, 4) squared rotor speeds acting over the step (thrust and yaw torque).
         cfg: vehicle constants.
         geo: rotor layout.
 
@@ -59,8 +60,7 @@ def body_wrench(
     # Hub velocity v + omega x r_i, with its component along the rotor axis (body z) removed: (N, 4).
     hub_vx = vel_body[:, 0:1] + wy * h - wz * geo.y
     hub_vy = vel_body[:, 1:2] + wz * geo.x - wx * h
-    speed = rotor_speed.abs()
-    thrust = cfg.motor_constant * rotor_speed * rotor_speed  # (N, 4)
+    thrust = cfg.motor_constant * speed_sq  # (N, 4)
     drag_x = -cfg.rotor_drag_coefficient * speed * hub_vx  # rotor drag opposes the hub's in-plane motion
     drag_y = -cfg.rotor_drag_coefficient * speed * hub_vy
     # r_i x (drag_x, drag_y, thrust) with r_i = (x_i, y_i, h), plus yaw reaction and rolling moment.
@@ -84,3 +84,44 @@ def motor_filter(rotor_speed: Tensor, command: Tensor, dt: float, cfg: VehicleCo
     # Arithmetic rather than torch.where on Python floats, which would yield float32 under float64.
     alpha = alpha_down + (alpha_up - alpha_down) * (command > rotor_speed).to(rotor_speed.dtype)
     return alpha * rotor_speed + (1.0 - alpha) * command
+
+
+def lagged_rotor_means(
+    rotor_speed: Tensor, command: Tensor, first: int, count: int, motor_dt: float, cfg: VehicleConfig
+) -> tuple[Tensor, Tensor]:
+    """Mean of w and of w^2 over motor steps ``first .. first + count - 1`` of a control step.
+
+    RotorS steps the motor filter once per physics step of ``motor_dt`` and computes the forces of step k
+    from the speed before that step's update, w_k = c + (w_0 - c) a^k (c the clamped command, constant
+    over the control step, so the filter moves monotonically and up/down never switches). When the rigid
+    body is integrated with a coarser step than the motor, holding these means over it keeps the thrust
+    impulse of RotorS at ``motor_dt`` exact, instead of stretching the one-step lag to the coarse step.
+
+    Args:
+        rotor_speed: (N, 4) speeds w_0 at the start of the control step.
+        command: (N, 4) rotor speed command (clamped here to [0, max_rotor_speed]).
+        first: index of the first motor step of the integration step.
+        count: number of motor steps it spans (>= 1).
+        motor_dt: length of one motor step, s.
+        cfg: vehicle constants.
+
+    Returns:
+        mean speed (N, 4) and mean squared speed (N, 4).
+    """
+    command = command.clamp(0.0, cfg.max_rotor_speed)
+    up = (command > rotor_speed).to(rotor_speed.dtype)
+    gap = rotor_speed - command
+
+    def geometric_mean(tau: float, power: int) -> float:
+        a = math.exp(-power * motor_dt / tau)
+        return sum(a**k for k in range(first, first + count)) / count
+
+    def pick(fn_up: float, fn_down: float) -> Tensor:
+        return fn_down + (fn_up - fn_down) * up
+
+    up_tau, down_tau = cfg.time_constant_up, cfg.time_constant_down
+    mean_1 = pick(geometric_mean(up_tau, 1), geometric_mean(down_tau, 1))  # mean of a^k
+    mean_2 = pick(geometric_mean(up_tau, 2), geometric_mean(down_tau, 2))  # mean of a^2k
+    speed = command + gap * mean_1
+    speed_sq = command * command + 2.0 * command * gap * mean_1 + gap * gap * mean_2
+    return speed, speed_sq

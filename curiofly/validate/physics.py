@@ -152,7 +152,7 @@ def _random_start(rng: np.random.Generator, w: float) -> dict[str, np.ndarray]:
     yaw = rng.uniform(-math.pi, math.pi)
     quat = quat_from_euler(*(torch.tensor(a, dtype=torch.float64) for a in (roll, pitch, yaw))).numpy()
     return {
-        "pos": np.array([0.0, 0.0, 30.0]),
+        "pos": np.array([0.0, 0.0, 100.0]),  # high enough that the ground never matters in 2 s
         "quat": quat,
         "vel": np.zeros(3),
         "omega": np.zeros(3),
@@ -181,7 +181,9 @@ def sim2sim_scenarios(vehicle: VehicleConfig, dt: float, count: int = 20, seed: 
         cmd[k // 4 :] = w * np.array(pattern)
         steps.append((level, cmd))
     randoms = [(_random_start(rng, w), w * rng.uniform(0.8, 1.2, size=(k, 4))) for _ in range(count)]
-    return {"hover": [(level, hover)], "step inputs": steps, "random": randoms}
+    held = [(_random_start(rng, w), np.repeat(w * rng.uniform(0.8, 1.2, size=(k // 10, 4)), 10, axis=0))
+            for _ in range(count)]  # fmt: skip
+    return {"hover": [(level, hover)], "step inputs": steps, "random": randoms, "random held 0.1 s": held}
 
 
 def sim2sim_errors(vehicle: VehicleConfig, sim_config: SimConfig, scenarios: list) -> tuple[float, float]:
@@ -205,9 +207,9 @@ def sim2sim_errors(vehicle: VehicleConfig, sim_config: SimConfig, scenarios: lis
     return pos_err, att_err
 
 
-def _sim2sim(vehicle: VehicleConfig, sim_config: SimConfig) -> list[CheckResult]:
+def _sim2sim(vehicle: VehicleConfig, sim_config: SimConfig, count: int) -> list[CheckResult]:
     results = []
-    for name, scenarios in sim2sim_scenarios(vehicle, sim_config.dt).items():
+    for name, scenarios in sim2sim_scenarios(vehicle, sim_config.dt, count).items():
         pos_err, att_err = sim2sim_errors(vehicle, sim_config, scenarios)
         label = f"sim2sim vs MuJoCo 1 ms, {name} ({len(scenarios)} x 2 s)"
         results.append(_check(f"{label}: position error [m]", pos_err, 0.0, 0.02))
@@ -216,9 +218,15 @@ def _sim2sim(vehicle: VehicleConfig, sim_config: SimConfig) -> list[CheckResult]
 
 
 def run_checks(
-    vehicle: VehicleConfig | None = None, sim_config: SimConfig | None = None, mujoco: bool = True
+    vehicle: VehicleConfig | None = None,
+    sim_config: SimConfig | None = None,
+    mujoco: bool = True,
+    sim2sim_count: int = 20,
 ) -> list[CheckResult]:
-    """Run every check with the given (default) vehicle and simulator configuration."""
+    """Run every check with the given (default) vehicle and simulator configuration.
+
+    ``sim2sim_count`` random sequences of each random kind are flown against MuJoCo (SPEC: 20).
+    """
     vehicle = vehicle or VehicleConfig()
     sim_config = sim_config or SimConfig()
     sim = Simulator(vehicle, sim_config)
@@ -228,7 +236,7 @@ def run_checks(
         lambda: _ground(sim),
     ]
     if mujoco:
-        groups.append(lambda: _sim2sim(vehicle, sim_config))
+        groups.append(lambda: _sim2sim(vehicle, sim_config, sim2sim_count))
     return [result for group in groups for result in group()]
 
 

@@ -50,13 +50,20 @@ def test_command_clamped_to_max_rotor_speed() -> None:
     assert float(state.rotor_speed.max()) == pytest.approx(838.0)
 
 
-def test_force_lags_motor_update_by_one_step() -> None:
-    """RotorS computes thrust from the speed before the update: from rest the first step is a free fall."""
-    sim = Simulator(sim=SimConfig(dtype="float64"))
-    state = sim.initial_state(1, pos=torch.tensor([[0.0, 0.0, 5.0]]))
-    state = sim.step(state, torch.full((1, 4), 800.0, dtype=torch.float64))
-    assert float(state.vel[0, 2]) == pytest.approx(-9.8 * 0.01, rel=1e-9)
-    assert float(state.rotor_speed[0, 0]) > 400
+def test_force_lags_motor_update_by_one_motor_step() -> None:
+    """RotorS computes thrust from the speed before each motor update: from rest, the first motor step
+    (1 ms by default; the whole 10 ms control step with motor_substeps=1) is a free fall."""
+    kf, m, g = VehicleConfig().motor_constant, VehicleConfig().mass, 9.8
+    for motor_substeps in (1, 10):
+        sim = Simulator(sim=SimConfig(motor_substeps=motor_substeps, dtype="float64"))
+        state = sim.initial_state(1, pos=torch.tensor([[0.0, 0.0, 5.0]]))
+        state = sim.step(state, torch.full((1, 4), 800.0, dtype=torch.float64))
+        step = 0.01 / motor_substeps
+        a = math.exp(-step / 0.0125)
+        speeds = [800.0 * (1 - a**k) for k in range(motor_substeps)]  # w_k before update k
+        expected = sum((4 * kf * w**2 / m - g) * step for w in speeds)
+        assert float(state.vel[0, 2]) == pytest.approx(expected, rel=1e-6)
+        assert float(state.rotor_speed[0, 0]) == pytest.approx(800.0 * (1 - math.exp(-0.01 / 0.0125)))
 
 
 def test_quaternion_stays_unit_eager() -> None:
@@ -126,7 +133,7 @@ def test_rk4_error_is_fourth_order() -> None:
     """Halving the substep cuts the RK4 error against a fine solution by about 2^4."""
 
     def final_pos(substeps: int) -> torch.Tensor:
-        sim = Simulator(sim=SimConfig(substeps=substeps, dtype="float64"))
+        sim = Simulator(sim=SimConfig(substeps=substeps, motor_substeps=64, dtype="float64"))
         state = high_start(sim, 1, seed=9)
         # Rotors start at the command, so the motor lag plays no part: only the rigid body is integrated.
         command = torch.tensor([[480.0, 430.0, 470.0, 440.0]], dtype=torch.float64)
@@ -174,3 +181,19 @@ def test_rotations_round_trip() -> None:
     torch.testing.assert_close(quat_to_rotmat(quat), rotmat_from_euler(roll, pitch, yaw))
     for got, want in zip(euler_from_quat(quat), (roll, pitch, yaw), strict=True):
         torch.testing.assert_close(got, want)
+
+
+def test_motor_substeps_equal_substeps_is_the_plain_lagged_model() -> None:
+    """At one motor step per integration step, the forcing is exactly the speed before the update."""
+    sim = Simulator(sim=SimConfig(substeps=2, motor_substeps=2, dtype="float64"))
+    start = sim.initial_state(1, pos=torch.tensor([[0.0, 0.0, 5.0]]))
+    state = sim.step(start, torch.full((1, 4), 800.0, dtype=torch.float64))
+    # First 5 ms: rotors at 0 (free fall); second 5 ms: thrust of w_1 = 800 (1 - exp(-0.005 / 0.0125)).
+    w1 = 800.0 * (1 - math.exp(-0.005 / 0.0125))
+    accel = 4 * VehicleConfig().motor_constant * w1**2 / VehicleConfig().mass - 9.8
+    assert float(state.vel[0, 2]) == pytest.approx(-9.8 * 0.005 + accel * 0.005, rel=1e-9)
+
+
+def test_motor_substeps_must_divide() -> None:
+    with pytest.raises(ValueError, match="motor_substeps"):
+        SimConfig(substeps=3, motor_substeps=10)

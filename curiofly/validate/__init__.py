@@ -1,0 +1,1 @@
+"""Checks of the simulator against SPEC and against an independent MuJoCo reference."""
