@@ -92,8 +92,12 @@ class SimConfig:
     dt: float = 0.01
     """Control step, s: the policy acts at 100 Hz (paper)."""
     substeps: int = 1
-    """Rigid-body integration substeps per control step. The motor filter and RotorS's one-step force lag
-    run per substep. Default from the accuracy/speed measurement in docs/simulator.md."""
+    """Rigid-body integration substeps per control step. Default from the accuracy/speed measurement in
+    docs/simulator.md."""
+    motor_substeps: int = 10
+    """Motor-model steps per control step: RotorS's physics step, which sets the motor filter's step and its
+    one-step force lag. 10 (1 ms) as the MuJoCo reference; 1 (10 ms) as RotorS's basic.world. Must be a
+    multiple of ``substeps``."""
     integrator: Literal["rk4", "euler"] = "rk4"
     """'rk4' (classic Runge-Kutta, forces re-evaluated at each stage) or 'euler' (semi-implicit)."""
     dtype: Literal["float32", "float64"] = "float32"
@@ -105,6 +109,11 @@ class SimConfig:
         check_positive(self, "dt")
         if not isinstance(self.substeps, int) or self.substeps < 1:
             raise ValueError(f"SimConfig.substeps must be an int >= 1, got {self.substeps!r}")
+        if not isinstance(self.motor_substeps, int) or self.motor_substeps % self.substeps:
+            raise ValueError(
+                f"SimConfig.motor_substeps must be a positive multiple of substeps={self.substeps}, "
+                f"got {self.motor_substeps!r}"
+            )
         if self.integrator not in ("rk4", "euler"):
             raise ValueError(f"SimConfig.integrator must be 'rk4' or 'euler', got {self.integrator!r}")
         if self.dtype not in ("float32", "float64"):
@@ -140,7 +149,8 @@ class MotorLayerConfig:
             raise ValueError(f"MotorLayerConfig.noise_sigma must be >= 0, got {self.noise_sigma!r}")
         if not (0 <= self.min_speed < self.max_speed):
             raise ValueError(
-                f"MotorLayerConfig.min_speed must be in [0, max_speed={self.max_speed}), got {self.min_speed!r}"
+                f"MotorLayerConfig.min_speed must be in [0, max_speed={self.max_speed}), "
+                f"got {self.min_speed!r}"
             )
 
     def filter_gain(self, dt: float) -> float:
@@ -151,3 +161,288 @@ class MotorLayerConfig:
 def field_names(cls: type) -> list[str]:
     """Names of a dataclass's fields, in order (used by the CLI and the tests)."""
     return [f.name for f in fields(cls)]
+
+
+# ----------------------------------------------------------------------------------------------------------
+# Task environments (SPEC §3): L2FC and Hover. Appended section, owned by the task-env code (curiofly/envs).
+# ----------------------------------------------------------------------------------------------------------
+
+__all__ += ["HoverConfig", "L2FCConfig", "TaskConfig"]
+
+
+def _check_int(obj: object, name: str, low: int, high: int | None = None) -> None:
+    """Raise ValueError unless ``obj.name`` is an int in [low, high] (high None: unbounded)."""
+    value = getattr(obj, name)
+    is_int = isinstance(value, int) and not isinstance(value, bool)
+    if not (is_int and value >= low and (high is None or value <= high)):
+        bound = f"in [{low}, {high}]" if high is not None else f">= {low}"
+        raise ValueError(f"{type(obj).__name__}.{name} must be an int {bound}, got {value!r}")
+
+
+def _check_nonnegative(obj: object, *names: str) -> None:
+    """Raise ValueError naming the first field among ``names`` that is not a finite number >= 0."""
+    for name in names:
+        value = getattr(obj, name)
+        if not (isinstance(value, (int, float)) and math.isfinite(value) and value >= 0):
+            raise ValueError(f"{type(obj).__name__}.{name} must be a finite number >= 0, got {value!r}")
+
+
+@dataclass(frozen=True)
+class TaskConfig:
+    """Fields shared by the L2FC and Hover tasks (SPEC §3); defaults from the authors' code unless marked.
+
+    Every step count below counts environment steps of ``SimConfig.dt`` (100 Hz), also with
+    ``action_repeat`` > 1.
+    """
+
+    goal: tuple[float, float, float] = (0.0, 0.0, 1.5)
+    """Goal position (x, y, z), m. Rewards, yaw target and success region are taken relative to it."""
+    yaw_freeze_half_width: float = 0.5
+    """Within this distance of the goal in both x and y, the desired yaw keeps its last value, m."""
+    spawn_yaw_half_range: float = math.pi
+    """Spawn yaw is uniform in [-v, v), rad (SPEC: [-pi, pi))."""
+    spawn_tilt_deg: float = 0.0
+    """Random spawn tilt: roll and pitch uniform in [-v, v] degrees. 0 (default) spawns level [choice]."""
+    obs_position_resolution: float = 0.01
+    """Observed position (obs 0-2) is rounded to multiples of this, m. 0 disables the rounding."""
+    ground_rest_height: float = 0.1
+    """Height of the body origin above the ground plane when the vehicle stands on its landing gear, m.
+    The env holds z >= this with the simulator's contact model (inelastic, sticking), so a ground spawn at
+    0.1 m stands on the ground instead of dropping towards the plane z = 0 before its thrust builds up
+    (SPEC §3: full throttle from a ground spawn is at about 0.22 m at step 21). 0: only the simulator's
+    contact at z = 0."""
+
+    reward_pos_scale: float = 10.0
+    """Per-axis position score p = scale (1 - |error| / norm)."""
+    reward_pos_norm_xy: float = 10.0
+    """Norm of the x and y position scores, m."""
+    reward_pos_norm_z: float = 5.0
+    """Norm of the z position score, m."""
+    reward_pos_limit_xy: float = 5.0
+    """An x or y error above this scores ``reward_pos_outside`` instead, m."""
+    reward_pos_limit_z: float = 2.0
+    """A z error above this scores ``reward_pos_outside`` instead, m."""
+    reward_pos_outside: float = -1.0
+    """Per-axis score of an axis whose error exceeds its limit."""
+    reward_att_deg_divisor: float = 25.0
+    """r_att = -(|roll| + |pitch| + |yaw error|) / divisor, with the angles in degrees."""
+    reward_yaw_weight: float = 1.0
+    """r_yaw = -weight |yaw error| (rad)."""
+    reward_lin_vel_weight: float = 0.3
+    """r_vel includes +weight ||v|| (the authors' code rewards motion) [choice: as the code]."""
+    reward_ang_vel_weight: float = 0.06
+    """r_vel includes +weight ||omega||."""
+    crash_reward: float = -10.0
+    """Reward of a crash step; replaces the whole step reward."""
+    success_reward: float = 500.0
+    """Reward of the success step; replaces the whole step reward."""
+
+    max_altitude: float = 5.0
+    """Crash when z >= this, m."""
+    arena_half_width: float = 10.0
+    """Crash when |x| or |y| >= this (world frame), m."""
+    max_tilt_deg: float = 80.0
+    """Crash when |roll| or |pitch| exceeds this while z <= ``tilt_check_altitude``, degrees."""
+    tilt_check_altitude: float = 0.4
+    """Altitude at or below which the tilt rule applies, m."""
+    ground_altitude: float = 0.2
+    """Crash when z <= this after the grace period, m."""
+    grace_steps: int = 20
+    """The ground rule applies from step ``grace_steps + 1`` of an episode on (the authors' 20 steps)."""
+
+    success_half_width_xy: float = 0.5
+    """Success region: |x - goal_x| and |y - goal_y| below this, m."""
+    success_half_height: float = 0.25
+    """Success region: |z - goal_z| below this, m."""
+    success_max_yaw_error: float = 0.1
+    """Success region: |yaw error| below this, rad."""
+    hold_steps: int = 200
+    """Steps inside the success region that end the episode with success (2 s at 100 Hz) [choice: 200]."""
+    hold_consecutive: bool = False
+    """True: the steps must be consecutive (leaving restarts the count). False (default): counted within
+    the episode, restarting only at a reset [choice]."""
+    time_limit: int = 3000
+    """Episodes are truncated (not terminated) after this many steps (30 s at 100 Hz) [choice]."""
+    action_repeat: int = 1
+    """Environment steps per action (the authors ran 2). Terminal events of every sub-step are kept."""
+
+    motor: MotorLayerConfig = MotorLayerConfig()
+    """The motor command layer between action and motor model (SPEC §2)."""
+
+    visitation_half_width: float = 10.0
+    """The visitation grid covers [-v, v]^2 m of the XY plane."""
+    visitation_cell: float = 0.1
+    """Cell size of the visitation grid, m."""
+
+    @property
+    def num_obstacles(self) -> int:
+        """Number of obstacles (0 for tasks without obstacles)."""
+        return 0
+
+    def __post_init__(self) -> None:
+        finite = all(isinstance(g, (int, float)) and math.isfinite(g) for g in self.goal)
+        if len(self.goal) != 3 or not finite:
+            raise ValueError(f"{type(self).__name__}.goal must be three finite numbers, got {self.goal!r}")
+        check_positive(
+            self,
+            "yaw_freeze_half_width",
+            "reward_pos_norm_xy",
+            "reward_pos_norm_z",
+            "reward_pos_limit_xy",
+            "reward_pos_limit_z",
+            "reward_att_deg_divisor",
+            "max_altitude",
+            "arena_half_width",
+            "max_tilt_deg",
+            "success_half_width_xy",
+            "success_half_height",
+            "success_max_yaw_error",
+            "visitation_half_width",
+            "visitation_cell",
+        )
+        _check_nonnegative(
+            self,
+            "obs_position_resolution",
+            "ground_rest_height",
+            "reward_yaw_weight",
+            "tilt_check_altitude",
+            "ground_altitude",
+        )
+        check_range(self, "spawn_yaw_half_range", 0.0, math.pi)
+        check_range(self, "spawn_tilt_deg", 0.0, 90.0)
+        signed = ("reward_pos_scale", "reward_pos_outside", "reward_lin_vel_weight", "reward_ang_vel_weight")
+        for name in (*signed, "crash_reward", "success_reward"):
+            value = getattr(self, name)
+            if not (isinstance(value, (int, float)) and math.isfinite(value)):
+                raise ValueError(f"{type(self).__name__}.{name} must be a finite number, got {value!r}")
+        _check_int(self, "grace_steps", 0)
+        _check_int(self, "hold_steps", 1)
+        _check_int(self, "time_limit", 1)
+        _check_int(self, "action_repeat", 1)
+        if not isinstance(self.hold_consecutive, bool):
+            raise ValueError(
+                f"{type(self).__name__}.hold_consecutive must be a bool, got {self.hold_consecutive}"
+            )
+        if not isinstance(self.motor, MotorLayerConfig):
+            raise ValueError(f"{type(self).__name__}.motor must be a MotorLayerConfig, got {self.motor!r}")
+        if self.goal[2] >= self.max_altitude:
+            raise ValueError(
+                f"{type(self).__name__}.goal: z must be below max_altitude={self.max_altitude}, "
+                f"got {self.goal[2]}"
+            )
+
+    @property
+    def visitation_cells(self) -> int:
+        """Cells per axis of the visitation grid (200 by default)."""
+        return round(2 * self.visitation_half_width / self.visitation_cell)
+
+
+@dataclass(frozen=True)
+class L2FCConfig(TaskConfig):
+    """Task L2FC: reach and hold the goal from a spawn on the 5..10 m ring past three obstacles (SPEC §3)."""
+
+    spawn_inner_half_width: float = 5.0
+    """Inner half-width of the square spawn ring, m: cells of the 4 x 4 grid outside its central four."""
+    spawn_outer_half_width: float = 10.0
+    """Outer half-width of the square spawn ring, m."""
+    stagger_sectors: bool = True
+    """True: copy i starts its cycle at cell (i mod 12) + 1, so a batch covers all cells from the first
+    reset; False: every copy starts at cell 1. Each copy then cycles 1..12, one cell per reset."""
+    ground_spawn_probability: float = 0.5
+    """Probability of a spawn on the ground (at ``ground_spawn_z``)."""
+    ground_spawn_z: float = 0.1
+    """Altitude of a ground spawn, m."""
+    spawn_z_range: tuple[float, float] = (0.1, 3.0)
+    """An air spawn has z uniform in this range, m."""
+
+    obstacles: int = 3
+    """Number of obstacles, 0..3 (the observation has three slots; unused slots read zero)."""
+    obstacle_radius: float = 0.25
+    """Radius of the vertical cylinders, m. A hit: XY distance below radius + vehicle collision radius."""
+    obstacle_fraction_numerators: tuple[int, int] = (10, 44)
+    """Obstacle j sits at f_j p_spawn + o_j with f_j drawn uniformly from {lo, ..., hi} / denominator."""
+    obstacle_fraction_denominator: int = 50
+    """Denominator of the fractions f_j."""
+    obstacle_first_on_line: bool = True
+    """True: the first obstacle has no offset (it lies on the line from spawn to goal)."""
+    obstacle_offset_half_width: float = 2.0
+    """Offsets o_j are uniform in [-v, v]^2, m."""
+    obstacle_min_separation: float = 0.75
+    """Minimum XY distance between obstacles, m."""
+    obstacle_min_dist_spawn: float = 1.0
+    """Minimum XY distance of an obstacle from the spawn point, m (checked for the first obstacle too)."""
+    obstacle_min_dist_goal: float = 1.0
+    """Minimum XY distance of an obstacle from the goal (the origin by default), m."""
+    obstacle_max_draws: int = 1000
+    """Redraws of an obstacle before placement gives up with an error (a sign of impossible constraints)."""
+    reward_obstacle_weight: float = 0.01
+    """r_obs = weight D / mean(D): D the sum of XY distances to the obstacles, the mean over the episode."""
+    reward_obstacle_mean_floor: float = 1e-6
+    """Floor of the running mean of D in r_obs."""
+
+    @property
+    def num_obstacles(self) -> int:
+        """Number of obstacles."""
+        return self.obstacles
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        check_positive(self, "spawn_inner_half_width", "spawn_outer_half_width", "obstacle_radius")
+        _check_nonnegative(
+            self,
+            "ground_spawn_z",
+            "obstacle_offset_half_width",
+            "obstacle_min_separation",
+            "obstacle_min_dist_spawn",
+            "obstacle_min_dist_goal",
+            "reward_obstacle_weight",
+        )
+        check_positive(self, "reward_obstacle_mean_floor")
+        if not self.spawn_inner_half_width < self.spawn_outer_half_width <= self.arena_half_width:
+            raise ValueError(
+                "L2FCConfig.spawn_outer_half_width must be > spawn_inner_half_width "
+                f"({self.spawn_inner_half_width}) and <= arena_half_width ({self.arena_half_width}), "
+                f"got {self.spawn_outer_half_width!r}"
+            )
+        check_range(self, "ground_spawn_probability", 0.0, 1.0)
+        low, high = self.spawn_z_range
+        if not (math.isfinite(low) and math.isfinite(high) and 0 <= low <= high < self.max_altitude):
+            raise ValueError(
+                f"L2FCConfig.spawn_z_range must satisfy 0 <= low <= high < max_altitude={self.max_altitude}, "
+                f"got {self.spawn_z_range!r}"
+            )
+        if self.ground_spawn_z >= self.max_altitude:
+            raise ValueError(
+                f"L2FCConfig.ground_spawn_z must be below max_altitude, got {self.ground_spawn_z}"
+            )
+        _check_int(self, "obstacles", 0, 3)
+        _check_int(self, "obstacle_fraction_denominator", 1)
+        _check_int(self, "obstacle_max_draws", 1)
+        lo, hi = self.obstacle_fraction_numerators
+        if not (isinstance(lo, int) and isinstance(hi, int) and 0 <= lo <= hi):
+            raise ValueError(
+                f"L2FCConfig.obstacle_fraction_numerators must be ints 0 <= lo <= hi, "
+                f"got {self.obstacle_fraction_numerators!r}"
+            )
+        if not isinstance(self.stagger_sectors, bool) or not isinstance(self.obstacle_first_on_line, bool):
+            raise ValueError("L2FCConfig.stagger_sectors and obstacle_first_on_line must be bools")
+
+
+@dataclass(frozen=True)
+class HoverConfig(TaskConfig):
+    """Task Hover: the L2FC vehicle, reward and success, no obstacles, spawn within 2 m of the goal."""
+
+    spawn_radius: float = 2.0
+    """Spawn uniformly in the ball of this radius around the goal, m."""
+    spawn_min_z: float = 0.5
+    """Spawn points below this altitude are redrawn, m (keeps spawns clear of the ground and tilt rules)."""
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        check_positive(self, "spawn_radius")
+        _check_nonnegative(self, "spawn_min_z")
+        if self.spawn_min_z >= self.goal[2] + self.spawn_radius:
+            raise ValueError(
+                f"HoverConfig.spawn_min_z must be below goal z + spawn_radius "
+                f"({self.goal[2] + self.spawn_radius}), got {self.spawn_min_z!r}"
+            )
