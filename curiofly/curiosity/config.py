@@ -1,0 +1,220 @@
+"""Frozen configurations of the two curiosity modules: ICM (SPEC §6) and HCM (SPEC §7).
+
+Every value SPEC §10 lists as a difference between the paper and the authors' code is a field here, so
+each variant is one flag away. Defaults follow SPEC: the paper where it speaks, else what the authors'
+code effectively ran.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Literal
+
+from curiofly.config import check_positive, check_range
+
+__all__ = ["HCM_STATE_INDICES", "ComputeDtype", "HCMConfig", "ICMConfig"]
+
+ComputeDtype = Literal["float32", "bfloat16", "auto"]
+
+HCM_STATE_INDICES: tuple[int, ...] = (0, 1, 2, 9, 10, 11, 12, 13, 14, 15, 16, 17)
+"""Observation entries of HCM's 12-number curiosity state: position x, y, z and the rotation matrix."""
+
+
+def _check_int(obj: object, name: str, low: int) -> None:
+    value = getattr(obj, name)
+    if not isinstance(value, int) or isinstance(value, bool) or value < low:
+        raise ValueError(f"{type(obj).__name__}.{name} must be an int >= {low}, got {value!r}")
+
+
+def _check_choice(obj: object, name: str, allowed: tuple[object, ...]) -> None:
+    value = getattr(obj, name)
+    if value not in allowed:
+        raise ValueError(f"{type(obj).__name__}.{name} must be one of {allowed}, got {value!r}")
+
+
+def _check_training(obj: object) -> None:
+    for name in ("buffer_size", "train_every", "batch_size", "inference_chunk"):
+        _check_int(obj, name, 1)
+    _check_int(obj, "train_steps", 0)
+    check_positive(obj, "learning_rate", "grad_clip")
+    rd = obj.round_decimals  # type: ignore[attr-defined]
+    if rd is not None and (not isinstance(rd, int) or isinstance(rd, bool) or not 0 <= rd <= 6):
+        raise ValueError(f"{type(obj).__name__}.round_decimals must be None or an int in [0, 6], got {rd!r}")
+    _check_choice(obj, "compute_dtype", ("float32", "bfloat16", "auto"))
+
+
+@dataclass(frozen=True)
+class ICMConfig:
+    """Intrinsic Curiosity Module for continuous actions (Pathak et al. 2017; SPEC §6).
+
+    Losses are ½ mean squared errors (the authors' reduction; the paper's ½‖·‖² differs by a constant
+    factor per term). The bonus of step t is placed on r_int,t of the transition (s_t, a_t, s_{t+1}).
+    """
+
+    variant: Literal["paper", "authors"] = "paper"
+    """'paper': one encoder φ shared by s_t and s_{t+1}, inverse + forward model, no decoder. 'authors':
+    the authors' ICM exactly: separate (unshared) encoders for s_t and s_{t+1}, and L_F adds ½ mean of a
+    reconstruction of s_{t+1} from φ̂ (Linear hidden -> O + ReLU); the bonus is then eta * L_F including
+    that reconstruction term (requires bonus_form='mean_squared')."""
+    bonus_form: Literal["mean_squared", "norm"] = "mean_squared"
+    """'mean_squared': r_int = eta * ½ mean((φ̂ - φ)²), the form the authors' eta = 12 was tuned for.
+    'norm': the paper's r_int = eta / 2 * ‖φ̂ - φ‖ (Euclidean norm over the features)."""
+    eta: float = 12.0
+    """Scale of the bonus. The authors' 12 = ALPHA1 1 x pathak coefficient 2 x second coefficient 6."""
+    beta: float = 0.7
+    """Weight of the forward loss in the training loss (1 - beta) L_I + beta L_F."""
+    hidden: int = 128
+    """Width of the encoder layers, of φ, and of the inverse and forward models (the authors' 128)."""
+    encoder_layers: int = 2
+    """Number of Linear + ReLU layers of the encoder (the authors' 2)."""
+    buffer_size: int = 65536
+    """FIFO capacity of the transition buffer, in transitions."""
+    train_every: int = 2
+    """Train when the PPO update number (0-based) is a multiple of this (HCM's schedule, as ran)."""
+    train_steps: int = 100
+    """Adam steps per scheduled training."""
+    batch_size: int = 512
+    """Minibatch size of each Adam step, drawn uniformly with replacement from the buffer."""
+    learning_rate: float = 1e-4
+    """Adam learning rate."""
+    grad_clip: float = 40.0
+    """Global-norm gradient clip of the whole ICM."""
+    round_decimals: int | None = 2
+    """Round the observations fed to ICM to this many decimals (the authors' 2); None disables."""
+    compute_dtype: ComputeDtype = "float32"
+    """Matmul precision: 'float32'; 'bfloat16' autocast; 'auto' = bfloat16 on a CPU with native bfloat16
+    (AMX / AVX512-BF16), else float32. ICM is cheap, so exact float32 is the default."""
+    inference_chunk: int = 65536
+    """Transitions per forward pass when computing the bonus of a block (bounds temporary memory)."""
+
+    def __post_init__(self) -> None:
+        _check_choice(self, "variant", ("paper", "authors"))
+        _check_choice(self, "bonus_form", ("mean_squared", "norm"))
+        if self.variant == "authors" and self.bonus_form != "mean_squared":
+            raise ValueError("ICMConfig.bonus_form must be 'mean_squared' when variant='authors'")
+        check_positive(self, "eta")
+        check_range(self, "beta", 0.0, 1.0)
+        _check_int(self, "hidden", 1)
+        _check_int(self, "encoder_layers", 1)
+        _check_training(self)
+
+
+@dataclass(frozen=True)
+class HCMConfig:
+    """High-level Curiosity Module (the paper's contribution; SPEC §7).
+
+    Per step, the curiosity state is 12 numbers (position + rotation matrix). At a centre step t with a
+    full window s_{t-n} ... s_{t+n-1}: ζ_back = s_{t-n..t-1}, ζ_fwd = s_{t..t+n-1}, F_WP = three position
+    differences, Γ = a reward segment. Sub-module A predicts ζ_fwd, sub-module B predicts Γ; each gives a
+    bonus from its inverse and forward errors, the ensemble mean is scaled by alpha and spread over
+    r_int,t±x with weight kappa^x (/ n).
+    """
+
+    segment_length: int = 100
+    """n: steps per segment (1 s at 100 Hz). Even, since the encoder is a stride-2 convolution."""
+    ensemble_size: int = 5
+    """Networks per sub-module kind: this many of A and as many of B, independently initialised."""
+    alpha: float = 2.4
+    """alpha: scale of the curiosity reward. 2.4 = the authors' effective 12 / 5 [choice]."""
+    beta: float = 0.7
+    """Weight of the forward loss: (1 - beta) L_I + beta L_F, in training and in the paper's bonus."""
+    bonus_form: Literal["paper", "code"] = "paper"
+    """Bonus of each network: 'paper' (1 - beta) L_I + beta L_F; 'code' the authors' unweighted L_I + L_F."""
+    ensemble_average: Literal["all", "first"] = "all"
+    """'all': alpha x mean of all 2K bonuses (paper). 'first': alpha x mean of the first network of each
+    kind only, the authors' list-concatenation slip (with alpha 2.4 it reproduces what they ran)."""
+    kappa: float = 0.9
+    """Decay of the spread: the bonus of step t adds to r_int,t±x with weight kappa^x, x = 0 ... n - 1."""
+    spread_divide_by_n: bool = True
+    """Divide the spread weights by n (the authors' 1/n); False drops it (weights kappa^x)."""
+    reward_segment: Literal["paper", "code"] = "paper"
+    """Γ: 'paper' r_ext over t ... t + n - 1 (same steps as ζ_fwd). 'code': the authors' episode-end
+    rewards (r_ext where terminated, 0 elsewhere) over t - n/2 ... t + n/2 - 1. Note that with
+    cross_episodes=False no segment holds an episode end there, so the 'code' Γ is then all zeros."""
+    cross_episodes: bool = False
+    """Let segments run across episode boundaries, as the authors' code did (a reset then looks like a
+    jump in position). Default: a segment's 2n states lie within one episode [choice]; then an episode
+    shorter than 2n steps yields no segment, so no bonus and no training data (a random policy's L2FC
+    episodes last ~40 steps: HCM stays silent until episodes outlast 2n)."""
+    carry_over: bool = True
+    """Keep each copy's last 2n - 1 steps from the previous rollout, so that segments span rollouts and
+    every step becomes a centre once (those of a rollout's last n - 1 steps one rollout later)."""
+    feature_channels: int = 8
+    """Output channels of the encoder's convolution (kernel 2, stride 2): φ has channels x n/2 features."""
+    hidden: int = 256
+    """Width of the hidden layer of the inverse and of the forward model."""
+    buffer_size: int = 65536
+    """FIFO capacity of the segment buffer, in segments."""
+    train_every: int = 2
+    """Train when the PPO update number (0-based) is a multiple of this. The authors meant 4, but a
+    counter advanced twice per update made it every 2: default 2, as ran [choice]."""
+    train_steps: int = 100
+    """Adam steps per scheduled training, for each of the 2K networks."""
+    batch_size: int = 512
+    """Minibatch size, drawn uniformly with replacement, independently for each of the K members (member
+    k of A and member k of B share theirs: they read the same stored segments)."""
+    background_training: bool = False
+    """Run a scheduled training in a background thread: update() starts it and returns, and the next
+    intrinsic_reward / observe / update / state_dict waits for it. The numbers are exactly those of the
+    foreground mode (nothing reads the networks while they train); the train_* metrics then arrive one
+    update() late. On a 2-core CPU with one torch thread per thread, the training then runs beside
+    PPO's update and the next rollout instead of after them."""
+    learning_rate: float = 1e-4
+    """Adam learning rate."""
+    grad_clip: float = 40.0
+    """Global-norm gradient clip, applied to each network separately."""
+    round_decimals: int | None = 2
+    """Round positions and orientations of the curiosity state to this many decimals (the authors' 2),
+    for both the bonus and training; None disables."""
+    compute_dtype: ComputeDtype = "auto"
+    """Matmul precision of the inverse/forward/reward networks: 'float32'; 'bfloat16' autocast (the
+    convolutions and reconstruction terms that touch raw positions, and all losses, stay float32);
+    'auto' = bfloat16 on a CPU with native bfloat16 (AMX / AVX512-BF16), else float32. On this
+    project's 2-core Sapphire Rapids, bfloat16 made the paper's training ~1.6x and the bonus ~2x faster,
+    with bonuses within 1e-4 (relative) of float32."""
+    inference_chunk: int = 512
+    """Segments per forward pass when computing the bonus of a block (bounds temporary memory)."""
+    state_indices: tuple[int, ...] = HCM_STATE_INDICES
+    """Observation entries of the curiosity state; the first three must be the position (for F_WP)."""
+
+    def __post_init__(self) -> None:
+        n = self.segment_length
+        if not isinstance(n, int) or isinstance(n, bool) or n < 2 or n % 2:
+            raise ValueError(f"HCMConfig.segment_length must be an even int >= 2, got {n!r}")
+        _check_int(self, "ensemble_size", 1)
+        _check_int(self, "feature_channels", 1)
+        _check_int(self, "hidden", 1)
+        check_positive(self, "alpha")
+        check_range(self, "beta", 0.0, 1.0)
+        if not (isinstance(self.kappa, (int, float)) and 0.0 < self.kappa < 1.0):
+            raise ValueError(f"HCMConfig.kappa must be in (0, 1), got {self.kappa!r}")
+        _check_choice(self, "bonus_form", ("paper", "code"))
+        _check_choice(self, "ensemble_average", ("all", "first"))
+        _check_choice(self, "reward_segment", ("paper", "code"))
+        idx = self.state_indices
+        if len(idx) < 3 or any(not isinstance(i, int) or i < 0 for i in idx) or len(set(idx)) != len(idx):
+            raise ValueError(
+                f"HCMConfig.state_indices must be >= 3 distinct non-negative ints, got {self.state_indices!r}"
+            )
+        _check_training(self)
+
+    @property
+    def window(self) -> int:
+        """Steps a centre needs: n before it and n from it on (2n)."""
+        return 2 * self.segment_length
+
+    @property
+    def carry_length(self) -> int:
+        """Steps of each copy kept for the next rollout: 2n - 1 with carry_over, else 0."""
+        return 2 * self.segment_length - 1 if self.carry_over else 0
+
+    @property
+    def reward_offset(self) -> int:
+        """Index of Γ's first step within the 2n-step window (window index n is the centre t)."""
+        n = self.segment_length
+        return n if self.reward_segment == "paper" else n // 2
+
+    @property
+    def state_dim(self) -> int:
+        """Numbers per step of the curiosity state (12 by default)."""
+        return len(self.state_indices)

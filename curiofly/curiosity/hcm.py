@@ -1,0 +1,396 @@
+"""HCM: the paper's High-level Curiosity Module behind the run loop's curiosity interface (SPEC §7).
+
+Per rollout the module sees a (T, N) block. It prepends each copy's last 2n - 1 steps of the previous
+rollout (the carry), so the sequence is S = 2n - 1 + T steps long; every centre e = n ... S - n then has
+its whole window at hand, and over successive rollouts each step is a centre exactly once: the centres of
+a rollout's last n - 1 steps are evaluated one rollout later, when their future has arrived (their
+bonus then reaches the new rollout's first steps through the spread; the part that falls on steps PPO has
+already used is dropped). Windows that would cross an episode end, or reach into the empty carry of the
+first rollout, are masked out.
+
+At each valid centre, all 2K sub-modules give a bonus; their mean (x alpha) is spread over the centre's
+neighbours with the kernel kappa^|x| / n, |x| < n, as one 1-D convolution. Without crossing episodes, a
+valid window lies inside one episode and so does its spread.
+
+>>> import torch
+>>> from curiofly.curiosity.base import CuriosityBlock
+>>> cfg = HCMConfig(segment_length=4, ensemble_size=2, hidden=16, buffer_size=64, batch_size=8,
+...                 train_steps=1)
+>>> hcm = HCM(cfg, obs_dim=38, act_dim=4, num_envs=2, device="cpu", seed=0)
+>>> T, N = 20, 2
+>>> block = CuriosityBlock(torch.rand(T, N, 38), torch.rand(T, N, 4), torch.rand(T, N, 38),
+...                        torch.rand(T, N), torch.zeros(T, N, dtype=torch.bool),
+...                        torch.zeros(T, N, dtype=torch.bool))
+>>> hcm.intrinsic_reward(block).shape
+torch.Size([20, 2])
+>>> hcm.observe(block); len(hcm.buffer)  # first rollout: centres 4 ... 16 of each copy
+26
+>>> sorted(k for k in hcm.update(0) if k.startswith("train"))[:2]
+['train_forward_loss_a', 'train_forward_loss_b']
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from typing import Any, NamedTuple
+
+import torch
+from torch import Tensor
+
+from curiofly.curiosity._common import (
+    Stopwatch,
+    autocast,
+    derived_generator,
+    fused_adam_supported,
+    resolve_compute_dtype,
+)
+from curiofly.curiosity.base import CuriosityBlock, CuriosityModule
+from curiofly.curiosity.buffer import SegmentBuffer
+from curiofly.curiosity.config import HCMConfig
+from curiofly.curiosity.ensemble import clip_grad_norm_per_member
+from curiofly.curiosity.hcm_nets import HCMNetworks, SubmoduleLosses
+from curiofly.curiosity.segments import (
+    covered_steps,
+    curiosity_states,
+    gather_windows,
+    spread,
+    spread_kernel,
+    valid_centres,
+)
+
+__all__ = ["HCM", "HCMBonus"]
+
+_NAN = float("nan")
+
+
+class _Sequence(NamedTuple):
+    """Carry + block, time-major, S = carry length + T steps."""
+
+    rows: Tensor  # (S, N, D + 2) curiosity state, Γ's per-step value, 1
+    ends: Tensor  # (S, N) bool, an episode ended at the step
+    present: Tensor  # (S, N) bool, real data (False in the carry before the first rollout)
+
+
+class HCMBonus(NamedTuple):
+    """Bonuses at a batch of centres, before the spread; each (M,) float32."""
+
+    total: Tensor  # r_curiosity: alpha x ensemble mean (or first-network mean)
+    a: Tensor  # mean over the K members of A of their bonus
+    b: Tensor  # mean over the K members of B of their bonus
+    inverse_a: Tensor  # member-mean L_I of A
+    forward_a: Tensor  # member-mean L_F of A
+    inverse_b: Tensor
+    forward_b: Tensor
+
+
+class HCM(CuriosityModule):
+    """PPO+HCM's curiosity: 5 + 5 segment predictors, a 65536-segment FIFO, its own Adam.
+
+    Args:
+        config: HCM settings.
+        obs_dim: O, entries per observation (must cover ``config.state_indices``).
+        act_dim: A (unused: HCM's "action" is F_WP; kept for the common factory signature).
+        num_envs: N parallel copies of every block.
+        device: where networks, buffer and computations live.
+        seed: seeds the initial weights and the minibatch draws.
+    """
+
+    def __init__(
+        self,
+        config: HCMConfig,
+        obs_dim: int,
+        act_dim: int,
+        num_envs: int,
+        device: str | torch.device,
+        seed: int,
+    ):
+        if max(config.state_indices) >= obs_dim:
+            raise ValueError(
+                f"HCMConfig.state_indices {config.state_indices} need obs_dim > {max(config.state_indices)}, "
+                f"got obs_dim={obs_dim}"
+            )
+        if num_envs < 1:
+            raise ValueError(f"num_envs must be >= 1, got {num_envs}")
+        self.config = config
+        self.num_envs = num_envs
+        self.device = torch.device(device)
+        self.compute_dtype = resolve_compute_dtype(config.compute_dtype, self.device)
+        """'float32' or 'bfloat16', as resolved from config.compute_dtype on this device."""
+        cfg = config
+        init = torch.Generator().manual_seed(seed)
+        self.nets = HCMNetworks(
+            cfg.ensemble_size,
+            cfg.segment_length,
+            cfg.state_dim,
+            cfg.feature_channels,
+            cfg.hidden,
+            generator=init,
+        ).to(self.device)
+        fused = fused_adam_supported(self.device)
+        self.optimiser = torch.optim.Adam(self.nets.parameters(), lr=cfg.learning_rate, fused=fused)
+        self.generator = derived_generator(init, self.device)
+        self.buffer = SegmentBuffer(
+            cfg.buffer_size, cfg.window, cfg.state_dim + 2, self.device, initial_rows=4 * cfg.window
+        )
+        self.kernel = spread_kernel(cfg.segment_length, cfg.kappa, cfg.spread_divide_by_n).to(self.device)
+        length = cfg.carry_length
+        self._carry = _Sequence(
+            torch.zeros(length, num_envs, cfg.state_dim + 2, device=self.device),
+            torch.zeros(length, num_envs, dtype=torch.bool, device=self.device),
+            torch.zeros(length, num_envs, dtype=torch.bool, device=self.device),
+        )
+        self.updates_trained = 0
+        self._clock = Stopwatch(self.device)
+        self._block_metrics: dict[str, float] = {}
+        self._worker: threading.Thread | None = None  # a background training in flight
+        self._worker_out: dict[str, float] = {}
+        self._worker_error: BaseException | None = None
+        self._finished: dict[str, float] = dict.fromkeys(_BACKGROUND_KEYS, _NAN)  # last background result
+
+    def _join(self) -> None:
+        """Wait for a background training (if one runs) and re-raise its error."""
+        if self._worker is None:
+            return
+        self._clock.start("wait")
+        self._worker.join()
+        self._clock.stop("wait")
+        self._worker = None
+        if self._worker_error is not None:
+            error, self._worker_error = self._worker_error, None
+            raise RuntimeError("HCM background training failed") from error
+        self._finished = self._worker_out
+
+    def _start_background_training(self) -> None:
+        def work() -> None:
+            try:
+                start = time.perf_counter()
+                out = self._train()
+                if self.device.type == "cuda":
+                    torch.cuda.synchronize(self.device)
+                out["background_train_s"] = time.perf_counter() - start
+                self._worker_out = out
+            except BaseException as error:  # handed to the main thread by _join
+                self._worker_error = error
+
+        self._worker = threading.Thread(target=work, name="hcm-training", daemon=True)
+        self._worker.start()
+
+    # ----------------------------------------------------------------------------------------- bonus
+
+    def segment_bonus(self, back: Tensor, fwd: Tensor) -> HCMBonus:
+        """Bonuses of segments given as stored rows, ζ_back's and ζ_fwd's (M, n, D + 2) each; no grad."""
+        cfg = self.config
+        with torch.no_grad(), autocast(self.device, self.compute_dtype):  # (1, M, ...): shared by all
+            la, lb = self.nets.losses(back.unsqueeze(0), fwd.unsqueeze(0), cfg.reward_offset)
+        ba, bb = self._bonus(la), self._bonus(lb)  # (K, M)
+        if cfg.ensemble_average == "all":
+            total = torch.cat([ba, bb]).mean(0)
+        else:
+            total = 0.5 * (ba[0] + bb[0])
+        return HCMBonus(
+            cfg.alpha * total,
+            ba.mean(0),
+            bb.mean(0),
+            la.inverse.mean(0),
+            la.forward.mean(0),
+            lb.inverse.mean(0),
+            lb.forward.mean(0),
+        )
+
+    def _bonus(self, losses: SubmoduleLosses) -> Tensor:
+        beta = self.config.beta
+        if self.config.bonus_form == "paper":
+            return (1.0 - beta) * losses.inverse + beta * losses.forward
+        return losses.inverse + losses.forward
+
+    def _sequence(self, block: CuriosityBlock) -> _Sequence:
+        """Carry + block rows, episode ends and presence, (S, N, ...)."""
+        cfg = self.config
+        states = curiosity_states(block.obs, cfg.state_indices, cfg.round_decimals)  # (T, N, D)
+        gamma = block.rewards.float()
+        if cfg.reward_segment == "code":
+            gamma = gamma * block.terminated.float()  # the authors' Γ: episode-end rewards only
+        rows = torch.cat(
+            [states, gamma.unsqueeze(-1), torch.ones_like(gamma).unsqueeze(-1)], -1
+        )  # (T, N, D + 2)
+        ends = block.terminated | block.truncated
+        present = torch.ones_like(ends)
+        if rows.shape[1] != self.num_envs:
+            raise ValueError(f"block has {rows.shape[1]} copies, HCM was built for num_envs={self.num_envs}")
+        carry = self._carry
+        return _Sequence(
+            torch.cat([carry.rows, rows]), torch.cat([carry.ends, ends]), torch.cat([carry.present, present])
+        )
+
+    def intrinsic_reward(self, block: CuriosityBlock) -> Tensor:
+        """r_int (T, N) of the block: spread bonuses of all valid centres (no state changes)."""
+        self._join()
+        self._clock.start("reward")
+        cfg = self.config
+        n, length = cfg.segment_length, cfg.carry_length
+        seq = self._sequence(block)
+        s, num = seq.ends.shape
+        valid = valid_centres(seq.present, seq.ends, n, cfg.cross_episodes)  # (S - 2n + 1, N)
+        start, copy = valid.nonzero(as_tuple=True)
+        sequence = seq.rows.transpose(0, 1).contiguous()  # (N, S, D + 2)
+        centre = torch.zeros(s, num, device=self.device)
+        parts: list[HCMBonus] = []
+        for lo in range(0, start.numel(), cfg.inference_chunk):
+            hi = lo + cfg.inference_chunk
+            c, t0 = copy[lo:hi], start[lo:hi]
+            bonus = self.segment_bonus(
+                gather_windows(sequence, c, t0, n), gather_windows(sequence, c, t0 + n, n)
+            )
+            centre[start[lo:hi] + n, copy[lo:hi]] = bonus.total
+            parts.append(bonus)
+        r_int = spread(centre, self.kernel)[length:]  # (T, N)
+        self._record_block(r_int, parts, start.numel())
+        self._clock.stop("reward")
+        return r_int
+
+    def _record_block(self, r_int: Tensor, parts: list[HCMBonus], centres: int) -> None:
+        stats: dict[str, float] = {
+            "r_int_mean": float(r_int.mean()),
+            "r_int_max": float(r_int.max()) if r_int.numel() else _NAN,
+            "centre_fraction": centres / max(r_int.numel(), 1),
+            "rewarded_fraction": float((r_int > 0).float().mean()),
+        }
+        if parts:
+            joined = HCMBonus(*(torch.cat(x) for x in zip(*parts, strict=True)))
+            for name, values in (("a", joined.a), ("b", joined.b)):
+                stats[f"bonus_{name}_mean"] = float(values.mean())
+                stats[f"bonus_{name}_max"] = float(values.max())
+            stats["inverse_loss_a"] = float(joined.inverse_a.mean())
+            stats["forward_loss_a"] = float(joined.forward_a.mean())
+            stats["inverse_loss_b"] = float(joined.inverse_b.mean())
+            stats["forward_loss_b"] = float(joined.forward_b.mean())
+        else:
+            for key in ("bonus_a_mean", "bonus_a_max", "bonus_b_mean", "bonus_b_max"):
+                stats[key] = _NAN
+            for key in ("inverse_loss_a", "forward_loss_a", "inverse_loss_b", "forward_loss_b"):
+                stats[key] = _NAN
+        self._block_metrics = stats
+
+    # -------------------------------------------------------------------------------------- observe
+
+    def observe(self, block: CuriosityBlock) -> None:
+        """Add the block's valid segments to the FIFO and keep each copy's last 2n - 1 steps."""
+        self._join()
+        self._clock.start("observe")
+        cfg = self.config
+        seq = self._sequence(block)
+        s = seq.ends.shape[0]
+        valid = valid_centres(seq.present, seq.ends, cfg.segment_length, cfg.cross_episodes)
+        if valid.numel():
+            covered = covered_steps(valid, cfg.segment_length).t()  # (N, S), copy-major
+            rows = seq.rows.transpose(0, 1)[covered]  # (R, D + 2) the needed steps, copy by copy
+            position = covered.flatten().long().cumsum(0) - 1  # (N S,) row of each covered step
+            copy, start = valid.t().nonzero(as_tuple=True)  # copy-major: increasing rows
+            self.buffer.add(rows, position[copy * s + start])
+        length = cfg.carry_length
+        self._carry = _Sequence(seq.rows[s - length :], seq.ends[s - length :], seq.present[s - length :])
+        self._clock.stop("observe")
+
+    # --------------------------------------------------------------------------------------- update
+
+    def update(self, ppo_update: int) -> dict[str, float]:
+        """Train all 2K networks if ``ppo_update % train_every == 0``; return this iteration's metrics.
+
+        With ``background_training`` the training starts here and runs on; the train_* metrics returned
+        are those of the last training that has finished.
+        """
+        self._join()
+        self._clock.start("train")
+        cfg = self.config
+        train = ppo_update % cfg.train_every == 0 and len(self.buffer) > 0 and cfg.train_steps > 0
+        if cfg.background_training:
+            losses, self._finished = self._finished, dict.fromkeys(_BACKGROUND_KEYS, _NAN)
+            if train:
+                self._start_background_training()
+        else:
+            losses = self._train() if train else dict.fromkeys(_TRAIN_KEYS, _NAN)
+        self.updates_trained += int(train)
+        self._clock.stop("train")
+        seconds = self._clock.pop()
+        metrics = dict(self._block_metrics)
+        metrics.update(losses)
+        metrics.update(
+            {
+                "trained": float(train),
+                "buffer_segments": float(len(self.buffer)),
+                "buffer_rows": float(self.buffer.stored_rows),
+                "time_reward_s": seconds.get("reward", 0.0),
+                "time_observe_s": seconds.get("observe", 0.0),
+                "time_train_s": seconds.get("train", 0.0),
+                "time_wait_s": seconds.get("wait", 0.0),
+                "time_s": sum(seconds.values()),
+            }
+        )
+        return metrics
+
+    def _train(self) -> dict[str, float]:
+        """train_steps Adam steps; member k of A and of B share a minibatch, the K members do not."""
+        cfg = self.config
+        k = cfg.ensemble_size
+        params = self.nets.kind_parameters()
+        sums = torch.zeros(4, device=self.device)
+        for _ in range(cfg.train_steps):
+            slots = self.buffer.sample_slots((k, cfg.batch_size), self.generator)  # (K, B)
+            n = cfg.segment_length
+            back, fwd = self.buffer.windows(slots, 0, n), self.buffer.windows(slots, n, n)  # (K, B, n, D + 2)
+            with autocast(self.device, self.compute_dtype):
+                la, lb = self.nets.losses(back, fwd, cfg.reward_offset)
+            loss_a = ((1.0 - cfg.beta) * la.inverse + cfg.beta * la.forward).mean(1).sum()
+            loss_b = ((1.0 - cfg.beta) * lb.inverse + cfg.beta * lb.forward).mean(1).sum()
+            self.optimiser.zero_grad(set_to_none=True)
+            (loss_a + loss_b).backward()
+            for name in ("a", "b"):
+                clip_grad_norm_per_member(params[name], cfg.grad_clip)
+            self.optimiser.step()
+            step = [la.inverse.mean(), la.forward.mean(), lb.inverse.mean(), lb.forward.mean()]
+            sums += torch.stack(step).detach()
+        means = (sums / cfg.train_steps).tolist()
+        return dict(zip(_TRAIN_KEYS, means, strict=True))
+
+    # ---------------------------------------------------------------------------------- checkpoints
+
+    def state_dict(self) -> dict[str, Any]:
+        """Networks, optimiser, buffer (live contents and position), carry, generator and counters."""
+        self._join()
+        return {
+            "kind": "hcm",
+            "nets": self.nets.state_dict(),
+            "optimiser": self.optimiser.state_dict(),
+            "buffer": self.buffer.state_dict(),
+            "carry": {name: value.clone() for name, value in self._carry._asdict().items()},
+            "generator": self.generator.get_state(),
+            "updates_trained": self.updates_trained,
+        }
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        """Restore what `state_dict` returned (same config, obs layout and num_envs)."""
+        self._join()
+        if state.get("kind") != "hcm":
+            raise ValueError(f"not an HCM state (kind={state.get('kind')!r})")
+        carry = state["carry"]
+        if carry["rows"].shape != self._carry.rows.shape:
+            raise ValueError(
+                f"HCM carry shape {tuple(carry['rows'].shape)} does not match "
+                f"{tuple(self._carry.rows.shape)}: segment_length, carry_over and num_envs must match"
+            )
+        self.nets.load_state_dict(state["nets"])
+        self.optimiser.load_state_dict(state["optimiser"])
+        self.buffer.load_state_dict(state["buffer"])
+        self._carry = _Sequence(*(carry[name].to(self.device) for name in _Sequence._fields))
+        self.generator.set_state(state["generator"])
+        self.updates_trained = int(state["updates_trained"])
+
+
+_TRAIN_KEYS = (
+    "train_inverse_loss_a",
+    "train_forward_loss_a",
+    "train_inverse_loss_b",
+    "train_forward_loss_b",
+)
+_BACKGROUND_KEYS = (*_TRAIN_KEYS, "background_train_s")

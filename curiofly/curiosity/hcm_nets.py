@@ -1,0 +1,212 @@
+"""HCM's sub-modules A (state-action-state) and B (state-action-reward) as stacked ensembles (SPEC §7).
+
+Each kind is K independently initialised networks held as one set of stacked weights. Per member:
+
+- encoder φ over a segment: Conv1d over time (kernel 2, stride 2, D = 12 -> 8 channels) + ReLU, flattened
+  time-major (8 x n/2 = 400 features for n = 100); A uses it for ζ_back and ζ_fwd alike (shared weights,
+  as the authors' code), B for ζ_back while Γ gets Linear(n -> 400) + ReLU;
+- inverse g(φ(ζ_back), φ(target)) -> F̂_WP: Linear(800 -> 256) + ReLU, Linear(256 -> 9);
+- forward f(φ(ζ_back), F_WP) -> φ̂(target): Linear(409 -> 256) + ReLU, Linear(256 -> 400);
+- decoder of φ̂ back to the raw target: A a transposed convolution (8 -> 12 channels, kernel 2, stride
+  2), B Linear(400 -> n) + ReLU;
+- L_I = ½ mean (F̂_WP - F_WP)², L_F = ½ mean (φ̂ - φ(target))² + ½ mean (decoded - raw target)².
+
+As in the authors' code, gradients of both losses flow into the encoders, including through the target
+features φ(ζ_fwd) and φ(Γ).
+
+Two exact rewritings keep the memory traffic small (it, not the matmuls, dominates on a CPU):
+
+- the convolutions, and the part of A's reconstruction error that touches the raw segment, are matmuls
+  over a half-window's row pairs read in place from the stored rows [state, Γ, 1]: (K, B n/2, 2 (D + 2))
+  -> (K, B n/2, 8), the constant channel carrying the bias and Γ meeting zero weights;
+- A's reconstruction error per position p, ‖y_p W + c - x_p‖² (y_p = φ̂ at p, W the 8 -> 24 decoder
+  weight, c its bias, x_p the two raw steps), is expanded as y_p W Wᵀ y_pᵀ + 2 y_p·(W cᵀ) - 2 y_p·(x_p Wᵀ)
+  + ‖c - x_p‖², so the (K, B, n, 12) decoded segment is never materialised.
+
+These parts that touch raw positions run in float32 even under bfloat16 autocast; the MLP layers (almost
+all of the FLOPs) follow the autocast setting.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import torch
+import torch.nn.functional as F
+from torch import Tensor, nn
+
+from curiofly.curiosity.ensemble import EnsembleLinear, EnsembleStridedConv1d, EnsembleStridedConvTranspose1d
+from curiofly.curiosity.segments import waypoints
+
+__all__ = ["HCMNetworks", "SubmoduleLosses", "SubmoduleMLP"]
+
+WAYPOINT_DIM = 9
+
+
+class SubmoduleLosses(NamedTuple):
+    """Per-member, per-sample losses of one kind; each (K, B) float32."""
+
+    inverse: Tensor  # L_I
+    forward: Tensor  # L_F, reconstruction term included
+
+
+def _half_mse(prediction: Tensor, target: Tensor) -> Tensor:
+    """½ mean of squared errors over the last dimension, in float32."""
+    prediction = prediction.float()
+    return 0.5 * F.mse_loss(prediction, target.float().expand_as(prediction), reduction="none").mean(-1)
+
+
+def _mlp_dtype(device: torch.device) -> torch.dtype:
+    """The dtype autocast gives matmuls here (float32 when autocast is off)."""
+    if torch.is_autocast_enabled(device.type):
+        return torch.get_autocast_dtype(device.type)
+    return torch.float32
+
+
+class SubmoduleMLP(nn.Module):
+    """The inverse and forward models of K sub-modules of one kind (features F, hidden H)."""
+
+    def __init__(self, members: int, features: int, hidden: int, *, generator: torch.Generator):
+        super().__init__()
+        g = generator
+        self.inverse_hidden = EnsembleLinear(members, 2 * features, hidden, generator=g)
+        self.inverse_out = EnsembleLinear(members, hidden, WAYPOINT_DIM, generator=g)
+        self.forward_hidden = EnsembleLinear(members, features + WAYPOINT_DIM, hidden, generator=g)
+        self.forward_out = EnsembleLinear(members, hidden, features, generator=g)
+
+    def forward(self, phi_back: Tensor, phi_target: Tensor, wp: Tensor) -> tuple[Tensor, Tensor]:
+        """(K, B, F), (K, B, F), (K, B, 9) -> F̂_WP (K, B, 9), φ̂ (K, B, F)."""
+        wp_hat = self.inverse_out(torch.relu(self.inverse_hidden(phi_back, phi_target)))
+        phi_hat = self.forward_out(torch.relu(self.forward_hidden(phi_back, wp.to(phi_back.dtype))))
+        return wp_hat, phi_hat
+
+
+class HCMNetworks(nn.Module):
+    """K sub-modules A and K sub-modules B with all their weights stacked per kind.
+
+    >>> g = torch.Generator().manual_seed(0)
+    >>> nets = HCMNetworks(members=2, n=4, state_dim=12, channels=8, hidden=16, generator=g)
+    >>> back = fwd = torch.zeros(2, 3, 4, 14)  # K = 2 members, B = 3 segments of n = 4 steps, 12 + 2 numbers
+    >>> [tuple(x.shape) for x in nets.losses(back, fwd, reward_offset=4)[1]]  # B's L_I and L_F
+    [(2, 3), (2, 3)]
+    """
+
+    def __init__(
+        self, members: int, n: int, state_dim: int, channels: int, hidden: int, *, generator: torch.Generator
+    ):
+        super().__init__()
+        self.members = members
+        self.n = n
+        self.state_dim = state_dim
+        self.channels = channels
+        self.features = channels * (n // 2)
+        g, k, f = generator, members, self.features
+        self.encoder_a = EnsembleStridedConv1d(k, state_dim, channels, 2, generator=g)
+        self.mlp_a = SubmoduleMLP(k, f, hidden, generator=g)
+        self.decoder_a = EnsembleStridedConvTranspose1d(k, channels, state_dim, 2, generator=g)
+        self.encoder_b = EnsembleStridedConv1d(k, state_dim, channels, 2, generator=g)
+        self.reward_encoder_b = EnsembleLinear(k, n, f, generator=g)
+        self.mlp_b = SubmoduleMLP(k, f, hidden, generator=g)
+        self.decoder_b = EnsembleLinear(k, f, n, generator=g)
+
+    def kind_parameters(self) -> dict[str, list[nn.Parameter]]:
+        """The parameters of sub-modules A and of B (each clipped per network on its own)."""
+        a = [self.encoder_a, self.mlp_a, self.decoder_a]
+        b = [self.encoder_b, self.reward_encoder_b, self.mlp_b, self.decoder_b]
+        return {name: [p for m in mods for p in m.parameters()] for name, mods in (("a", a), ("b", b))}
+
+    def _pair_weight(self, weight: Tensor, bias: Tensor | None, width: int) -> Tensor:
+        """A conv weight (K, 2 D, C) as rows over a row pair of ``width`` stored numbers per step.
+
+        Stored rows are [state (D), Γ, 1]: the Γ rows get zeros, the constant channel of the pair's first
+        step carries the bias (so no separate bias pass is needed). Returns (K, 2 width, C).
+        """
+        k, _, c = weight.shape
+        d = self.state_dim
+        rows = weight.view(k, 2, d, c)
+        extra = weight.new_zeros(k, 2, width - d, c)
+        if bias is not None:
+            extra = torch.cat([weight.new_zeros(k, 2, width - d - 1, c), _tap0(bias, k, c)], 2)
+        return torch.cat([rows, extra], 2).reshape(k, 2 * width, c)
+
+    def _conv(self, half: Tensor, weight: Tensor) -> Tensor:
+        """Row pairs of a half-window (K or 1, B, n, W) times (K, 2 W, C) -> (K, B, n/2, C), float32."""
+        k_in, b, rows, width = half.shape
+        k, _, c = weight.shape
+        pairs = half.float().reshape(k_in, b * (rows // 2), 2 * width)  # a view: the stored rows in place
+        # Shared rows (k_in = 1) meet every member's weight through a stride-0 batch, without K copies.
+        return torch.bmm(pairs.expand(k, -1, -1), weight).view(k, b, rows // 2, c)
+
+    def _reconstruction_a(self, phi_hat: Tensor, xw: Tensor, target: Tensor) -> Tensor:
+        """½ mean ‖decoder_a(φ̂) - ζ_fwd‖², expanded (see the module docstring); float32.
+
+        Args:
+            phi_hat: (K, B, F) φ̂(ζ_fwd), time-major (position, channel).
+            xw: (K, B, n/2, C) x_p W_aᵀ at ζ_fwd's positions.
+            target: (K or 1, B, n, D) raw ζ_fwd.
+        """
+        k, c, d = self.members, self.channels, self.state_dim
+        y = phi_hat.float().view(k, -1, self.n // 2, c)  # (K, B, P, C)
+        w = self.decoder_a.weight  # (K, C, 2 D)
+        bias = self.decoder_a.bias.view(k, 1, d).repeat(1, 1, 2)  # (K, 1, 2 D): c, tiled over the taps
+        gram = torch.bmm(w, w.transpose(1, 2))  # (K, C, C)
+        wc = torch.bmm(w, bias.transpose(1, 2)).view(k, 1, 1, c)  # (K, 1, 1, C)
+        yg = torch.bmm(y.view(k, -1, c), gram).view_as(y)
+        quad = torch.linalg.vecdot(yg, y).sum(-1)  # Σ_p y W Wᵀ yᵀ
+        lin = (y.sum(2) * wc.view(k, 1, c)).sum(-1) - torch.linalg.vecdot(y, xw).sum(
+            -1
+        )  # Σ_p y·(W cᵀ - x_p Wᵀ)
+        x = target.float()
+        x_sum = x.sum(2)  # (K|1, B, D): Σ over the n steps
+        x_sq = x.pow(2).sum((2, 3))  # (K|1, B)
+        const = (self.n // 2) * bias.pow(2).sum((1, 2)).view(k, 1) - 2.0 * (x_sum * bias[:, :, :d]).sum(-1)
+        total = quad + 2.0 * lin + const + x_sq  # Σ_p ‖y_p W + c - x_p‖²
+        return 0.5 * total.clamp(min=0.0) / (self.n * d)
+
+    def losses(
+        self, back: Tensor, fwd: Tensor, reward_offset: int
+    ) -> tuple[SubmoduleLosses, SubmoduleLosses]:
+        """L_I and L_F of every member of A and of B on stored rows of segments.
+
+        Args:
+            back: (K, B, n, D + 2) the rows of ζ_back, one minibatch per member (member k of A and of B
+                share row k), or (1, B, n, D + 2) shared by all members. Numbers per step: the
+                curiosity state (D), Γ's value, and a constant 1.
+            fwd: rows of ζ_fwd, likewise.
+            reward_offset: first window row of Γ (window rows 0 ... n - 1 are back, n ... 2n - 1 fwd).
+
+        Returns:
+            (losses of A, losses of B), each (K, B).
+        """
+        k, n, f, d = self.members, self.n, self.features, self.state_dim
+        b, width = back.shape[1], back.shape[-1]
+        wp = waypoints(back[..., :d], fwd[..., :d]).float().expand(k, b, WAYPOINT_DIM)
+        reward = torch.cat([back[..., reward_offset:, d], fwd[..., :reward_offset, d]], -1).float()
+        with torch.autocast(back.device.type, enabled=False):  # raw positions: float32
+            enc_a = self._pair_weight(self.encoder_a.linear.weight, self.encoder_a.linear.bias, width)
+            enc_b = self._pair_weight(self.encoder_b.linear.weight, self.encoder_b.linear.bias, width)
+            dec_t = self.decoder_a.weight.view(k, self.channels, 2, d).permute(0, 2, 3, 1)  # W_aᵀ by tap
+            dec_t = self._pair_weight(dec_t.reshape(k, 2 * d, self.channels), None, width)
+            phi_back_a = torch.relu(self._conv(back, enc_a)).reshape(k, b, f)
+            phi_fwd_a = torch.relu(self._conv(fwd, enc_a)).reshape(k, b, f)
+            phi_back_b = torch.relu(self._conv(back, enc_b)).reshape(k, b, f)
+            xw = self._conv(fwd, dec_t)  # (K, B, n/2, C)
+        dtype = _mlp_dtype(back.device)  # cast the features once, not at every matmul that reads them
+        phi_back_a, phi_fwd_a, phi_back_b = (x.to(dtype) for x in (phi_back_a, phi_fwd_a, phi_back_b))
+        phi_reward_b = torch.relu(self.reward_encoder_b(reward.expand(k, b, n).contiguous()))
+
+        wp_hat_a, phi_hat_a = self.mlp_a(phi_back_a, phi_fwd_a, wp)
+        with torch.autocast(back.device.type, enabled=False):
+            recon_a = self._reconstruction_a(phi_hat_a, xw, fwd[..., :d])
+        loss_a = SubmoduleLosses(_half_mse(wp_hat_a, wp), _half_mse(phi_hat_a, phi_fwd_a) + recon_a)
+
+        wp_hat_b, phi_hat_b = self.mlp_b(phi_back_b, phi_reward_b, wp)
+        decoded_b = torch.relu(self.decoder_b(phi_hat_b))  # (K, B, n)
+        recon_b = _half_mse(decoded_b, reward)
+        loss_b = SubmoduleLosses(_half_mse(wp_hat_b, wp), _half_mse(phi_hat_b, phi_reward_b) + recon_b)
+        return loss_a, loss_b
+
+
+def _tap0(bias: Tensor, k: int, c: int) -> Tensor:
+    """(K, 1, C) bias -> (K, 2, 1, C): on the constant channel of the pair's first step, 0 on the second."""
+    return torch.cat([bias.view(k, 1, 1, c), bias.new_zeros(k, 1, 1, c)], 1)
