@@ -1,0 +1,120 @@
+"""``curiofly bench env``: env-steps/s of the full task env step with random actions.
+
+Times `BatchedQuadEnv.step` end to end -- action checks, motor layer, physics, obstacles, reward,
+observation, automatic resets, the visitation grid and the periodic spawn-pool refills -- and reports the
+median over repeats. With ``--compile`` (default) the first step compiles the core (tens of seconds on CPU),
+which is excluded from the timing and reported separately.
+
+    curiofly bench env --task l2fc --num-envs 4096 --json
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import statistics
+import time
+
+import torch
+
+__all__ = ["bench_env", "main"]
+
+DEFAULT_NUM_ENVS = (1, 64, 1024, 4096, 16384)
+
+
+def bench_env(
+    task: str, num_envs: int, steps: int, device: str, compile: bool, repeats: int = 5, seed: int = 0
+) -> dict[str, float | int | str | bool]:
+    """Time ``steps`` env steps ``repeats`` times after a warm-up; return the figures as a dict."""
+    from curiofly.envs import make_env
+
+    env = make_env(task, num_envs, device=device, seed=seed, compile=compile)  # type: ignore[arg-type]
+    gen = torch.Generator(device=env.device).manual_seed(seed)
+    env.reset(seed=seed)
+    # Pre-drawn actions: the policy's cost is not the env's.
+    actions = torch.rand(16, num_envs, 4, generator=gen, device=env.device, dtype=env.dtype) * 2 - 1
+
+    def sync() -> None:
+        if env.device.type == "cuda":
+            torch.cuda.synchronize(env.device)
+
+    t0 = time.perf_counter()
+    env.step(actions[0])
+    sync()
+    first_step_s = time.perf_counter() - t0
+    warmup = max(env.pool_size + 1, min(50, steps))
+    for i in range(warmup):
+        env.step(actions[i % 16])
+    sync()
+    rates = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        for i in range(steps):
+            env.step(actions[i % 16])
+        sync()
+        rates.append(num_envs * steps / (time.perf_counter() - t0))
+    return {
+        "env_steps_per_s": statistics.median(rates),
+        "num_envs": num_envs,
+        "task": task,
+        "device": str(env.device),
+        "compiled": env.compiled,
+        "steps": steps,
+        "repeats": repeats,
+        "min_env_steps_per_s": min(rates),
+        "max_env_steps_per_s": max(rates),
+        "first_step_s": first_step_s,
+        "threads": torch.get_num_threads(),
+    }
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Parse ``argv``, run the benchmark for each N, print a table (and JSON on the last line)."""
+    parser = argparse.ArgumentParser(prog="curiofly bench env", description=__doc__.splitlines()[0])
+    parser.add_argument("--task", choices=("l2fc", "hover"), default="l2fc")
+    sizes_text = ", ".join(map(str, DEFAULT_NUM_ENVS))
+    parser.add_argument(
+        "--num-envs", type=int, nargs="+", default=None, help=f"copies (default: {sizes_text})"
+    )
+    parser.add_argument("--steps", type=int, default=200, help="timed steps per repeat")
+    parser.add_argument("--repeats", type=int, default=5, help="timed repeats (the median is reported)")
+    parser.add_argument("--device", default="cpu")
+    compile_help = "torch.compile the step core (the first step compiles: tens of seconds on CPU)"
+    parser.add_argument("--compile", action=argparse.BooleanOptionalAction, default=True, help=compile_help)
+    threads_help = "torch intra-op threads (default: torch's; 1 is steadier on a busy machine)"
+    parser.add_argument("--threads", type=int, default=None, help=threads_help)
+    parser.add_argument("--json", action="store_true", help="print one JSON object on the last line")
+    args = parser.parse_args(argv)
+    if args.threads is not None:
+        if args.threads < 1:
+            parser.error("--threads must be >= 1")
+        torch.set_num_threads(args.threads)
+    if args.steps < 1 or args.repeats < 1:
+        parser.error("--steps and --repeats must be >= 1")
+    sizes = args.num_envs or list(DEFAULT_NUM_ENVS)
+    if any(n < 1 for n in sizes):
+        parser.error("--num-envs must be >= 1")
+
+    results = []
+    print(f"task={args.task} device={args.device} compile={args.compile} threads={torch.get_num_threads()}")
+    if args.compile:
+        print("(the first step of each N compiles the step core: expect tens of seconds per N on CPU)")
+    print(f"{'num_envs':>9} {'env-steps/s':>14} {'min':>12} {'max':>12} {'first step s':>13} {'compiled':>9}")
+    for n in sizes:
+        r = bench_env(args.task, n, args.steps, args.device, args.compile, args.repeats)
+        results.append(r)
+        print(
+            f"{n:>9} {r['env_steps_per_s']:>14,.0f} {r['min_env_steps_per_s']:>12,.0f} "
+            f"{r['max_env_steps_per_s']:>12,.0f} {r['first_step_s']:>13.2f} {r['compiled']!s:>9}",
+            flush=True,
+        )
+    if args.json:
+        out = dict(results[-1])
+        if len(results) > 1:
+            out["results"] = results
+        print(json.dumps(out))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,343 @@
+"""The batched task env: N copies of L2FC or Hover on one torch device, with automatic reset.
+
+Hot loop: one call of the pure step core (`curiofly.envs.core`), compiled with torch.compile when asked,
+plus a scatter-add into the visitation grid. Random numbers are drawn outside the core, in blocks:
+
+- motor noise: a (K, R, N, 4) block of standard normals, one slice per step;
+- episode starts: a pool of K pre-drawn starts per copy; copy i's e-th episode (e counted from 0 since the
+  last seeded reset) uses slot e mod K, drawn for cell (offset_i + e) mod 12. Every K steps the slots used
+  up since the last refill are redrawn (a copy uses at most one start per step, so the pool never runs
+  dry), which keeps the rare rejection-sampling loops out of the per-step cost.
+
+Two generators (spawn stream, motor-noise stream) are seeded from the seed, so a seed fixes every episode,
+and turning motor noise off leaves the spawns unchanged.
+"""
+
+from __future__ import annotations
+
+import warnings
+from typing import Any, Literal
+
+import numpy as np
+import torch
+from torch import Tensor
+
+from curiofly.config import HoverConfig, L2FCConfig, SimConfig, TaskConfig, VehicleConfig
+from curiofly.dynamics.rotors import RotorGeometry
+from curiofly.envs.core import (
+    FRESH_DIM,
+    NUM_METRICS,
+    StepOutput,
+    TaskState,
+    build_step_core,
+    dense_state,
+    fresh_rows,
+    unpack_fresh,
+)
+from curiofly.envs.observation import ACT_DIM, OBS_DIM
+from curiofly.envs.reward import REWARD_TERMS
+from curiofly.envs.spawn import NUM_SECTORS, sample_starts
+
+__all__ = ["EPISODE_KEYS", "METRIC_KEYS", "BatchedQuadEnv", "make_env"]
+
+METRIC_KEYS = ("err_x", "err_y", "err_z", "err_roll", "err_pitch", "err_yaw", "dist_goal", "dist_obstacles")
+"""Episode means in ``info["episode"]`` (m and rad): |x|, |y|, |z - z_goal| errors, |roll|, |pitch|,
+|yaw error|, 3-D distance to the goal, mean XY distance to the obstacles (NaN without obstacles)."""
+EPISODE_KEYS = (
+    "done",
+    "return",
+    "length",
+    "crashed",
+    "crash_reason",
+    "obstacle_hit",
+    "success",
+    *METRIC_KEYS,
+)
+"""Keys of ``info["episode"]``, each (N,); valid where ``done``."""
+assert len(METRIC_KEYS) == NUM_METRICS
+
+
+COMPILE_MIN_ENVS = 256
+"""With ``compile=None`` the step core is compiled from this many copies on (below, eager is faster
+than the compile wait is worth)."""
+
+
+class BatchedQuadEnv:
+    """N copies of a task env on one device; tensors in, tensors out, finished copies reset in place.
+
+    Args:
+        config: `L2FCConfig` or `HoverConfig`.
+        num_envs: N, copies stepped together.
+        device: torch device of every tensor.
+        seed: seed used by the first `reset` when it gets none.
+        sim: time stepping (``dt``, substeps, integrator, dtype).
+        vehicle: vehicle constants.
+        compile: fuse the step core with torch.compile (fullgraph). None: on from 256 copies. The first
+            step then compiles (tens of seconds on CPU); if compiling fails the env warns and runs eager.
+        check_actions: validate shape, dtype and finiteness of the actions at every step.
+        pool_size: K, pre-drawn episode starts per copy (and steps per motor-noise block).
+
+    >>> env = make_env("hover", num_envs=2, compile=False)
+    >>> obs, info = env.reset(seed=0)
+    >>> obs.shape
+    torch.Size([2, 38])
+    >>> obs, reward, terminated, truncated, info = env.step(torch.zeros(2, 4))
+    >>> sorted(info["reward_terms"])
+    ['r_att', 'r_obs', 'r_pos', 'r_vel', 'r_yaw']
+    """
+
+    obs_dim: int = OBS_DIM
+    act_dim: int = ACT_DIM
+
+    def __init__(
+        self,
+        config: TaskConfig,
+        num_envs: int,
+        device: str | torch.device = "cpu",
+        seed: int = 0,
+        sim: SimConfig | None = None,
+        vehicle: VehicleConfig | None = None,
+        compile: bool | None = None,
+        check_actions: bool = True,
+        pool_size: int = 16,
+    ) -> None:
+        if not isinstance(config, (L2FCConfig, HoverConfig)):
+            raise TypeError(f"config must be an L2FCConfig or HoverConfig, got {type(config).__name__}")
+        if not isinstance(num_envs, int) or isinstance(num_envs, bool) or num_envs < 1:
+            raise ValueError(f"num_envs must be an int >= 1, got {num_envs!r}")
+        if not isinstance(pool_size, int) or pool_size < 1:
+            raise ValueError(f"pool_size must be an int >= 1, got {pool_size!r}")
+        if not isinstance(seed, int):
+            raise ValueError(f"seed must be an int, got {seed!r}")
+        self.config = config
+        self.task: Literal["l2fc", "hover"] = "l2fc" if isinstance(config, L2FCConfig) else "hover"
+        self.sim = sim or SimConfig()
+        self.vehicle = vehicle or VehicleConfig()
+        self.num_envs = num_envs
+        self.device = torch.device(device)
+        self.dtype = torch.float64 if self.sim.dtype == "float64" else torch.float32
+        self.check_actions = check_actions
+        self.pool_size = pool_size
+        self.seed = seed
+
+        geo = RotorGeometry.build(self.vehicle, self.device, self.dtype)
+        self._eager_core = build_step_core(config, self.vehicle, self.sim, geo)
+        self.compiled = bool(compile) if compile is not None else num_envs >= COMPILE_MIN_ENVS
+        # The C++ wrapper replaces inductor's Python glue (buffer allocation, views): ~50 us less per step.
+        options = {"cpp_wrapper": True} if self.device.type == "cpu" else {}
+        self._core = (
+            torch.compile(self._eager_core, fullgraph=True, dynamic=False, options=options)
+            if self.compiled
+            else self._eager_core
+        )
+
+        self._spawn_gen = torch.Generator(device=self.device)
+        self._noise_gen = torch.Generator(device=self.device)
+        n, k, r = num_envs, pool_size, config.action_repeat
+        self._pool = torch.zeros(n, k, FRESH_DIM, device=self.device, dtype=self.dtype)
+        self._noise = torch.zeros(k, r, n, 4, device=self.device, dtype=self.dtype)
+        self._block_pos = 0
+        self._refill_base = torch.zeros(n, dtype=torch.int64, device=self.device)
+        stagger = getattr(config, "stagger_sectors", False)
+        arange = torch.arange(n, device=self.device)
+        self._sector_offset = arange % NUM_SECTORS if stagger else torch.zeros_like(arange)
+        cells = config.visitation_cells
+        self._visitation = torch.zeros(cells, cells, dtype=torch.int64, device=self.device)
+        self.state: TaskState | None = None
+        """The full task state; may be replaced (tests and tools construct states this way)."""
+
+    # ------------------------------------------------------------------------------------------- random
+
+    def _seed_generators(self, seed: int) -> None:
+        spawn_seed, noise_seed = np.random.SeedSequence(seed).generate_state(2, dtype=np.uint64).tolist()
+        self._spawn_gen.manual_seed(spawn_seed)
+        self._noise_gen.manual_seed(noise_seed)
+
+    def _draw_noise(self) -> None:
+        if self.config.motor.noise_sigma > 0:
+            self._noise = torch.randn(
+                self._noise.shape, generator=self._noise_gen, device=self.device, dtype=self.dtype
+            )
+        self._block_pos = 0
+
+    def _refill(self, mask: Tensor, resets: Tensor) -> None:
+        """Redraw the pool slots where ``mask`` (N, K), each for the episode number that will next use it."""
+        rows, slots = mask.nonzero(as_tuple=True)
+        if rows.numel() == 0:
+            return
+        k = self.pool_size
+        base = resets[rows]
+        episode = base + torch.remainder(slots - base, k)  # next episode number mapped to this slot
+        sectors = torch.remainder(self._sector_offset[rows] + episode, NUM_SECTORS)
+        starts = sample_starts(self.config, sectors, self._spawn_gen, self.dtype)
+        self._pool[rows, slots] = fresh_rows(starts, self.config)
+
+    def _refill_used(self, resets: Tensor) -> None:
+        """Redraw the slots used since the last refill (at most K per copy)."""
+        k = self.pool_size
+        used = (resets - self._refill_base).clamp(max=k)  # (N,)
+        offset = torch.remainder(torch.arange(k, device=self.device) - self._refill_base[:, None], k)
+        self._refill(offset < used[:, None], resets)
+        self._refill_base = resets.clone()
+
+    # --------------------------------------------------------------------------------------------- API
+
+    def reset(self, seed: int | None = None) -> tuple[Tensor, dict[str, Any]]:
+        """Start a new episode in every copy.
+
+        With a seed (or at the first reset, which uses the constructor's seed) the random streams are
+        reseeded and every copy's spawn cycle restarts, so the same seed gives the same episodes. Without
+        one, the streams and cycles continue.
+
+        Returns:
+            obs (N, 38) and an info dict (empty).
+        """
+        n, k = self.num_envs, self.pool_size
+        if seed is not None or self.state is None:
+            self._seed_generators(self.seed if seed is None else int(seed))
+            resets = torch.zeros(n, dtype=torch.int64, device=self.device)
+            self._refill(torch.ones(n, k, dtype=torch.bool, device=self.device), resets)
+            self._refill_base = resets
+        else:
+            resets = self.state.resets
+            self._refill_used(resets)
+        slot = torch.remainder(resets, k)
+        rows = self._pool[torch.arange(n, device=self.device), slot]  # (N, FRESH_DIM)
+        state, obs = unpack_fresh(rows, resets + 1)
+        self._refill_used(state.resets)
+        self._draw_noise()
+        self.state = dense_state(state)
+        return obs.clone(), {}
+
+    def _check(self, actions: Any) -> Tensor:
+        shape = f"({self.num_envs}, {ACT_DIM})"
+        if isinstance(actions, np.ndarray):
+            actions = torch.from_numpy(actions)
+        if not isinstance(actions, Tensor):
+            raise ValueError(f"actions must be a float tensor of shape {shape}, got {type(actions).__name__}")
+        if tuple(actions.shape) != (self.num_envs, ACT_DIM):
+            raise ValueError(f"actions must have shape {shape}, got {tuple(actions.shape)}")
+        if not actions.is_floating_point():
+            raise ValueError(f"actions must be a floating-point tensor of shape {shape}, got {actions.dtype}")
+        if not bool(torch.isfinite(actions).all()):
+            raise ValueError(f"actions of shape {shape} must be finite (got NaN or inf)")
+        return actions
+
+    def _run_core(self, actions: Tensor) -> StepOutput:
+        assert self.state is not None
+        args = (self.state, actions, self._noise[self._block_pos], self._pool)
+        try:
+            return self._core(*args)
+        except Exception as exc:  # a missing compiler etc.: keep working, eagerly
+            if self._core is self._eager_core:
+                raise
+            warnings.warn(f"torch.compile of the env step failed, running eager: {exc!r:.300}", stacklevel=3)
+            self._core, self.compiled = self._eager_core, False
+            return self._core(*args)
+
+    def step(self, actions: Tensor) -> tuple[Tensor, Tensor, Tensor, Tensor, dict[str, Any]]:
+        """Apply ``actions`` (N, 4) in [-1, 1] (clipped) for ``action_repeat`` environment steps.
+
+        Returns:
+            obs (N, 38) -- a fresh start's observation for copies that ended --, reward (N,),
+            terminated (N,) bool, truncated (N,) bool (time limit only; never both), and info with
+            ``final_obs`` (N, 38), ``reward_terms`` (five (N,) tensors) and ``episode`` (a dict of (N,)
+            tensors, valid where ``episode["done"]``; see `EPISODE_KEYS`).
+
+        Raises:
+            ValueError: if ``actions`` is not a finite floating-point (N, 4) tensor.
+            RuntimeError: if `reset` was never called.
+        """
+        if self.state is None:
+            raise RuntimeError("call reset() before step()")
+        if self.check_actions:
+            actions = self._check(actions)
+        actions = actions.to(device=self.device, dtype=self.dtype)
+        if self._block_pos == self.pool_size:
+            self._refill_used(self.state.resets)
+            self._draw_noise()
+        out = self._run_core(actions)
+        self._block_pos += 1
+        self.state = out.state
+        self._visitation.view(-1).index_add_(0, out.visit_index.reshape(-1), out.visit_weight.reshape(-1))
+        ep = out.episode
+        episode = {
+            "done": ep.done,
+            "return": ep.ret,
+            "length": ep.length,
+            "crashed": ep.crashed,
+            "crash_reason": ep.crash_reason,
+            "obstacle_hit": ep.obstacle_hit,
+            "success": ep.success,
+        }
+        episode.update(zip(METRIC_KEYS, ep.means.unbind(1), strict=True))
+        info = {
+            "final_obs": out.final_obs,
+            "reward_terms": dict(zip(REWARD_TERMS, out.terms, strict=True)),
+            "episode": episode,
+        }
+        return out.obs, out.reward, out.terminated, out.truncated, info
+
+    # --------------------------------------------------------------------------------------- extras
+
+    @property
+    def visitation(self) -> Tensor:
+        """(C, C) int64 counts of environment steps per XY cell, x index first (200 x 200 cells of 0.1 m
+        over [-10, 10]^2 by default). Steps outside the grid are not counted."""
+        return self._visitation
+
+    def reset_visitation(self) -> None:
+        """Zero the visitation grid."""
+        self._visitation.zero_()
+
+    @property
+    def spawn_sector(self) -> Tensor:
+        """(N,) int64 spawn cell 1..12 of each copy's current episode (L2FC; 0 for Hover)."""
+        if self.state is None:
+            raise RuntimeError("call reset() first")
+        if self.task != "l2fc":
+            return torch.zeros_like(self.state.resets)
+        return torch.remainder(self._sector_offset + self.state.resets - 1, NUM_SECTORS) + 1
+
+    def __repr__(self) -> str:
+        return (
+            f"BatchedQuadEnv(task={self.task!r}, num_envs={self.num_envs}, device={str(self.device)!r}, "
+            f"compiled={self.compiled})"
+        )
+
+
+def make_env(
+    task: Literal["l2fc", "hover"],
+    num_envs: int,
+    device: str | torch.device = "cpu",
+    seed: int = 0,
+    config: L2FCConfig | HoverConfig | None = None,
+    sim: SimConfig | None = None,
+    vehicle: VehicleConfig | None = None,
+    compile: bool | None = None,
+) -> BatchedQuadEnv:
+    """Build the batched env of a task.
+
+    Args:
+        task: ``"l2fc"`` or ``"hover"``.
+        num_envs: N copies.
+        device: torch device.
+        seed: seed of the first reset when `reset` gets none.
+        config: the task's config (default: its defaults); must match ``task``.
+        sim: time stepping; vehicle: vehicle constants.
+        compile: torch.compile the step core (None: on from 256 copies).
+
+    >>> env = make_env("l2fc", num_envs=4, compile=False)
+    >>> obs, _ = env.reset(seed=1)
+    >>> tuple(obs.shape), env.obs_dim, env.act_dim
+    ((4, 38), 38, 4)
+    """
+    expected = {"l2fc": L2FCConfig, "hover": HoverConfig}
+    if task not in expected:
+        raise ValueError(f"task must be 'l2fc' or 'hover', got {task!r}")
+    cfg = config if config is not None else expected[task]()
+    if not isinstance(cfg, expected[task]):
+        raise ValueError(
+            f"config for task {task!r} must be a {expected[task].__name__}, got {type(cfg).__name__}"
+        )
+    return BatchedQuadEnv(cfg, num_envs, device=device, seed=seed, sim=sim, vehicle=vehicle, compile=compile)

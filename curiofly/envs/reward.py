@@ -1,0 +1,89 @@
+"""The five reward terms of the L2FC and Hover tasks (SPEC §3), as pure functions of the state.
+
+r_ext = r_pos + r_att + r_yaw + r_vel + r_obs, replaced as a whole by the crash (-10) or success (+500)
+reward on a terminal step (the paper's equation; the authors' code still added three of the terms).
+"""
+
+from __future__ import annotations
+
+import math
+from typing import NamedTuple
+
+import torch
+from torch import Tensor
+
+from curiofly.config import TaskConfig
+
+__all__ = ["REWARD_TERMS", "RewardTerms", "position_score", "reward_terms"]
+
+REWARD_TERMS = ("r_pos", "r_att", "r_yaw", "r_vel", "r_obs")
+"""Names of the reward terms, as in ``info["reward_terms"]``."""
+
+
+class RewardTerms(NamedTuple):
+    """The reward terms of one step, each (N,)."""
+
+    r_pos: Tensor  # mean of the three per-axis position scores
+    r_att: Tensor  # -(|roll| + |pitch| + |e_psi|) / 25, angles in degrees
+    r_yaw: Tensor  # -|e_psi| (rad)
+    r_vel: Tensor  # +0.3 ||v|| + 0.06 ||omega||
+    r_obs: Tensor  # 0.01 D / mean(D); zero without obstacles
+
+    def total(self) -> Tensor:
+        """Sum of the five terms, (N,)."""
+        return self.r_pos + self.r_att + self.r_yaw + self.r_vel + self.r_obs
+
+
+def position_score(error: Tensor, scale: float, norm: float, limit: float, outside: float) -> Tensor:
+    """Per-axis score ``scale (1 - error / norm)``, or ``outside`` where ``error > limit``.
+
+    Args:
+        error: (N,) absolute position error on one axis, m.
+    """
+    return torch.where(error > limit, torch.full_like(error, outside), scale * (1.0 - error / norm))
+
+
+def reward_terms(
+    pos: Tensor,
+    roll: Tensor,
+    pitch: Tensor,
+    yaw_err: Tensor,
+    vel: Tensor,
+    omega: Tensor,
+    obstacle_dist_sum: Tensor,
+    obstacle_dist_mean: Tensor,
+    cfg: TaskConfig,
+) -> RewardTerms:
+    """Evaluate the reward terms at one state.
+
+    Args:
+        pos: (N, 3) world position.
+        roll, pitch, yaw_err: (N,) attitude in rad, with the yaw error (wrapped) in place of the yaw.
+        vel: (N, 3) linear velocity (any frame: only its norm is used).
+        omega: (N, 3) angular velocity.
+        obstacle_dist_sum: (N,) D, the sum of the XY distances to the obstacles.
+        obstacle_dist_mean: (N,) running mean of D over the episode so far, floored (ignored without
+            obstacles).
+        cfg: the task's constants.
+    """
+    goal = cfg.goal
+    err_x = (pos[:, 0] - goal[0]).abs()
+    err_y = (pos[:, 1] - goal[1]).abs()
+    err_z = (pos[:, 2] - goal[2]).abs()
+    scale, outside = cfg.reward_pos_scale, cfg.reward_pos_outside
+    p_x = position_score(err_x, scale, cfg.reward_pos_norm_xy, cfg.reward_pos_limit_xy, outside)
+    p_y = position_score(err_y, scale, cfg.reward_pos_norm_xy, cfg.reward_pos_limit_xy, outside)
+    p_z = position_score(err_z, scale, cfg.reward_pos_norm_z, cfg.reward_pos_limit_z, outside)
+    r_pos = (p_x + p_y + p_z) / 3.0
+
+    abs_yaw = yaw_err.abs()
+    to_deg = 180.0 / math.pi
+    r_att = -(roll.abs() + pitch.abs() + abs_yaw) * to_deg / cfg.reward_att_deg_divisor
+    r_yaw = -cfg.reward_yaw_weight * abs_yaw
+    r_vel = cfg.reward_lin_vel_weight * vel.norm(dim=-1) + cfg.reward_ang_vel_weight * omega.norm(dim=-1)
+    if cfg.num_obstacles > 0:
+        weight = getattr(cfg, "reward_obstacle_weight", 0.0)
+        r_obs = weight * obstacle_dist_sum / obstacle_dist_mean
+    else:
+        r_obs = torch.zeros_like(r_pos)
+    return RewardTerms(r_pos, r_att, r_yaw, r_vel, r_obs)

@@ -1,0 +1,142 @@
+"""Reward terms at constructed states equal hand-computed values (SPEC §3)."""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+import torch
+
+from curiofly.config import L2FCConfig
+from curiofly.dynamics.rotations import rotmat_from_euler
+from curiofly.envs.observation import relative_attitude
+from curiofly.envs.reward import position_score, reward_terms
+
+from .conftest import place, quiet_l2fc
+
+CFG = L2FCConfig()
+
+
+def terms_at(
+    pos=(0.0, 0.0, 1.5),
+    rpy_deg=(0.0, 0.0, 0.0),
+    vel=(0.0, 0.0, 0.0),
+    omega=(0.0, 0.0, 0.0),
+    d=3.0,
+    d_mean=3.0,
+):
+    t = lambda v: torch.tensor([v], dtype=torch.float32)  # noqa: E731
+    roll, pitch, yaw_err = (t(math.radians(a)) for a in rpy_deg)
+    return reward_terms(
+        torch.tensor([pos]),
+        roll,
+        pitch,
+        yaw_err,
+        torch.tensor([vel]),
+        torch.tensor([omega]),
+        t(d),
+        t(d_mean),
+        CFG,
+    )
+
+
+def test_at_the_goal_r_pos_is_10_and_the_penalties_vanish() -> None:
+    r = terms_at()
+    assert r.r_pos.item() == pytest.approx(10.0)
+    assert r.r_att.item() == 0.0 and r.r_yaw.item() == 0.0 and r.r_vel.item() == 0.0
+
+
+@pytest.mark.parametrize(
+    ("pos", "expected"),
+    [
+        ((4.99, 0.0, 1.5), (10 * (1 - 0.499) + 10 + 10) / 3),  # just inside the x limit of 5 m
+        ((5.01, 0.0, 1.5), (-1 + 10 + 10) / 3),  # just outside: the axis scores -1
+        ((0.0, -4.99, 1.5), (10 + 10 * (1 - 0.499) + 10) / 3),
+        ((0.0, -5.01, 1.5), (10 - 1 + 10) / 3),
+        ((0.0, 0.0, 1.5 + 1.99), (10 + 10 + 10 * (1 - 1.99 / 5)) / 3),  # z limit is 2 m, norm 5 m
+        ((0.0, 0.0, 1.5 + 2.01), (10 + 10 - 1) / 3),
+        ((0.0, 0.0, 1.5 - 2.01), (10 + 10 - 1) / 3),
+        ((6.0, 6.0, 4.0), (-1 - 1 - 1) / 3),
+        ((2.0, -3.0, 0.5), (8 + 7 + 8) / 3),
+    ],
+)
+def test_position_reward_per_axis_thresholds(pos, expected) -> None:
+    assert terms_at(pos=pos).r_pos.item() == pytest.approx(expected, abs=1e-4)
+
+
+def test_position_score_at_exactly_the_limit_is_still_linear() -> None:
+    assert position_score(torch.tensor([5.0]), 10.0, 10.0, 5.0, -1.0).item() == pytest.approx(5.0)
+
+
+def test_attitude_reward_is_in_degrees_over_25() -> None:
+    r = terms_at(rpy_deg=(10.0, -5.0, 20.0))
+    assert r.r_att.item() == pytest.approx(-(10 + 5 + 20) / 25, abs=1e-5)
+
+
+def test_yaw_reward_is_minus_abs_error_in_radians() -> None:
+    assert terms_at(rpy_deg=(0.0, 0.0, 30.0)).r_yaw.item() == pytest.approx(-math.radians(30), abs=1e-6)
+    assert terms_at(rpy_deg=(0.0, 0.0, -30.0)).r_yaw.item() == pytest.approx(-math.radians(30), abs=1e-6)
+
+
+@pytest.mark.parametrize(
+    ("yaw_deg", "target_deg", "error_deg"),
+    [
+        (170.0, -170.0, -20.0),
+        (-170.0, 170.0, 20.0),
+        (10.0, -10.0, 20.0),
+        (0.0, 180.0, 180.0),
+        (90.0, -89.0, 179.0),
+        (-90.0, 91.0, 179.0),
+    ],
+)
+def test_yaw_error_wraps_into_minus_pi_pi(yaw_deg, target_deg, error_deg) -> None:
+    rot = rotmat_from_euler(torch.zeros(1), torch.zeros(1), torch.tensor([math.radians(yaw_deg)]))
+    a = math.radians(target_deg)
+    heading = torch.tensor([[math.cos(a), math.sin(a)]])
+    _, roll, pitch, err = relative_attitude(rot, heading)
+    assert math.degrees(err.item()) == pytest.approx(error_deg, abs=1e-3)
+    assert roll.item() == pytest.approx(0.0, abs=1e-6) and pitch.item() == pytest.approx(0.0, abs=1e-6)
+    r_yaw = reward_terms(
+        torch.tensor([[0.0, 0.0, 1.5]]), roll, pitch, err, torch.zeros(1, 3), torch.zeros(1, 3),
+        torch.ones(1), torch.ones(1), CFG,
+    ).r_yaw  # fmt: skip
+    assert r_yaw.item() == pytest.approx(-math.radians(abs(error_deg)), abs=1e-5)
+
+
+def test_velocity_reward_rewards_motion_as_the_authors_code() -> None:
+    r = terms_at(vel=(3.0, 4.0, 0.0), omega=(0.0, 0.0, 2.0))
+    assert r.r_vel.item() == pytest.approx(0.3 * 5.0 + 0.06 * 2.0)
+
+
+def test_obstacle_reward_is_weight_times_d_over_its_running_mean() -> None:
+    assert terms_at(d=6.0, d_mean=3.0).r_obs.item() == pytest.approx(0.02)
+    assert terms_at(d=3.0, d_mean=6.0).r_obs.item() == pytest.approx(0.005)
+
+
+def test_env_reports_each_term_and_their_sum_at_a_constructed_state(make) -> None:
+    env = make(quiet_l2fc())
+    # Level hover at the goal, facing +x with target +x; obstacles at 2, 3, 4 m: D = 9 on the first step.
+    hover = env.vehicle.hover_rotor_speed
+    u = hover / 1000.0
+    place(env, pos=(0.0, 0.0, 1.5), rpy_deg=(0, 0, 0), rotor_speed=hover, filtered=math.sqrt(u),
+          heading_deg=0.0, obstacles=[(2.0, 0.0), (0.0, 3.0), (-4.0, 0.0)], step=0)  # fmt: skip
+    obs, reward, term, trunc, info = env.step(torch.full((1, 4), 2 * u - 1))
+    terms = info["reward_terms"]
+    assert set(terms) == {"r_pos", "r_att", "r_yaw", "r_vel", "r_obs"}
+    assert terms["r_pos"].item() == pytest.approx(10.0, abs=1e-3)
+    assert terms["r_att"].item() == pytest.approx(0.0, abs=1e-3)
+    assert terms["r_yaw"].item() == pytest.approx(0.0, abs=1e-4)
+    assert terms["r_vel"].item() == pytest.approx(0.0, abs=1e-3)
+    assert terms["r_obs"].item() == pytest.approx(0.01, abs=1e-6)  # first step: D equals its mean
+    assert reward.item() == pytest.approx(sum(t.item() for t in terms.values()), abs=1e-5)
+    # Second step: still D = 9 and mean 9.
+    _, reward2, _, _, info2 = env.step(torch.full((1, 4), 2 * u - 1))
+    assert info2["reward_terms"]["r_obs"].item() == pytest.approx(0.01, abs=1e-5)
+
+
+def test_terminal_reward_replaces_all_terms(make) -> None:
+    env = make(quiet_l2fc())
+    place(env, pos=(0.0, 0.0, 5.5), heading_deg=0.0)  # above the 5 m ceiling: crash
+    _, reward, term, _, info = env.step(torch.zeros(1, 4))
+    assert term.item() and reward.item() == -10.0
+    assert info["reward_terms"]["r_pos"].item() != 0.0  # the terms are still reported
