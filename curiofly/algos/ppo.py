@@ -1,0 +1,187 @@
+"""PPO with one or two value heads (SPEC §5): clipped surrogate, entropy bonus, squared value losses.
+
+The extrinsic value V shares the first Adam with the policy; the curiosity value V_C has its own Adam
+(the paper's reason for two heads: separate rates for the two values). One backward pass of the summed
+loss gives every gradient, since the three networks share no parameters.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import torch
+from torch import Tensor, nn
+
+from curiofly.nets.actor_critic import ActorCritic
+from curiofly.storage.rollout import Minibatch, TrainBatch, iterate_minibatches
+from curiofly.train.config import PPOConfig
+
+__all__ = ["PPO", "clip_grad_per_tensor_", "clipped_surrogate", "explained_variance", "ppo_loss"]
+
+
+def clipped_surrogate(logp_new: Tensor, logp_old: Tensor, advantages: Tensor, clip_eps: float) -> Tensor:
+    """L^CLIP as a loss to minimise: -mean(min(r A, clip(r, 1 - eps, 1 + eps) A)), r = pi / pi_old.
+
+    All inputs are (B,).
+
+    >>> clipped_surrogate(torch.tensor([0.0]), torch.tensor([0.0]), torch.tensor([2.0]), 0.2).item()
+    -2.0
+    """
+    ratio = torch.exp(logp_new - logp_old)
+    unclipped = ratio * advantages
+    clipped = ratio.clamp(1.0 - clip_eps, 1.0 + clip_eps) * advantages
+    return -torch.minimum(unclipped, clipped).mean()
+
+
+def ppo_loss(model: ActorCritic, mb: Minibatch, cfg: PPOConfig) -> tuple[Tensor, Tensor]:
+    """Total loss of one minibatch and its detached statistics.
+
+    loss = L^CLIP - ent_coef S + vf_coef sum_h mean((V_h(s) - target_h)^2) (paper's eq. 9 plus the
+    curiosity head's own squared error).
+
+    Returns:
+        (loss scalar, stats (5 + H,): policy loss, entropy, approx KL, clip fraction, total loss,
+        value loss of each head).
+    """
+    mean, values = model(mb.obs)  # (b, A), (b, H)
+    logp = model.log_prob(mean, mb.actions)  # (b,)
+    log_ratio = logp - mb.logp_old
+    policy_loss = clipped_surrogate(logp, mb.logp_old, mb.advantages, cfg.clip_eps)
+    value_losses = (values - mb.returns).square().mean(0)  # (H,)
+    entropy = model.entropy()
+    loss = policy_loss - cfg.ent_coef * entropy + cfg.vf_coef * value_losses.sum()
+    with torch.no_grad():
+        ratio = log_ratio.exp()
+        approx_kl = ((ratio - 1.0) - log_ratio).mean()  # Schulman's k3 estimator, always >= 0
+        clip_frac = ((ratio - 1.0).abs() > cfg.clip_eps).float().mean()
+        head = torch.stack((policy_loss, entropy, approx_kl, clip_frac, loss))
+        stats = torch.cat((head.detach(), value_losses.detach()))
+    return loss, stats
+
+
+@torch.no_grad()
+def clip_grad_per_tensor_(params: list[nn.Parameter], max_norm: float) -> Tensor:
+    """Scale each parameter tensor's gradient to norm <= ``max_norm`` separately (TF's clip_by_norm per
+    variable, as the authors' code). Returns the global norm before clipping."""
+    grads = [p.grad for p in params if p.grad is not None]
+    if not grads:
+        return torch.zeros(())
+    norms = torch.stack(torch._foreach_norm(grads))  # (P,)
+    scale = (max_norm / (norms + 1e-6)).clamp_(max=1.0)
+    torch._foreach_mul_(grads, list(scale.unbind()))
+    return norms.square().sum().sqrt()
+
+
+def explained_variance(values: Tensor, returns: Tensor) -> Tensor:
+    """1 - Var[returns - values] / Var[returns] per column; values and returns (B, H) -> (H,)."""
+    var_ret = returns.var(0, unbiased=False)
+    ev = 1.0 - (returns - values).var(0, unbiased=False) / var_ret
+    return torch.where(var_ret > 0, ev, torch.full_like(ev, float("nan")))
+
+
+class PPO:
+    """The PPO update for an `ActorCritic` with one or two value heads.
+
+    Args:
+        model: the networks; its number of value heads decides whether the second Adam exists.
+        cfg: hyperparameters.
+
+    >>> from curiofly.train.config import PPOConfig
+    >>> ppo = PPO(ActorCritic(num_value_heads=2), PPOConfig())
+    >>> len(ppo.optimizers)
+    2
+    """
+
+    def __init__(self, model: ActorCritic, cfg: PPOConfig) -> None:
+        self.model, self.cfg = model, cfg
+        device = next(model.parameters()).device
+        fused = device.type in ("cpu", "cuda")
+        self.main_params = list(model.main_parameters())
+        self.int_params = list(model.curiosity_value_parameters())
+        self.optimizers: list[torch.optim.Optimizer] = [
+            torch.optim.Adam(self.main_params, lr=cfg.lr, eps=cfg.adam_eps, fused=fused)
+        ]
+        if self.int_params:
+            self.optimizers.append(
+                torch.optim.Adam(self.int_params, lr=cfg.lr_int, eps=cfg.adam_eps, fused=fused)
+            )
+
+    def set_learning_rate(self, fraction: float) -> None:
+        """Scale both optimisers' learning rates to ``fraction`` of their configured values."""
+        for opt, lr in zip(self.optimizers, (self.cfg.lr, self.cfg.lr_int), strict=False):
+            for group in opt.param_groups:
+                group["lr"] = lr * fraction
+
+    def _clip(self) -> Tensor:
+        cfg = self.cfg
+        norms = []
+        for params in (self.main_params, self.int_params):
+            if not params:
+                continue
+            if cfg.grad_clip == "per-tensor":
+                norms.append(clip_grad_per_tensor_(params, cfg.max_grad_norm))
+            elif cfg.grad_clip == "global":
+                norms.append(torch.nn.utils.clip_grad_norm_(params, cfg.max_grad_norm, foreach=True))
+            else:
+                grads = [p.grad for p in params if p.grad is not None]
+                norms.append(torch.stack(torch._foreach_norm(grads)).square().sum().sqrt())
+        return torch.stack(norms).square().sum().sqrt()
+
+    def update(self, batch: TrainBatch, generator: torch.Generator | None = None) -> dict[str, float]:
+        """``epochs`` passes of minibatch Adam over ``batch``; returns the mean statistics.
+
+        Keys: loss/policy, loss/entropy, ppo/approx_kl, ppo/clip_frac, loss/total, loss/value
+        (and loss/value_int with two heads), ppo/grad_norm (before clipping), ppo/explained_var
+        (and ppo/explained_var_int), ppo/std (the Gaussian's mean sigma), ppo/minibatches.
+        """
+        cfg = self.cfg
+        heads = batch.returns.shape[1]
+        adv = batch.advantages
+        if cfg.norm_adv:
+            adv = (adv - adv.mean()) / (adv.std() + 1e-8)  # standardised per update (Baselines ppo1)
+        batch = batch._replace(advantages=adv)
+        totals = torch.zeros(5 + heads + 1, device=adv.device)
+        count = 0
+        for mb in iterate_minibatches(batch, cfg.minibatch_size, cfg.epochs, generator):
+            loss, stats = ppo_loss(self.model, mb, cfg)
+            for opt in self.optimizers:
+                opt.zero_grad(set_to_none=True)
+            loss.backward()
+            grad_norm = self._clip()
+            for opt in self.optimizers:
+                opt.step()
+            totals[:-1] += stats
+            totals[-1] += grad_norm
+            count += 1
+        means = (totals / max(count, 1)).tolist()
+        ev = explained_variance(batch.values_old, batch.returns).tolist()
+        out = {
+            "loss/policy": means[0],
+            "loss/entropy": means[1],
+            "ppo/approx_kl": means[2],
+            "ppo/clip_frac": means[3],
+            "loss/total": means[4],
+            "loss/value": means[5],
+            "ppo/grad_norm": means[-1],
+            "ppo/explained_var": ev[0],
+            "ppo/std": float(self.model.log_std.detach().exp().mean()),
+            "ppo/minibatches": float(count),
+        }
+        if heads == 2:
+            out["loss/value_int"] = means[6]
+            out["ppo/explained_var_int"] = ev[1]
+        return out
+
+    def state_dict(self) -> dict[str, Any]:
+        """Both optimisers' states."""
+        return {"optimizers": [opt.state_dict() for opt in self.optimizers]}
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        """Restore what `state_dict` returned."""
+        saved = state["optimizers"]
+        if len(saved) != len(self.optimizers):
+            raise ValueError(
+                f"PPO state has {len(saved)} optimisers, this model needs {len(self.optimizers)}"
+            )
+        for opt, s in zip(self.optimizers, saved, strict=True):
+            opt.load_state_dict(s)

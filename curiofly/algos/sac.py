@@ -1,0 +1,657 @@
+"""The SAC baseline (SPEC §8): Stable-Baselines3's SAC with its default parameters, in curiofly's run format.
+
+``curiofly train --algo sac --task {l2fc,hover} ...`` trains ``stable_baselines3.SAC("MlpPolicy")`` on
+the batched env through `curiofly.algos.sb3_vec_env.SB3VecEnv` and writes the same run folder as PPO
+(see `curiofly.train.runner`): config.json, metrics.csv / metrics.jsonl, tb/, visitation/, checkpoints/,
+eval/ and summary.txt.
+
+- Iterations: SAC has no rollouts, so a metrics row covers a window of ``window_steps`` environment steps,
+  by default the PPO rollout size (16384), so that SAC and PPO curves share their x positions. The row
+  has every PPO column, in PPO's order; the PPO update columns that SAC cannot fill (`PPO_ONLY_COLUMNS`)
+  are NaN (empty cells), and SAC's own follow: loss/actor, loss/critic, loss/ent_coef, sac/ent_coef
+  (window means over the gradient steps), sac/n_updates, sac/replay_size. ``time/rollout_s`` is the
+  time spent inside the env's step, ``time/update_s`` the rest (SAC's action selection, replay buffer
+  and gradient steps interleave with the env steps).
+- Checkpoints (``checkpoints/ckpt_<iteration>.pt``, written atomically): the SB3 model (its own zip
+  format, as bytes: networks, optimisers, entropy coefficient, step counters) and the filled part of
+  the replay buffer, so ``--resume`` continues where the run stopped.
+- Defaults are SB3 2.x's: buffer 1e6, learning_starts 100, batch 256, tau 0.005, gamma 0.99, train_freq 1,
+  gradient_steps 1, lr 3e-4, entropy coefficient learned ("auto"), MlpPolicy [256, 256]. One env copy by
+  default (as the paper's single env); with N copies SB3 does ``gradient_steps`` gradient steps per step
+  of the vector env, i.e. per N transitions.
+
+>>> cfg = SACTrainConfig(task="hover", total_steps=100_000)
+>>> cfg.window_steps, cfg.num_iterations, cfg.sac.sb3_kwargs()["policy_kwargs"]
+(16384, 7, {'net_arch': [256, 256]})
+>>> # train_sac(cfg) writes runs/hover-sac-s0-<date>-<time>/
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import io
+import json
+import math
+import sys
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Literal, NamedTuple
+
+import numpy as np
+import torch
+import tyro
+from stable_baselines3 import SAC
+from stable_baselines3.common.buffers import ReplayBuffer
+from stable_baselines3.common.logger import Logger
+from torch import Tensor
+
+from curiofly.algos.sb3_vec_env import SB3VecEnv
+from curiofly.config import HoverConfig, L2FCConfig, SimConfig, TaskConfig, VehicleConfig, check_positive
+from curiofly.train.checkpoint import (
+    atomic_write_text,
+    latest_checkpoint,
+    load_checkpoint,
+    read_json,
+    save_checkpoint,
+)
+from curiofly.train.config import OutputConfig, TrainConfig, config_from_dict, config_to_dict
+from curiofly.train.evaluate import EvalResult, evaluate_policy
+from curiofly.train.logger import MetricsLogger
+from curiofly.train.progress import Progress, format_summary
+from curiofly.train.runner import resolve_run_dir
+from curiofly.train.trainer import BatchedEnv, build_env
+
+__all__ = [
+    "PPO_ONLY_COLUMNS",
+    "SACConfig",
+    "SACRunResult",
+    "SACTrainConfig",
+    "evaluate_sac_run",
+    "load_sac_for_eval",
+    "load_sac_policy",
+    "main",
+    "parse_sac_config",
+    "train_sac",
+]
+
+PPO_ONLY_COLUMNS = (
+    "loss/policy",
+    "loss/entropy",
+    "ppo/approx_kl",
+    "ppo/clip_frac",
+    "loss/total",
+    "loss/value",
+    "ppo/grad_norm",
+    "ppo/explained_var",
+    "ppo/std",
+    "ppo/minibatches",
+)
+"""The PPO update's metric columns (curiofly.algos.ppo), written as NaN by SAC so both share columns."""
+
+_SB3_KEYS = {
+    "train/actor_loss": "loss/actor",
+    "train/critic_loss": "loss/critic",
+    "train/ent_coef_loss": "loss/ent_coef",
+    "train/ent_coef": "sac/ent_coef",
+}
+_BUFFER_ARRAYS = ("observations", "next_observations", "actions", "rewards", "dones", "timeouts")
+_FIXED_ON_RESUME = (
+    "buffer_size",
+    "train_freq",
+    "n_steps",
+    "ent_coef",
+    "target_entropy",
+    "use_sde",
+    "net_arch",
+)
+_CHUNK_STEPS = 1024  # env steps per SB3 learn() call: how often the progress bar moves
+
+
+def _check_int(obj: object, name: str, low: int) -> None:
+    value = getattr(obj, name)
+    if not (isinstance(value, int) and not isinstance(value, bool) and value >= low):
+        raise ValueError(f"{type(obj).__name__}.{name} must be an int >= {low}, got {value!r}")
+
+
+def _auto_or_number(obj: object, name: str, allow_auto_init: bool) -> str | float:
+    value = getattr(obj, name)
+    if value == "auto" or (allow_auto_init and isinstance(value, str) and value.startswith("auto_")):
+        if value.startswith("auto_"):
+            try:
+                float(value[5:])
+            except ValueError:
+                msg = f"{type(obj).__name__}.{name}: 'auto_<init>' needs a number, got {value!r}"
+                raise ValueError(msg) from None
+        return value
+    try:
+        number = float(value)
+    except (TypeError, ValueError):
+        forms = "'auto', 'auto_<init>'" if allow_auto_init else "'auto'"
+        raise ValueError(f"{type(obj).__name__}.{name} must be {forms} or a number, got {value!r}") from None
+    if not math.isfinite(number):
+        raise ValueError(f"{type(obj).__name__}.{name} must be finite, got {value!r}")
+    return number
+
+
+@dataclass(frozen=True)
+class SACConfig:
+    """Stable-Baselines3 SAC hyperparameters; the defaults are SB3's (the paper ran them, SPEC §8)."""
+
+    learning_rate: float = 3e-4
+    """Adam learning rate of actor, critics and entropy coefficient (constant)."""
+    buffer_size: int = 1_000_000
+    """Replay buffer capacity in transitions (shared by all copies)."""
+    learning_starts: int = 100
+    """Env steps of uniform random actions before the first gradient step."""
+    batch_size: int = 256
+    """Transitions per gradient step."""
+    tau: float = 0.005
+    """Polyak coefficient of the target critics' soft update."""
+    gamma: float = 0.99
+    """Discount factor."""
+    train_freq: int = 1
+    """Steps of the vector env between gradient phases (each step is num_envs transitions)."""
+    gradient_steps: int = 1
+    """Gradient steps per gradient phase; -1: as many as transitions collected since the last one."""
+    n_steps: int = 1
+    """Steps of the n-step return (1: plain one-step TD targets, SB3's default)."""
+    ent_coef: str = "auto"
+    """Entropy coefficient: 'auto' (learned, starting at 1), 'auto_<init>' (learned from init) or a
+    fixed number such as '0.1'."""
+    target_update_interval: int = 1
+    """Gradient steps between soft updates of the target critics."""
+    target_entropy: str = "auto"
+    """Target entropy of the learned coefficient: 'auto' (-action dimension = -4) or a number."""
+    use_sde: bool = False
+    """Generalised state-dependent exploration instead of the Gaussian's independent noise."""
+    sde_sample_freq: int = -1
+    """With use_sde: resample the exploration matrix every this many steps (-1: once per rollout)."""
+    use_sde_at_warmup: bool = False
+    """With use_sde: use it instead of uniform random actions before learning_starts."""
+    net_arch: tuple[int, ...] = (256, 256)
+    """Hidden layer widths of the actor and of each of the two critics (ReLU)."""
+
+    def __post_init__(self) -> None:
+        check_positive(self, "learning_rate", "tau")
+        if not (isinstance(self.gamma, (int, float)) and 0.0 <= self.gamma <= 1.0):
+            raise ValueError(f"SACConfig.gamma must be in [0, 1], got {self.gamma!r}")
+        if self.tau > 1:
+            raise ValueError(f"SACConfig.tau must be in (0, 1], got {self.tau!r}")
+        for name in ("buffer_size", "batch_size", "train_freq", "n_steps", "target_update_interval"):
+            _check_int(self, name, 1)
+        _check_int(self, "learning_starts", 0)
+        _check_int(self, "gradient_steps", -1)
+        _check_int(self, "sde_sample_freq", -1)
+        _auto_or_number(self, "ent_coef", allow_auto_init=True)
+        _auto_or_number(self, "target_entropy", allow_auto_init=False)
+        if not self.net_arch or not all(isinstance(w, int) and w >= 1 for w in self.net_arch):
+            raise ValueError(f"SACConfig.net_arch must be one or more widths >= 1, got {self.net_arch!r}")
+
+    def sb3_kwargs(self) -> dict[str, Any]:
+        """Keyword arguments of ``stable_baselines3.SAC`` (besides policy, env, seed and device)."""
+        kwargs = dataclasses.asdict(self)
+        kwargs["ent_coef"] = _auto_or_number(self, "ent_coef", allow_auto_init=True)
+        kwargs["target_entropy"] = _auto_or_number(self, "target_entropy", allow_auto_init=False)
+        kwargs["policy_kwargs"] = {"net_arch": list(kwargs.pop("net_arch"))}
+        return kwargs
+
+
+@dataclass(frozen=True)
+class SACTrainConfig:
+    """One SAC run: ``curiofly train --algo sac --task {l2fc,hover} ...`` (the common flags are PPO's)."""
+
+    algo: Literal["sac"] = "sac"
+    """Algorithm: Stable-Baselines3's SAC (SPEC §8)."""
+    task: Literal["l2fc", "hover"] = "l2fc"
+    """Task: 'l2fc' (reach the goal past three obstacles) or 'hover' (no obstacles, spawn near goal)."""
+    seed: int = 0
+    """Seed of SB3 (networks, action noise, replay sampling) and of the env."""
+    total_steps: int = 20_000_000
+    """Environment steps to train for (the PPO default; rounded up to whole metrics windows)."""
+    num_envs: int = 1
+    """N: parallel env copies (1: the paper's single env). SB3 takes one vector step of N transitions
+    per gradient phase."""
+    window_steps: int = TrainConfig().rollout_size
+    """Environment steps per metrics row ('iteration'); default: the PPO rollout size (16384), so the
+    curves of both algorithms line up."""
+    out: str = "runs"
+    """Parent folder of the run folder."""
+    name: str = ""
+    """Run folder name under ``out``; empty: {task}-sac-s{seed}-{date}-{time}."""
+    resume: str = ""
+    """A run folder to continue from its last checkpoint (its config.json is the base; flags given here
+    override it, e.g. a larger --total-steps)."""
+    device: str = "cpu"
+    """Torch device of SB3's networks and of the env ('cpu', 'cuda', 'cuda:1')."""
+    threads: int = 0
+    """torch.set_num_threads for the run; 0 leaves torch's default (all cores)."""
+    env_compile: Literal["on", "off", "auto"] = "on"
+    """torch.compile the env's step core: 'on' (about 7x faster env steps at N = 1, after a one-off
+    compile of 30-60 s on CPU), 'off', or 'auto' (the env's rule: on from 256 copies)."""
+    flush_denormal: bool = True
+    """Flush denormal floats to zero on CPU."""
+    checkpoint_replay_buffer: bool = True
+    """Store the filled part of the replay buffer in every checkpoint (needed for an exact resume; about
+    330 bytes per transition). False: a resumed run starts with an empty buffer."""
+    sac: SACConfig = field(default_factory=SACConfig)
+    """SB3 SAC hyperparameters."""
+    output: OutputConfig = field(default_factory=OutputConfig)
+    """Run-folder outputs (checkpoint_every and visitation_every count metrics windows)."""
+    l2fc: L2FCConfig = field(default_factory=L2FCConfig)
+    """Task configuration used when task is 'l2fc'."""
+    hover: HoverConfig = field(default_factory=HoverConfig)
+    """Task configuration used when task is 'hover'."""
+    sim: SimConfig = field(default_factory=SimConfig)
+    """Simulator time stepping."""
+    vehicle: VehicleConfig = field(default_factory=VehicleConfig)
+    """Vehicle parameters."""
+
+    def __post_init__(self) -> None:
+        if self.algo != "sac":
+            raise ValueError(f"SACTrainConfig.algo must be 'sac', got {self.algo!r}")
+        if self.task not in ("l2fc", "hover"):
+            raise ValueError(f"SACTrainConfig.task must be 'l2fc' or 'hover', got {self.task!r}")
+        for name, low in (("total_steps", 1), ("num_envs", 1), ("window_steps", 1), ("threads", 0)):
+            _check_int(self, name, low)
+        if self.env_compile not in ("on", "off", "auto"):
+            raise ValueError(
+                f"SACTrainConfig.env_compile must be 'on', 'off' or 'auto', got {self.env_compile!r}"
+            )
+        unit = self.num_envs * self.sac.train_freq
+        if self.window_steps % unit:
+            raise ValueError(
+                f"SACTrainConfig.window_steps ({self.window_steps}) must be a multiple of num_envs * "
+                f"sac.train_freq ({unit}), so that every metrics window ends on a vector step"
+            )
+
+    @property
+    def task_config(self) -> TaskConfig:
+        """The configuration of the selected task."""
+        return self.l2fc if self.task == "l2fc" else self.hover
+
+    @property
+    def num_iterations(self) -> int:
+        """Metrics windows in the run: total_steps rounded up to whole windows."""
+        return -(-self.total_steps // self.window_steps)
+
+
+class SACRunResult(NamedTuple):
+    """What `train_sac` leaves behind."""
+
+    run_dir: Path
+    model: SAC
+    eval_summary: dict[str, float] | None
+    summary: str
+
+
+class _WindowLogger(Logger):
+    """SB3 logger without outputs that averages SAC's train/* values over a metrics window."""
+
+    def __init__(self) -> None:
+        super().__init__(folder=None, output_formats=[])
+        self.sums = dict.fromkeys(_SB3_KEYS.values(), 0.0)
+        self.counts = dict.fromkeys(_SB3_KEYS.values(), 0)
+
+    def record(self, key: str, value: Any, exclude: str | tuple[str, ...] | None = None) -> None:
+        name = _SB3_KEYS.get(key)
+        if name is not None:
+            self.sums[name] += float(value)
+            self.counts[name] += 1
+
+    def pop_means(self) -> dict[str, float]:
+        out = {k: self.sums[k] / c if (c := self.counts[k]) else math.nan for k in self.sums}
+        self.sums, self.counts = dict.fromkeys(self.sums, 0.0), dict.fromkeys(self.counts, 0)
+        return out
+
+
+# ------------------------------------------------------------------------------------- checkpoints
+def _replay(model: SAC) -> ReplayBuffer:
+    if model.replay_buffer is None:
+        raise RuntimeError("the SAC model has no replay buffer")
+    return model.replay_buffer
+
+
+def _buffer_state(buf: ReplayBuffer) -> dict[str, Any]:
+    n = buf.buffer_size if buf.full else buf.pos
+    return {"pos": buf.pos, "full": buf.full, "buffer_size": buf.buffer_size} | {
+        k: getattr(buf, k)[:n] for k in _BUFFER_ARRAYS
+    }
+
+
+def _restore_buffer(buf: ReplayBuffer, state: dict[str, Any]) -> None:
+    if (
+        state["buffer_size"] != buf.buffer_size
+        or state["observations"].shape[1:] != buf.observations.shape[1:]
+    ):
+        raise ValueError(
+            "--resume: the checkpoint's replay buffer does not fit this run (buffer_size, num_envs)"
+        )
+    for k in _BUFFER_ARRAYS:
+        getattr(buf, k)[: len(state[k])] = state[k]
+    buf.pos, buf.full = int(state["pos"]), bool(state["full"])
+
+
+def _checkpoint(run_dir: Path, model: SAC, cfg: SACTrainConfig, counters: dict[str, Any]) -> Path:
+    blob = io.BytesIO()
+    model.save(blob)
+    state = {
+        "algo": "sac",
+        "sb3_model": blob.getvalue(),
+        "replay_buffer": _buffer_state(_replay(model)) if cfg.checkpoint_replay_buffer else None,
+        # SB3 samples replay minibatches from numpy's legacy global generator
+        "rng": {"torch": torch.get_rng_state(), "numpy": np.random.get_state()},  # noqa: NPY002
+        "counters": dict(counters, env_steps=model.num_timesteps),
+        "config": config_to_dict(dataclasses.replace(cfg, resume="")),
+    }
+    return save_checkpoint(run_dir, counters["iteration"], state, cfg.output.keep_checkpoints)
+
+
+def _load_model(state: dict[str, Any], cfg: SACTrainConfig, vec: SB3VecEnv | None) -> SAC:
+    if state.get("algo") != "sac":
+        raise ValueError("not a SAC checkpoint: evaluate or resume it with its own --algo")
+    live = {k: v for k, v in cfg.sac.sb3_kwargs().items() if k not in _FIXED_ON_RESUME + ("policy_kwargs",)}
+    extra = live if vec is not None else {"buffer_size": 1}  # evaluation: no replay memory
+    return SAC.load(io.BytesIO(state["sb3_model"]), env=vec, device=cfg.device, **extra)
+
+
+def _check_resume(cfg: SACTrainConfig, saved: dict[str, Any]) -> None:
+    old = config_from_dict(SACTrainConfig, saved)
+    for name in _FIXED_ON_RESUME:
+        if getattr(old.sac, name) != getattr(cfg.sac, name):
+            raise ValueError(
+                f"--resume: SACConfig.{name} cannot change in a run ({getattr(old.sac, name)!r})"
+            )
+    if old.num_envs != cfg.num_envs:
+        raise ValueError(f"--resume: SACTrainConfig.num_envs cannot change in a run ({old.num_envs})")
+
+
+def _save_visitation(
+    run_dir: Path, vec: SB3VecEnv, first: int, last: int, steps: int, task: TaskConfig
+) -> None:
+    grid = vec.visitation
+    if grid is None:
+        return
+    path = run_dir / "visitation" / f"visit_{last:07d}.npz"
+    path.parent.mkdir(parents=True, exist_ok=True)
+    np.savez_compressed(
+        path,
+        counts=grid.cpu().numpy(),  # (200, 200) cells [ix, iy] over [-10, 10]^2 m (PPO's format)
+        first_iteration=first,
+        last_iteration=last,
+        env_steps=steps,
+        half_width=task.visitation_half_width,
+        cell=task.visitation_cell,
+    )
+    vec.reset_visitation()
+
+
+# ------------------------------------------------------------------------------------- the run
+def _train_window(
+    model: SAC, vec: SB3VecEnv, sb3_logger: _WindowLogger, boundary: int, chunk: int, progress: Progress
+) -> dict[str, float]:
+    """Train until ``model.num_timesteps`` reaches ``boundary``; the window's metrics row (PPO's columns)."""
+    n = vec.num_envs
+    vec.start_window((boundary - model.num_timesteps) // n)
+    t0, env0, steps0 = time.perf_counter(), vec.env_time_s, model.num_timesteps
+    while model.num_timesteps < boundary:
+        k = min(chunk, boundary - model.num_timesteps)
+        # one learn() call is exactly k steps of one long learn(): SB3 keeps its counters and last obs
+        model.learn(k, reset_num_timesteps=False, log_interval=None)  # type: ignore[arg-type]
+        progress.update(k, {})
+    wall, env_s, steps = time.perf_counter() - t0, vec.env_time_s - env0, model.num_timesteps - steps0
+    metrics = vec.summarize_window()
+    metrics.update(dict.fromkeys(PPO_ONLY_COLUMNS, math.nan))
+    metrics["time/curiosity_s"] = 0.0
+    metrics["time/rollout_s"] = env_s
+    metrics["time/update_s"] = wall - env_s
+    metrics["perf/env_steps_per_s"] = steps / wall
+    metrics["perf/rollout_steps_per_s"] = steps / env_s if env_s > 0 else math.nan
+    metrics.update(sb3_logger.pop_means())
+    metrics["sac/n_updates"] = float(model._n_updates)
+    metrics["sac/replay_size"] = float(_replay(model).size() * n)
+    return metrics
+
+
+def train_sac(
+    cfg: SACTrainConfig,
+    *,
+    env: BatchedEnv | None = None,
+    eval_env: BatchedEnv | None = None,
+    echo: bool = True,
+) -> SACRunResult:
+    """Train SB3 SAC per ``cfg`` and write the run folder; resume if ``cfg.resume`` names one.
+
+    Args:
+        cfg: the resolved configuration.
+        env: the training env (default: built from ``cfg``, as PPO's).
+        eval_env: the env of the final evaluation (default: fresh seeds, as ``curiofly eval``).
+        echo: print the summary at the end (it is also written to summary.txt).
+
+    Returns:
+        `SACRunResult`.
+    """
+    run_dir = resolve_run_dir(cfg)  # type: ignore[arg-type]  # duck-typed: out, name, task, algo, seed
+    if not cfg.resume and (run_dir / "config.json").exists():
+        raise ValueError(
+            f"{run_dir} already holds a run: continue it with --resume {run_dir}, or pick --name"
+        )
+    if cfg.threads:
+        torch.set_num_threads(cfg.threads)
+    if cfg.flush_denormal and torch.device(cfg.device).type == "cpu":
+        torch.set_flush_denormal(True)
+    env = env if env is not None else build_env(cfg)  # type: ignore[arg-type]
+    if env.num_envs != cfg.num_envs:
+        raise ValueError(f"SACTrainConfig.num_envs is {cfg.num_envs} but the env has {env.num_envs} copies")
+    vec = SB3VecEnv(env)
+    counters: dict[str, Any] = {"iteration": 0, "env_steps": 0, "episodes": 0, "elapsed_s": 0.0}
+    resume_iteration = None
+    if cfg.resume:
+        ckpt = latest_checkpoint(run_dir)
+        if ckpt is None:
+            raise ValueError(f"--resume {run_dir}: no checkpoint under {run_dir / 'checkpoints'}")
+        state = load_checkpoint(ckpt, map_location=cfg.device)
+        _check_resume(cfg, state["config"])
+        model = _load_model(state, cfg, vec)
+        if state["replay_buffer"] is not None:
+            _restore_buffer(_replay(model), state["replay_buffer"])
+        torch.set_rng_state(state["rng"]["torch"])
+        np.random.set_state(state["rng"]["numpy"])  # noqa: NPY002 (SB3's replay sampling)
+        counters = dict(state["counters"])
+        resume_iteration = int(counters["iteration"])
+        vec.seed(cfg.seed + 1_000_003 * resume_iteration)  # fresh episodes, as a resumed PPO run
+    else:
+        model = SAC("MlpPolicy", vec, seed=cfg.seed, device=cfg.device, verbose=0, **cfg.sac.sb3_kwargs())
+    sb3_logger = _WindowLogger()
+    model.set_logger(sb3_logger)
+    run_dir.mkdir(parents=True, exist_ok=True)
+    saved = json.dumps(config_to_dict(dataclasses.replace(cfg, resume="")), indent=1)
+    atomic_write_text(run_dir / "config.json", saved + "\n")
+    logger = MetricsLogger(run_dir, cfg.output.tensorboard, resume_iteration)
+    window = cfg.window_steps
+    total = cfg.num_iterations * window
+    unit = cfg.num_envs * cfg.sac.train_freq
+    chunk = unit * max(1, _CHUNK_STEPS // unit)
+    progress = Progress(total, model.num_timesteps, cfg.output.progress)
+    vis_start = counters["iteration"] + 1
+    ckpt_path = latest_checkpoint(run_dir)
+    try:
+        while model.num_timesteps < total:
+            boundary = (model.num_timesteps // window + 1) * window
+            metrics = _train_window(model, vec, sb3_logger, boundary, chunk, progress)
+            counters["iteration"] += 1
+            counters["env_steps"] = model.num_timesteps
+            counters["episodes"] += int(metrics.get("episode/count", 0))
+            counters["elapsed_s"] += metrics["time/rollout_s"] + metrics["time/update_s"]
+            it = counters["iteration"]
+            logger.log(it, model.num_timesteps, counters["elapsed_s"], metrics)
+            progress.update(0, metrics)
+            if it % cfg.output.visitation_every == 0:
+                _save_visitation(run_dir, vec, vis_start, it, model.num_timesteps, cfg.task_config)
+                vis_start = it + 1
+            if it % cfg.output.checkpoint_every == 0:
+                ckpt_path = _checkpoint(run_dir, model, cfg, counters)
+    except KeyboardInterrupt:
+        progress.close()
+        ckpt_path = _checkpoint(run_dir, model, cfg, counters)
+        logger.close()
+        print(
+            f"\ninterrupted at iteration {counters['iteration']} ({model.num_timesteps:,} env steps); "
+            f"checkpoint {ckpt_path}\ncontinue with: curiofly train --resume {run_dir}",
+            file=sys.stderr,
+        )
+        raise
+    progress.close()
+    logger.close()
+    it = counters["iteration"]
+    if vis_start <= it:
+        _save_visitation(run_dir, vec, vis_start, it, model.num_timesteps, cfg.task_config)
+    if ckpt_path is None or not ckpt_path.name.endswith(f"{it:07d}.pt"):
+        ckpt_path = _checkpoint(run_dir, model, cfg, counters)
+    eval_summary, eval_path = None, None
+    if cfg.output.eval_episodes > 0:
+        t0 = time.perf_counter()
+        result, eval_path = evaluate_sac_run(
+            run_dir, cfg.output.eval_episodes, trajectories=cfg.output.eval_trajectories, env=eval_env
+        )
+        eval_summary = result.summary
+        eval_summary["wall_s"] = time.perf_counter() - t0
+    info = {**counters, "algo": "sac", "task": cfg.task, "iterations": it, "checkpoint": ckpt_path}
+    text = format_summary(run_dir, info, logger.rows, eval_summary, eval_path)
+    atomic_write_text(run_dir / "summary.txt", text + "\n")
+    if echo:
+        print(text)
+    return SACRunResult(run_dir, model, eval_summary, text)
+
+
+# ------------------------------------------------------------------------------------- evaluation
+def _load_run(run: str | Path, checkpoint: str, device: str) -> tuple[SACTrainConfig, SAC, dict[str, Any]]:
+    run = Path(run)
+    if not (run / "config.json").exists():
+        raise ValueError(f"{run} is not a run folder (no config.json); pass the folder curiofly train wrote")
+    cfg = config_from_dict(SACTrainConfig, read_json(run / "config.json"))
+    if device:
+        cfg = dataclasses.replace(cfg, device=device)
+    state = load_checkpoint(checkpoint or run, map_location=cfg.device)
+    model = _load_model(state, cfg, None)
+    model.policy.set_training_mode(False)
+    return cfg, model, state
+
+
+def load_sac_for_eval(
+    run: str | Path, checkpoint: str = "", device: str = ""
+) -> tuple[SACTrainConfig, Callable[[Tensor], Tensor], dict[str, Any]]:
+    """(config, deterministic policy on raw obs tensors (N, 38) -> (N, 4), checkpoint) of a SAC run.
+
+    The same contract as `curiofly.train.evaluate.load_policy`, so ``curiofly eval`` can use it as is.
+    The action is SAC's deterministic one: tanh of the Gaussian's mean.
+    """
+    cfg, model, state = _load_run(run, checkpoint, device)
+    actor = model.actor
+
+    @torch.no_grad()
+    def policy(obs: Tensor) -> Tensor:
+        return actor(obs.to(model.device, torch.float32), deterministic=True)
+
+    return cfg, policy, state
+
+
+def load_sac_policy(
+    run_dir: str | Path, checkpoint: str = "", device: str = "cpu"
+) -> Callable[[np.ndarray], np.ndarray]:
+    """The deterministic policy of a SAC run on numpy: obs (N, 38) (or (38,)) -> actions (N, 4) in [-1, 1].
+
+    >>> # act = load_sac_policy("runs/hover-sac-s0-..."); act(np.zeros((2, 38), np.float32)).shape
+    """
+    _, model, _ = _load_run(run_dir, checkpoint, device)
+
+    def act(obs: np.ndarray) -> np.ndarray:
+        actions, _ = model.predict(np.asarray(obs, dtype=np.float32), deterministic=True)
+        return actions
+
+    return act
+
+
+def evaluate_sac_run(
+    run: str | Path,
+    episodes: int = 100,
+    seed: int = -1,
+    num_envs: int = 0,
+    checkpoint: str = "",
+    trajectories: int = 4,
+    device: str = "",
+    env: BatchedEnv | None = None,
+) -> tuple[EvalResult, Path]:
+    """`curiofly.train.evaluate.evaluate_run` for a SAC run: writes eval/eval_<iteration>.json (+ .npz)."""
+    cfg, policy, state = load_sac_for_eval(run, checkpoint, device)
+    seed = cfg.seed + 1_000_003 if seed < 0 else seed
+    if env is None:
+        env = build_env(cfg, num_envs=num_envs or min(episodes, 256), seed=seed, compile=False)  # type: ignore[arg-type]
+    task = cfg.task_config
+    result = evaluate_policy(policy, env, episodes, trajectories, seed, task.goal, task.yaw_freeze_half_width)
+    iteration = int(state["counters"]["iteration"])
+    result.summary["iteration"] = float(iteration)
+    result.summary["train_env_steps"] = float(state["counters"]["env_steps"])
+    folder = Path(run) / "eval"
+    folder.mkdir(parents=True, exist_ok=True)
+    path = folder / f"eval_{iteration:07d}.json"
+    clean = {
+        k: None if not math.isfinite(v) else (int(v) if k in ("episodes", "iteration") else v)
+        for k, v in result.summary.items()
+    }
+    atomic_write_text(path, json.dumps(clean, indent=1) + "\n")
+    if result.trajectories:
+        np.savez_compressed(folder / f"trajectories_{iteration:07d}.npz", **result.trajectories)  # type: ignore[arg-type]
+    return result, path
+
+
+# ------------------------------------------------------------------------------------- command line
+def _flag_value(argv: list[str], flag: str) -> str | None:
+    value = None
+    for i, arg in enumerate(argv):
+        if arg == flag and i + 1 < len(argv):
+            value = argv[i + 1]
+        elif arg.startswith(flag + "="):
+            value = arg.split("=", 1)[1]
+    return value
+
+
+def parse_sac_config(argv: list[str]) -> SACTrainConfig:
+    """The full `SACTrainConfig` from command-line flags; ``--resume RUN`` starts from RUN's config.json."""
+    resume = _flag_value(argv, "--resume")
+    base = SACTrainConfig()
+    if resume:
+        path = Path(resume) / "config.json"
+        if not path.exists():
+            raise ValueError(
+                f"--resume {resume}: no config.json there; pass a folder written by curiofly train"
+            )
+        data = read_json(path)
+        if data.get("algo") != "sac":
+            raise ValueError(f"--resume {resume}: a {data.get('algo')!r} run, not a SAC run")
+        base = dataclasses.replace(config_from_dict(SACTrainConfig, data), resume=resume)
+    description = (
+        "Train Stable-Baselines3's SAC (default hyperparameters, SPEC §8) on a curiofly task and write a run "
+        "folder like PPO's (config.json, metrics.csv/jsonl, tb/, visitation/, checkpoints/, eval/)."
+    )
+    return tyro.cli(
+        SACTrainConfig, default=base, args=argv, prog="curiofly train --algo sac", description=description
+    )
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point of ``curiofly train --algo sac`` (the train CLI hands its argv over unchanged)."""
+    args = list(sys.argv[1:] if argv is None else argv)
+    try:
+        train_sac(parse_sac_config(args))
+    except ValueError as err:
+        print(f"curiofly train: error: {err}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        return 130
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,163 @@
+"""``curiofly bench train``: end-to-end env-steps/s of training (rollout + update), paper hyperparameters.
+
+Times whole `Trainer` iterations -- N * T env steps with the policy, the value pass, GAE and 15 epochs
+of minibatch-512 Adam over the rollout -- after warm-up iterations (the first one includes the env's
+torch.compile). Also reports where the time goes and the update's achieved GFLOP/s against the
+analytic FLOP count of the three (or two) 28 -> 256 -> (266) -> 256 networks.
+
+    curiofly bench train --algo ppo --json
+    curiofly bench train --heads 2            # the two-head update that PPO+ICM / PPO+HCM run
+
+The Stable-Baselines3 comparison on the same env is ``benchmarks/sb3_ppo_compare.py``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import time
+from typing import Any
+
+import torch
+
+from curiofly.curiosity.base import CuriosityBlock, CuriosityModule
+
+__all__ = ["ZeroCuriosity", "bench_train", "main", "update_flops"]
+
+
+class ZeroCuriosity(CuriosityModule):
+    """r_int = 0, no training: gives the trainer its second value head at no curiosity cost."""
+
+    def intrinsic_reward(self, block: CuriosityBlock) -> torch.Tensor:
+        return torch.zeros_like(block.rewards)
+
+    def observe(self, block: CuriosityBlock) -> None:
+        return None
+
+    def update(self, ppo_update: int) -> dict[str, float]:
+        return {}
+
+    def state_dict(self) -> dict[str, Any]:
+        return {}
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        return None
+
+
+def update_flops(samples: int, epochs: int, heads: int, obs_dim: int = 38, split: int = 28, hidden: int = 256,
+                 act_dim: int = 4) -> float:  # fmt: skip
+    """FLOPs of the PPO update's matmuls: forward, input gradients (not of layer 1) and weight gradients."""
+    first, second = 2 * split * hidden, 2 * (hidden + obs_dim - split) * hidden
+    per_net = lambda out: 2 * first + 3 * second + 3 * 2 * hidden * out  # noqa: E731
+    return float(samples * epochs * (per_net(act_dim) + heads * per_net(1)))
+
+
+def bench_train(
+    task: str = "l2fc",
+    num_envs: int = 16,
+    steps_per_env: int = 1024,
+    iterations: int = 3,
+    warmup: int = 1,
+    heads: int = 1,
+    threads: int = 1,
+    env_compile: str = "on",
+    device: str = "cpu",
+    seed: int = 0,
+    matmul_dtype: str = "float32",
+) -> dict[str, Any]:
+    """Time ``iterations`` training iterations after ``warmup`` ones; return the figures as a dict."""
+    from curiofly.train.config import PRESETS
+    from curiofly.train.trainer import Trainer
+
+    cfg = dataclasses.replace(
+        PRESETS["paper"],
+        task=task,
+        num_envs=num_envs,
+        steps_per_env=steps_per_env,
+        threads=threads,
+        env_compile=env_compile,
+        device=device,
+        seed=seed,
+        net=dataclasses.replace(PRESETS["paper"].net, matmul_dtype=matmul_dtype),
+    )
+    trainer = Trainer(cfg, curiosity=ZeroCuriosity() if heads == 2 else None)
+    t0 = time.perf_counter()
+    for _ in range(warmup):
+        trainer.iterate()
+    warmup_s = time.perf_counter() - t0
+    rollout = update = 0.0
+    t0 = time.perf_counter()
+    for _ in range(iterations):
+        m = trainer.iterate()
+        rollout += m["time/rollout_s"]
+        update += m["time/update_s"] + m["time/curiosity_s"]
+    total = time.perf_counter() - t0
+    steps = iterations * cfg.rollout_size
+    flops = update_flops(cfg.rollout_size, cfg.ppo.epochs, heads, hidden=cfg.net.hidden, split=cfg.net.split)
+    return {
+        "env_steps_per_s": steps / total,
+        "task": task,
+        "heads": heads,
+        "num_envs": num_envs,
+        "steps_per_env": steps_per_env,
+        "rollout_size": cfg.rollout_size,
+        "epochs": cfg.ppo.epochs,
+        "minibatch_size": cfg.ppo.minibatch_size,
+        "iterations": iterations,
+        "rollout_s_per_iter": rollout / iterations,
+        "update_s_per_iter": update / iterations,
+        "rollout_env_steps_per_s": steps / rollout,
+        "update_gflop_per_iter": flops / 1e9,
+        "update_gflop_per_s": flops * iterations / update / 1e9,
+        "warmup_s": warmup_s,
+        "env_compiled": bool(getattr(trainer.env, "compiled", False)),
+        "threads": torch.get_num_threads(),
+        "device": device,
+        "matmul_dtype": matmul_dtype,
+    }
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Parse ``argv``, run the benchmark, print a summary (and JSON on the last line with --json)."""
+    parser = argparse.ArgumentParser(prog="curiofly bench train", description=__doc__.splitlines()[0])
+    parser.add_argument("--algo", choices=("ppo",), default="ppo", help="algorithm (plain PPO)")
+    parser.add_argument("--task", choices=("l2fc", "hover"), default="l2fc")
+    parser.add_argument("--num-envs", type=int, default=16, help="N parallel copies")
+    parser.add_argument("--steps-per-env", type=int, default=1024, help="T; N * T = rollout (paper: 16384)")
+    parser.add_argument("--iterations", type=int, default=3, help="timed iterations")
+    parser.add_argument("--warmup", type=int, default=1, help="untimed iterations first (env compile)")
+    parser.add_argument(
+        "--heads", type=int, choices=(1, 2), default=1, help="value heads (2: as PPO+curiosity)"
+    )
+    parser.add_argument("--threads", type=int, default=1, help="torch threads (0: torch's default)")
+    parser.add_argument("--env-compile", choices=("on", "off", "auto"), default="on")
+    parser.add_argument("--device", default="cpu")
+    parser.add_argument("--matmul-dtype", choices=("float32", "bfloat16"), default="float32",
+                        help="dtype of the networks' second-layer matmul (bfloat16: AMX)")  # fmt: skip
+    parser.add_argument("--json", action="store_true", help="print one JSON object on the last line")
+    args = parser.parse_args(argv)
+    if args.iterations < 1 or args.warmup < 0 or args.num_envs < 1 or args.steps_per_env < 1:
+        parser.error("--iterations, --num-envs, --steps-per-env must be >= 1 and --warmup >= 0")
+    r = bench_train(args.task, args.num_envs, args.steps_per_env, args.iterations, args.warmup, args.heads,
+                    args.threads, args.env_compile, args.device, matmul_dtype=args.matmul_dtype)  # fmt: skip
+    head = (
+        f"{args.algo} on {r['task']}, {r['heads']} value head(s), N={r['num_envs']} x T={r['steps_per_env']}"
+    )
+    print(
+        f"{head}, {r['epochs']} epochs x minibatch {r['minibatch_size']}, threads={r['threads']}, "
+        f"matmuls {r['matmul_dtype']}\n"
+        f"  end to end   {r['env_steps_per_s']:>9,.0f} env-steps/s\n"
+        f"  rollout      {r['rollout_s_per_iter']:>9.2f} s/iter  "
+        f"({r['rollout_env_steps_per_s']:,.0f} env-steps/s)\n"
+        f"  update       {r['update_s_per_iter']:>9.2f} s/iter  ({r['update_gflop_per_iter']:.0f} GFLOP, "
+        f"{r['update_gflop_per_s']:.0f} GFLOP/s)\n"
+        f"  warm-up      {r['warmup_s']:>9.1f} s  (env compiled: {r['env_compiled']})"
+    )
+    if args.json:
+        print(json.dumps(r))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

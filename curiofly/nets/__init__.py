@@ -1,0 +1,7 @@
+"""The paper's networks: split-input MLP, Gaussian actor with one or two value heads, running mean/std."""
+
+from curiofly.nets.actor_critic import ActorCritic, PolicyOutput
+from curiofly.nets.normalizer import RunningMeanStd
+from curiofly.nets.split_mlp import SplitInputMLP, normc_
+
+__all__ = ["ActorCritic", "PolicyOutput", "RunningMeanStd", "SplitInputMLP", "normc_"]

@@ -1,0 +1,131 @@
+"""Rollout storage: one time-major block (T, N, ...) per PPO update, and typed minibatches over it."""
+
+from __future__ import annotations
+
+from collections.abc import Iterator
+from typing import NamedTuple
+
+import torch
+from torch import Tensor
+
+from curiofly.curiosity.base import CuriosityBlock
+
+__all__ = ["Minibatch", "RolloutBuffer", "TrainBatch", "iterate_minibatches"]
+
+
+class TrainBatch(NamedTuple):
+    """What the PPO update needs, flattened to B = T * N samples."""
+
+    obs: Tensor  # (B, O) normalised observation s_t
+    actions: Tensor  # (B, A) sampled action a_t
+    logp_old: Tensor  # (B,) log pi_old(a_t | s_t)
+    advantages: Tensor  # (B,) policy advantage (standardised by the update, not here)
+    returns: Tensor  # (B, H) value target per head
+    values_old: Tensor  # (B, H) V(s_t) per head before the update (for explained variance)
+
+
+class Minibatch(NamedTuple):
+    """One minibatch of a `TrainBatch` (b samples)."""
+
+    obs: Tensor  # (b, O)
+    actions: Tensor  # (b, A)
+    logp_old: Tensor  # (b,)
+    advantages: Tensor  # (b,)
+    returns: Tensor  # (b, H)
+
+
+class RolloutBuffer:
+    """Preallocated storage for T steps of N copies, on one device.
+
+    Args:
+        num_steps: T, steps per copy per rollout.
+        num_envs: N, parallel copies.
+        obs_dim: O.
+        act_dim: A.
+        device: where every tensor lives.
+        dtype: floating dtype of observations, actions and rewards.
+
+    >>> buf = RolloutBuffer(4, 2, obs_dim=3, act_dim=1)
+    >>> buf.obs.shape, buf.rewards.shape
+    (torch.Size([4, 2, 3]), torch.Size([4, 2]))
+    """
+
+    def __init__(
+        self,
+        num_steps: int,
+        num_envs: int,
+        obs_dim: int,
+        act_dim: int,
+        device: str | torch.device = "cpu",
+        dtype: torch.dtype = torch.float32,
+    ) -> None:
+        if num_steps < 1 or num_envs < 1:
+            raise ValueError(
+                f"RolloutBuffer needs num_steps >= 1 and num_envs >= 1, got {num_steps}, {num_envs}"
+            )
+        t, n = num_steps, num_envs
+        kw = {"device": device, "dtype": dtype}
+        self.num_steps, self.num_envs = t, n
+        self.obs = torch.zeros(t, n, obs_dim, **kw)  # (T, N, O) raw s_t
+        self.next_obs = torch.zeros(t, n, obs_dim, **kw)  # (T, N, O) raw s_{t+1}, final obs where done
+        self.actions = torch.zeros(t, n, act_dim, **kw)  # (T, N, A) sampled a_t
+        self.logp = torch.zeros(t, n, **kw)  # (T, N) log pi_old(a_t | s_t)
+        self.rewards = torch.zeros(t, n, **kw)  # (T, N) r_ext,t
+        self.terminated = torch.zeros(t, n, dtype=torch.bool, device=device)  # (T, N)
+        self.truncated = torch.zeros(t, n, dtype=torch.bool, device=device)  # (T, N)
+
+    def insert(
+        self,
+        t: int,
+        obs: Tensor,
+        actions: Tensor,
+        logp: Tensor,
+        rewards: Tensor,
+        terminated: Tensor,
+        truncated: Tensor,
+        next_obs: Tensor,
+    ) -> None:
+        """Write step ``t`` (copies, so the env may reuse its tensors); every argument is (N, ...)."""
+        self.obs[t].copy_(obs)
+        self.actions[t].copy_(actions)
+        self.logp[t].copy_(logp)
+        self.rewards[t].copy_(rewards)
+        self.terminated[t].copy_(terminated)
+        self.truncated[t].copy_(truncated)
+        self.next_obs[t].copy_(next_obs)
+
+    @property
+    def done(self) -> Tensor:
+        """(T, N) bool: an episode ended at step t (either way)."""
+        return self.terminated | self.truncated
+
+    def curiosity_block(self) -> CuriosityBlock:
+        """The block as a curiosity module sees it (views, not copies: read only)."""
+        return CuriosityBlock(
+            self.obs, self.actions, self.next_obs, self.rewards, self.terminated, self.truncated
+        )
+
+
+def iterate_minibatches(
+    batch: TrainBatch, minibatch_size: int, epochs: int, generator: torch.Generator | None = None
+) -> Iterator[Minibatch]:
+    """Shuffle ``batch`` once per epoch and yield minibatches (the last one of an epoch may be smaller).
+
+    All fields are packed into one (B, F) tensor up front so that each minibatch is a single gather.
+    """
+    if minibatch_size < 1 or epochs < 1:
+        raise ValueError(
+            f"iterate_minibatches needs minibatch_size, epochs >= 1, got {minibatch_size}, {epochs}"
+        )
+    obs_dim, act_dim, heads = batch.obs.shape[1], batch.actions.shape[1], batch.returns.shape[1]
+    packed = torch.cat(
+        (batch.obs, batch.actions, batch.logp_old[:, None], batch.advantages[:, None], batch.returns), dim=1
+    )  # (B, O + A + 2 + H)
+    sizes = [obs_dim, act_dim, 1, 1, heads]
+    size = packed.shape[0]
+    for _ in range(epochs):
+        perm = torch.randperm(size, generator=generator, device=packed.device)
+        for start in range(0, size, minibatch_size):
+            rows = packed.index_select(0, perm[start : start + minibatch_size])  # (b, F)
+            obs, actions, logp, adv, ret = torch.split(rows, sizes, dim=1)
+            yield Minibatch(obs, actions, logp[:, 0], adv[:, 0], ret)

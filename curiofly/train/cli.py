@@ -1,0 +1,90 @@
+"""``curiofly train``: flags generated from `TrainConfig` (tyro reads the field docstrings for --help).
+
+The base configuration is chosen before the flags apply: ``--resume RUN`` starts from that run's
+config.json; otherwise ``--preset NAME``; otherwise the task's preset (``--task hover``: 'hover-demo',
+``--task l2fc``: 'paper'). Every flag given then overrides the base.
+
+    curiofly train --algo ppo --task hover                      # the README's demo: learns in ~15 min
+    curiofly train --algo ppo --task l2fc --seed 1 --total-steps 50000000 --num-envs 16 --out runs
+    curiofly train --resume runs/hover-ppo-s0-20250101-120000 --total-steps 8000000
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import sys
+from collections.abc import Callable
+from pathlib import Path
+
+import tyro
+
+from curiofly.train.checkpoint import read_json
+from curiofly.train.config import PRESETS, TrainConfig, config_from_dict
+from curiofly.train.trainer import CuriosityFactory
+
+__all__ = ["CURIOSITY", "TASK_PRESETS", "main", "parse_config"]
+
+TASK_PRESETS = {"hover": "hover-demo", "l2fc": "paper"}
+"""The preset a task gets when neither --preset nor --resume is given."""
+
+CURIOSITY: dict[str, Callable[[TrainConfig], CuriosityFactory | None]] = {"ppo": lambda cfg: None}
+"""--algo -> builder of the run's curiosity (None: plain PPO with one value head). A builder returns a
+factory ``env -> CuriosityModule`` so the module is made once the env exists."""
+
+
+def _flag_value(argv: list[str], flag: str) -> str | None:
+    """The value of ``--flag X`` / ``--flag=X`` in argv (last one wins), without consuming it."""
+    value = None
+    for i, arg in enumerate(argv):
+        if arg == flag and i + 1 < len(argv):
+            value = argv[i + 1]
+        elif arg.startswith(flag + "="):
+            value = arg.split("=", 1)[1]
+    return value
+
+
+def _description() -> str:
+    names = ", ".join(f"'{k}'" for k in PRESETS)
+    return (
+        "Train an agent on a curiofly task and write a run folder (config.json, metrics.csv/jsonl, tb/, "
+        "visitation/, checkpoints/, eval/). Base configuration: --resume RUN's config.json, else --preset "
+        f"({names}), else the task's preset (hover: 'hover-demo', l2fc: 'paper'); flags override it."
+    )
+
+
+def parse_config(argv: list[str]) -> TrainConfig:
+    """Resolve the full `TrainConfig` from command-line arguments (see the module docstring)."""
+    resume = _flag_value(argv, "--resume")
+    preset = _flag_value(argv, "--preset")
+    task = _flag_value(argv, "--task")
+    if resume:
+        path = Path(resume) / "config.json"
+        if not path.exists():
+            raise ValueError(
+                f"--resume {resume}: no config.json there; pass a folder written by curiofly train"
+            )
+        base = dataclasses.replace(config_from_dict(TrainConfig, read_json(path)), resume=resume)
+    else:
+        name = preset or TASK_PRESETS.get(task or "", "paper")
+        if name not in PRESETS:
+            raise ValueError(f"--preset must be one of {sorted(PRESETS)}, got {name!r}")
+        base = dataclasses.replace(PRESETS[name], preset=name)
+    return tyro.cli(TrainConfig, default=base, args=argv, prog="curiofly train", description=_description())
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point of ``curiofly train``."""
+    from curiofly.train.runner import train
+
+    args = list(sys.argv[1:] if argv is None else argv)
+    try:
+        cfg = parse_config(args)
+        if cfg.algo not in CURIOSITY:
+            raise ValueError(f"--algo must be one of {sorted(CURIOSITY)}, got {cfg.algo!r}")
+        train(cfg, curiosity=CURIOSITY[cfg.algo](cfg))
+    except ValueError as err:
+        print(f"curiofly train: error: {err}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        return 130
+    return 0

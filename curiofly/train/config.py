@@ -1,0 +1,293 @@
+"""Configuration of a training run: networks, PPO, outputs, and the run as a whole (SPEC §4, §5).
+
+Frozen dataclasses with a docstring on every field; ``curiofly train`` generates its flags from them.
+Defaults are the paper's (SPEC §5); `PRESETS` holds the named budgets (e.g. the Hover demo).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import types
+import typing
+from dataclasses import dataclass, field
+from typing import Any, Literal
+
+from curiofly.config import HoverConfig, L2FCConfig, SimConfig, TaskConfig, VehicleConfig, check_positive
+
+__all__ = [
+    "PRESETS",
+    "NetConfig",
+    "OutputConfig",
+    "PPOConfig",
+    "TrainConfig",
+    "config_from_dict",
+    "config_to_dict",
+]
+
+
+def _check_int(obj: object, name: str, low: int) -> None:
+    value = getattr(obj, name)
+    if not (isinstance(value, int) and not isinstance(value, bool) and value >= low):
+        raise ValueError(f"{type(obj).__name__}.{name} must be an int >= {low}, got {value!r}")
+
+
+@dataclass(frozen=True)
+class NetConfig:
+    """The paper's networks (SPEC §4): policy, extrinsic value and curiosity value, split input."""
+
+    hidden: int = 256
+    """Width of both hidden layers of each network."""
+    split: int = 28
+    """Leading observation entries (odometry + previous command) that enter the first layer; the rest
+    (obstacles + goal distance) are concatenated to its output."""
+    learn_log_std: bool = False
+    """Learn the state-independent log-std of the Gaussian policy. False (default): sigma fixed at
+    exp(log_std_init) = 1.0, as the paper (the authors' log-std never learned) [choice]."""
+    log_std_init: float = 0.0
+    """Initial (or, unless learned, fixed) log-std of the Gaussian policy; 0 gives sigma = 1."""
+    policy_out_std: float = 0.01
+    """Norm of each initial weight row of the policy's output layer (Baselines' normc(0.01))."""
+    value_out_std: float = 1.0
+    """Norm of each initial weight row of the value heads' output layers (Baselines' normc(1.0))."""
+    matmul_dtype: Literal["float32", "bfloat16"] = "float32"
+    """Dtype of each network's second-layer matmul (90% of the FLOPs). 'bfloat16' uses AMX / tensor cores
+    (about 1.5x faster PPO updates on a Sapphire Rapids CPU) with float32 weights, tanh and optimiser;
+    'float32' (default) is the paper's precision."""
+    obs_clip: float = 5.0
+    """Normalised observations are clipped to +-obs_clip."""
+    obs_var_floor: float = 1e-2
+    """Floor of the running variance used to normalise (Baselines' RunningMeanStd)."""
+
+    def __post_init__(self) -> None:
+        _check_int(self, "hidden", 1)
+        _check_int(self, "split", 1)
+        check_positive(self, "policy_out_std", "value_out_std", "obs_clip")
+        if self.matmul_dtype not in ("float32", "bfloat16"):
+            raise ValueError(
+                f"NetConfig.matmul_dtype must be 'float32' or 'bfloat16', got {self.matmul_dtype!r}"
+            )
+        if not (math.isfinite(self.log_std_init) and -20 <= self.log_std_init <= 2):
+            raise ValueError(f"NetConfig.log_std_init must be in [-20, 2], got {self.log_std_init!r}")
+        if not (math.isfinite(self.obs_var_floor) and self.obs_var_floor >= 0):
+            raise ValueError(f"NetConfig.obs_var_floor must be >= 0, got {self.obs_var_floor!r}")
+
+
+@dataclass(frozen=True)
+class PPOConfig:
+    """PPO with one or two value heads (SPEC §5); defaults are the paper's and the authors' code's."""
+
+    gamma: float = 0.99
+    """Discount factor, for both heads."""
+    gae_lambda: float = 0.95
+    """GAE lambda, for both heads."""
+    clip_eps: float = 0.2
+    """Clip range epsilon of the surrogate objective."""
+    ent_coef: float = 0.01
+    """Entropy bonus coefficient (a constant term while sigma is fixed)."""
+    vf_coef: float = 1.0
+    """Coefficient of each head's squared-error value loss."""
+    epochs: int = 15
+    """Passes over the rollout per update."""
+    minibatch_size: int = 512
+    """Samples per Adam step."""
+    lr: float = 3e-4
+    """Adam learning rate of the policy and the extrinsic value (constant unless anneal_lr)."""
+    lr_int: float = 3e-4
+    """Adam learning rate of the curiosity value head, which has its own optimiser."""
+    adam_eps: float = 1e-5
+    """Adam epsilon of both optimisers."""
+    anneal_lr: bool = False
+    """Decay both learning rates linearly to 0 over the run (the paper: constant)."""
+    grad_clip: Literal["per-tensor", "global", "none"] = "per-tensor"
+    """'per-tensor': each parameter tensor's gradient clipped to max_grad_norm separately (the authors'
+    code) [choice]; 'global': one norm over each optimiser's parameters; 'none'."""
+    max_grad_norm: float = 0.05
+    """Norm bound of the gradient clip."""
+    norm_adv: bool = True
+    """Standardise the policy advantages over each update's batch."""
+
+    def __post_init__(self) -> None:
+        for name in ("gamma", "gae_lambda"):
+            value = getattr(self, name)
+            if not (isinstance(value, (int, float)) and 0.0 <= value <= 1.0):
+                raise ValueError(f"PPOConfig.{name} must be in [0, 1], got {value!r}")
+        check_positive(self, "clip_eps", "lr", "lr_int", "adam_eps", "max_grad_norm")
+        for name in ("ent_coef", "vf_coef"):
+            value = getattr(self, name)
+            if not (isinstance(value, (int, float)) and math.isfinite(value) and value >= 0):
+                raise ValueError(f"PPOConfig.{name} must be a finite number >= 0, got {value!r}")
+        _check_int(self, "epochs", 1)
+        _check_int(self, "minibatch_size", 1)
+        if self.grad_clip not in ("per-tensor", "global", "none"):
+            raise ValueError(
+                f"PPOConfig.grad_clip must be 'per-tensor', 'global' or 'none', got {self.grad_clip!r}"
+            )
+
+
+@dataclass(frozen=True)
+class OutputConfig:
+    """What a run writes into its folder, and how often."""
+
+    checkpoint_every: int = 10
+    """Write a checkpoint every this many iterations (and always at the end)."""
+    keep_checkpoints: int = 3
+    """Keep this many most recent checkpoints (older ones are deleted)."""
+    visitation_every: int = 10
+    """Save the XY visitation grid of the last this-many iterations, then restart counting."""
+    tensorboard: bool = True
+    """Also write TensorBoard events (under tb/)."""
+    progress: bool = True
+    """Show a progress bar on stderr."""
+    eval_episodes: int = 50
+    """Episodes of the deterministic policy evaluated at the end of training (0: skip)."""
+    eval_trajectories: int = 4
+    """Trajectories of that evaluation saved for plotting."""
+
+    def __post_init__(self) -> None:
+        _check_int(self, "checkpoint_every", 1)
+        _check_int(self, "keep_checkpoints", 1)
+        _check_int(self, "visitation_every", 1)
+        _check_int(self, "eval_episodes", 0)
+        _check_int(self, "eval_trajectories", 0)
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    """One training run: ``curiofly train --algo ppo --task {l2fc,hover} ...``."""
+
+    preset: str = ""
+    """Named base configuration, applied before the other flags: 'paper' (the paper's PPO on L2FC) or
+    'hover-demo' (the README's Hover run). Empty: the task's own ('hover' -> 'hover-demo', 'l2fc' ->
+    'paper'). Recorded in config.json."""
+    algo: Literal["ppo"] = "ppo"
+    """Algorithm. 'ppo': plain PPO, one value head, no curiosity reward."""
+    task: Literal["l2fc", "hover"] = "l2fc"
+    """Task: 'l2fc' (reach the goal past three obstacles) or 'hover' (no obstacles, spawn near goal)."""
+    seed: int = 0
+    """Seed of every random stream of the run (network init, action noise, minibatches, env)."""
+    total_steps: int = 20_000_000
+    """Environment steps to train for (rounded up to whole rollouts)."""
+    num_envs: int = 16
+    """N: parallel environment copies."""
+    steps_per_env: int = 1024
+    """T: steps each copy contributes per rollout; N * T is the rollout size (paper: 16384)."""
+    out: str = "runs"
+    """Parent folder of the run folder."""
+    name: str = ""
+    """Run folder name under ``out``; empty: {task}-{algo}-s{seed}-{date}-{time}."""
+    resume: str = ""
+    """A run folder to continue from its last checkpoint (its config.json is the base; flags given here
+    override it, e.g. a larger --total-steps)."""
+    device: str = "cpu"
+    """Torch device of the whole run ('cpu', 'cuda', 'cuda:1')."""
+    threads: int = 1
+    """torch.set_num_threads for the run; 0 leaves torch's default (all cores). Default 1: on a 2-core
+    machine shared with other processes, two OpenMP threads spin against them and the update runs several
+    times slower; on an idle machine --threads 2 speeds the update's matmuls up."""
+    env_compile: Literal["on", "off", "auto"] = "on"
+    """torch.compile the env's step core: 'on' (about 5x faster steps at N = 16, after a one-off
+    compile of 30-60 s on CPU), 'off', or 'auto' (the env's rule: on from 256 copies)."""
+    flush_denormal: bool = True
+    """Flush denormal floats to zero on CPU (saturated tanh units otherwise slow backward passes 10x+)."""
+    ppo: PPOConfig = field(default_factory=PPOConfig)
+    """PPO hyperparameters."""
+    net: NetConfig = field(default_factory=NetConfig)
+    """Network shapes and initialisation."""
+    output: OutputConfig = field(default_factory=OutputConfig)
+    """Run-folder outputs."""
+    l2fc: L2FCConfig = field(default_factory=L2FCConfig)
+    """Task configuration used when task is 'l2fc'."""
+    hover: HoverConfig = field(default_factory=HoverConfig)
+    """Task configuration used when task is 'hover'."""
+    sim: SimConfig = field(default_factory=SimConfig)
+    """Simulator time stepping."""
+    vehicle: VehicleConfig = field(default_factory=VehicleConfig)
+    """Vehicle parameters."""
+
+    def __post_init__(self) -> None:
+        if self.task not in ("l2fc", "hover"):
+            raise ValueError(f"TrainConfig.task must be 'l2fc' or 'hover', got {self.task!r}")
+        _check_int(self, "total_steps", 1)
+        _check_int(self, "num_envs", 1)
+        _check_int(self, "steps_per_env", 1)
+        _check_int(self, "threads", 0)
+        if self.env_compile not in ("on", "off", "auto"):
+            raise ValueError(
+                f"TrainConfig.env_compile must be 'on', 'off' or 'auto', got {self.env_compile!r}"
+            )
+
+    @property
+    def task_config(self) -> TaskConfig:
+        """The configuration of the selected task."""
+        return self.l2fc if self.task == "l2fc" else self.hover
+
+    @property
+    def rollout_size(self) -> int:
+        """N * T environment steps per PPO update."""
+        return self.num_envs * self.steps_per_env
+
+    @property
+    def num_iterations(self) -> int:
+        """PPO updates in the run: total_steps rounded up to whole rollouts."""
+        return -(-self.total_steps // self.rollout_size)
+
+
+# Named base configurations. "paper" is SPEC §5 as written (the L2FC defaults). "hover-demo" is the
+# README's main job: PPO that learns Hover on a 2-core CPU in about 10-15 minutes. With the paper's values
+# PPO on Hover learns to survive but never succeeds, for three reasons (see the PPO report): the
+# velocity reward (+0.3 |v| + 0.06 |w|, the authors' sign) pays for bobbing and drifting rather than
+# holding still; at gamma = 0.99 hovering for ever (~10 / (1 - gamma) = 1000) is worth more than the
+# +500 that ends the episode, so success is avoided; and a fixed sigma = 1 is too noisy to hold a
+# +-0.25 m box. The changes, each one flag: no velocity reward, gamma 0.98 (hovering ~500 = success),
+# a learned log-std starting at sigma = 0.37 (the paper's entropy bonus 0.01 then keeps it exploring;
+# without the bonus sigma collapses and the policy settles to hover ~2 m off the goal), 5 epochs over
+# 16 x 256 rollouts (faster iterations), and the learning rate annealed to 0 (a settled final policy).
+HOVER_DEMO = TrainConfig(
+    preset="hover-demo",
+    task="hover",
+    total_steps=3_000_000,
+    steps_per_env=256,
+    ppo=PPOConfig(gamma=0.98, epochs=5, anneal_lr=True),
+    net=NetConfig(learn_log_std=True, log_std_init=-1.0),
+    hover=HoverConfig(reward_lin_vel_weight=0.0, reward_ang_vel_weight=0.0),
+    output=OutputConfig(checkpoint_every=50, visitation_every=50, eval_episodes=50),
+)
+
+PRESETS: dict[str, TrainConfig] = {
+    "paper": TrainConfig(preset="paper"),
+    "hover-demo": HOVER_DEMO,
+}
+
+
+# ------------------------------------------------------------------------------------- serialisation
+def config_to_dict(cfg: Any) -> dict[str, Any]:
+    """A (nested) config dataclass as plain JSON-ready values."""
+    return dataclasses.asdict(cfg)
+
+
+def _convert(tp: Any, value: Any) -> Any:
+    origin = typing.get_origin(tp)
+    if dataclasses.is_dataclass(tp) and isinstance(value, dict):
+        return config_from_dict(tp, value)  # type: ignore[arg-type]
+    if origin is tuple and isinstance(value, (list, tuple)):
+        args = typing.get_args(tp)
+        if len(args) == 2 and args[1] is Ellipsis:
+            return tuple(_convert(args[0], v) for v in value)
+        return tuple(_convert(a, v) for a, v in zip(args, value, strict=True))
+    if origin in (typing.Union, types.UnionType):
+        for arg in typing.get_args(tp):
+            if dataclasses.is_dataclass(arg) and isinstance(value, dict):
+                return config_from_dict(arg, value)  # type: ignore[arg-type]
+    return value
+
+
+def config_from_dict(cls: type, data: dict[str, Any]) -> Any:
+    """Rebuild a config dataclass ``cls`` from `config_to_dict` output; unknown keys raise ValueError."""
+    hints = typing.get_type_hints(cls)
+    names = {f.name for f in dataclasses.fields(cls)}
+    unknown = set(data) - names
+    if unknown:
+        raise ValueError(f"{cls.__name__}: unknown config keys {sorted(unknown)}")
+    kwargs = {k: _convert(hints[k], v) for k, v in data.items()}
+    return cls(**kwargs)

@@ -1,0 +1,303 @@
+"""``curiofly eval RUN``: the deterministic policy (the Gaussian's mean) on fresh episodes.
+
+Prints success, crash and obstacle-hit rates, the mean return and the mean errors; ``--json`` puts
+``{"success_rate", "crash_rate", "obstacle_hit_rate", "mean_return", "episodes", ...}`` on the last
+line. Writes ``RUN/eval/eval_<iteration>.json`` and a few trajectories (positions, yaw, obstacles) as
+``RUN/eval/trajectories_<iteration>.npz`` for plotting.
+
+Each copy contributes its first episodes only (copy i runs episodes // N or one more), so short
+episodes are not over-represented.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import sys
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Annotated, Any, NamedTuple
+
+import numpy as np
+import torch
+import tyro
+from torch import Tensor
+
+from curiofly.train.checkpoint import atomic_write_text, load_checkpoint, read_json
+from curiofly.train.config import TrainConfig, config_from_dict
+
+__all__ = ["EvalArgs", "EvalResult", "evaluate_policy", "evaluate_run", "format_eval", "load_policy", "main"]
+
+_RATES = {"success": "success_rate", "crashed": "crash_rate", "obstacle_hit": "obstacle_hit_rate"}
+
+
+class EvalResult(NamedTuple):
+    """Summary numbers and recorded trajectories of an evaluation."""
+
+    summary: dict[str, float]
+    trajectories: dict[str, np.ndarray]
+
+
+@dataclass(frozen=True)
+class EvalArgs:
+    """``curiofly eval RUN``: evaluate a run's deterministic policy on fresh episodes."""
+
+    run: Annotated[str, tyro.conf.Positional]
+    """The run folder (as written by ``curiofly train``)."""
+    episodes: int = 100
+    """Episodes to evaluate."""
+    json: bool = False
+    """Print the summary as one JSON object on the last line."""
+    seed: int = -1
+    """Seed of the evaluation env; -1: the run's seed + 1000003 (episodes unseen in training)."""
+    num_envs: int = 0
+    """Parallel copies; 0: one per episode (at most 256)."""
+    checkpoint: str = ""
+    """A checkpoint file to evaluate instead of the run's newest."""
+    trajectories: int = 4
+    """Trajectories to save for plotting."""
+    device: str = ""
+    """Torch device; empty: the run's."""
+
+
+def _yaw_from_obs(
+    pos: np.ndarray, yaw_err: np.ndarray, goal: tuple[float, float, float], freeze: float
+) -> np.ndarray:
+    """World yaw = yaw error + desired yaw, with the desired yaw frozen near the goal (SPEC §3)."""
+    dx, dy = goal[0] - pos[..., 0], goal[1] - pos[..., 1]
+    desired = np.arctan2(dy, dx)
+    near = (np.abs(dx) < freeze) & (np.abs(dy) < freeze)
+    for t in range(1, desired.shape[-1]):
+        desired[:, t] = np.where(near[:, t], desired[:, t - 1], desired[:, t])
+    return np.angle(np.exp(1j * (yaw_err + desired)))
+
+
+@torch.no_grad()
+def evaluate_policy(
+    policy: Callable[[Tensor], Tensor],
+    env: Any,
+    episodes: int,
+    trajectories: int = 4,
+    seed: int = 0,
+    goal: tuple[float, float, float] = (0.0, 0.0, 1.5),
+    yaw_freeze: float = 0.5,
+    max_steps: int = 10_000_000,
+) -> EvalResult:
+    """Run ``policy`` (raw obs (N, O) -> actions (N, A)) on ``env`` until ``episodes`` episodes ended.
+
+    Args:
+        policy: deterministic policy on raw observations.
+        env: a batched env (the `curiofly.train.trainer.BatchedEnv` contract).
+        episodes: episodes to collect; copy i contributes episodes // N (+1 for i < episodes % N).
+        trajectories: record the first episode of this many copies.
+        seed: reset seed.
+        goal: the task's goal (to recover the world yaw from the yaw error).
+        yaw_freeze: the task's yaw-freeze half-width.
+        max_steps: safety bound on env steps.
+
+    Returns:
+        `EvalResult`; summary keys: episodes, success_rate, crash_rate, obstacle_hit_rate, timeout_rate,
+        mean_return, mean_length, and mean_<metric> for each error/distance metric of the env.
+    """
+    if episodes < 1:
+        raise ValueError(f"evaluate_policy: episodes must be >= 1, got {episodes}")
+    n = env.num_envs
+    device = env.device
+    need = torch.tensor([episodes // n + (i < episodes % n) for i in range(n)], device=device)  # (N,)
+    got = torch.zeros(n, dtype=torch.long, device=device)
+    k = min(trajectories, n, episodes)
+    obs, _ = env.reset(seed=seed)
+    records: list[dict[str, float]] = []
+    traj_obs = [obs[:k].clone()]  # list of (k, O)
+    traj_len = torch.zeros(k, dtype=torch.long, device=device)
+    traj_open = torch.ones(k, dtype=torch.bool, device=device)
+    traj_outcome = {key: torch.zeros(k, device=device) for key in ("success", "crashed", "obstacle_hit")}
+    steps = 0
+    while bool((got < need).any()):
+        obs, _, terminated, truncated, info = env.step(policy(obs))
+        steps += 1
+        done = terminated | truncated
+        final = info.get("final_obs", obs)
+        if k:
+            traj_obs.append(torch.where(done[:k, None], final[:k], obs[:k]))
+            traj_len += traj_open.long()
+            ending = traj_open & done[:k]
+            for key in traj_outcome:
+                if key in info.get("episode", {}):
+                    traj_outcome[key] = torch.where(
+                        ending, info["episode"][key][:k].float(), traj_outcome[key]
+                    )
+            traj_open &= ~done[:k]
+        accept = done & (got < need)
+        if bool(accept.any()):
+            ep = info["episode"]
+            idx = accept.nonzero().flatten().tolist()
+            keys = [key for key in ep if key != "done"]
+            cols = {key: ep[key][idx].double().tolist() for key in keys}
+            trunc = truncated[idx].tolist()
+            for j in range(len(idx)):
+                rec = {key: cols[key][j] for key in keys}
+                rec["timeout"] = float(trunc[j])
+                records.append(rec)
+        got += accept.long()
+        if steps * n > max_steps:
+            raise ValueError(f"evaluate_policy: {episodes} episodes did not end within {max_steps} env steps")
+    first = ("success_rate", "crash_rate", "obstacle_hit_rate", "timeout_rate", "mean_return", "mean_length")
+    summary: dict[str, float] = {"episodes": float(len(records)), **{k: float("nan") for k in first}}
+    keys = [key for key in records[0] if key != "crash_reason"]
+    for key in keys:
+        vals = [r[key] for r in records if math.isfinite(r[key])]
+        mean = sum(vals) / len(vals) if vals else float("nan")
+        if key in _RATES:
+            summary[_RATES[key]] = mean
+        elif key == "timeout":
+            summary["timeout_rate"] = mean
+        else:
+            summary[f"mean_{key}"] = mean
+    if "crash_reason" in records[0]:
+        try:
+            from curiofly.envs.termination import CRASH_REASONS
+        except ImportError:  # pragma: no cover - an env without the reason table
+            CRASH_REASONS = {}
+        codes = [int(r["crash_reason"]) for r in records]
+        for code in sorted(set(codes) - {0}):
+            summary[f"crash_{CRASH_REASONS.get(code, code)}_rate"] = codes.count(code) / len(codes)
+    summary["env_steps"] = float(steps * n)
+    trajs = _trajectories(traj_obs, traj_len, traj_outcome, goal, yaw_freeze) if k else {}
+    return EvalResult(summary, trajs)
+
+
+def _trajectories(
+    traj_obs: list[Tensor],
+    lengths: Tensor,
+    outcome: dict[str, Tensor],
+    goal: tuple[float, float, float],
+    yaw_freeze: float,
+) -> dict[str, np.ndarray]:
+    o = torch.stack(traj_obs, 1).cpu().numpy().astype(np.float64)  # (k, L + 1, O) at the edge: numpy
+    lens = lengths.cpu().numpy() + 1  # observations per trajectory (spawn + one per step)
+    steps = np.arange(o.shape[1])[None, :]
+    valid = steps < lens[:, None]
+    pos = np.where(valid[..., None], o[..., 0:3], np.nan)
+    yaw_err = np.where(valid, np.arctan2(o[..., 12], o[..., 9]), np.nan)  # R[1,0], R[0,0] of Rz(e)Ry Rx
+    yaw = _yaw_from_obs(np.nan_to_num(pos), np.nan_to_num(yaw_err), goal, yaw_freeze)
+    rel = o[:, 0, 28:37].reshape(-1, 3, 3) if o.shape[-1] >= 37 else np.zeros((o.shape[0], 0, 3))
+    obstacles = o[:, 0, None, 0:2] + rel[..., 0:2]  # (k, 3, 2) world XY of each obstacle
+    obstacles = np.where((rel[..., 2] > 0)[..., None], obstacles, np.nan)
+    return {
+        "positions": pos.astype(np.float32),  # (k, L, 3), NaN after the episode
+        "yaw": np.where(valid, yaw, np.nan).astype(np.float32),  # (k, L) world yaw
+        "yaw_error": yaw_err.astype(np.float32),  # (k, L)
+        "obstacles": obstacles.astype(np.float32),  # (k, 3, 2), NaN for absent obstacles
+        "lengths": lens.astype(np.int64),  # (k,)
+        "goal": np.asarray(goal, dtype=np.float32),
+        **{key: v.cpu().numpy().astype(bool) for key, v in outcome.items()},  # (k,) how it ended
+    }
+
+
+def load_policy(run: str | Path, checkpoint: str = "", device: str = "") -> tuple[TrainConfig, Any, dict]:
+    """(config, deterministic policy on raw obs, checkpoint) of a run folder."""
+    from curiofly.nets.normalizer import RunningMeanStd
+    from curiofly.train.trainer import build_model
+
+    run = Path(run)
+    if not (run / "config.json").exists():
+        raise ValueError(f"{run} is not a run folder (no config.json); pass the folder curiofly train wrote")
+    cfg = config_from_dict(TrainConfig, read_json(run / "config.json"))
+    if device:
+        cfg = _replace(cfg, device=device)
+    state = load_checkpoint(checkpoint or run, map_location=cfg.device)
+    obs_dim = state["obs_rms"]["mean"].shape[0]
+    act_dim = state["model"]["log_std"].shape[0]
+    model = build_model(cfg, obs_dim, act_dim, state["num_value_heads"])
+    model.load_state_dict(state["model"])
+    model.eval()
+    rms = RunningMeanStd((obs_dim,), cfg.net.obs_clip, cfg.net.obs_var_floor).to(cfg.device)
+    rms.load_state_dict(state["obs_rms"])
+
+    def policy(obs: Tensor) -> Tensor:
+        return model.action_mean(rms.normalize(obs.to(torch.float32)))
+
+    return cfg, policy, state
+
+
+def _replace(cfg: TrainConfig, **changes: Any) -> TrainConfig:
+    import dataclasses
+
+    return dataclasses.replace(cfg, **changes)
+
+
+def evaluate_run(
+    run: str | Path,
+    episodes: int = 100,
+    seed: int = -1,
+    num_envs: int = 0,
+    checkpoint: str = "",
+    trajectories: int = 4,
+    device: str = "",
+    env: Any = None,
+) -> tuple[EvalResult, Path]:
+    """Evaluate a run folder's policy and write eval_<iteration>.json and trajectories_<iteration>.npz.
+
+    Returns:
+        (result, path of the JSON file).
+    """
+    from curiofly.train.trainer import build_env
+
+    cfg, policy, state = load_policy(run, checkpoint, device)
+    seed = cfg.seed + 1_000_003 if seed < 0 else seed
+    if env is None:
+        # eager: an evaluation is a few thousand steps, shorter than a compile of the step core
+        env = build_env(cfg, num_envs=num_envs or min(episodes, 256), seed=seed, compile=False)
+    task = cfg.task_config
+    result = evaluate_policy(policy, env, episodes, trajectories, seed, task.goal, task.yaw_freeze_half_width)
+    iteration = int(state["counters"]["iteration"])
+    result.summary["iteration"] = float(iteration)
+    result.summary["train_env_steps"] = float(state["counters"]["env_steps"])
+    folder = Path(run) / "eval"
+    folder.mkdir(parents=True, exist_ok=True)
+    path = folder / f"eval_{iteration:07d}.json"
+    atomic_write_text(path, json.dumps(_json_ready(result.summary), indent=1) + "\n")
+    if result.trajectories:
+        np.savez_compressed(folder / f"trajectories_{iteration:07d}.npz", **result.trajectories)
+    return result, path
+
+
+def _json_ready(d: dict[str, float]) -> dict[str, float | None]:
+    out: dict[str, float | None] = {}
+    for k, v in d.items():
+        out[k] = None if not math.isfinite(v) else (int(v) if k in ("episodes", "iteration") else v)
+    return out
+
+
+def format_eval(summary: dict[str, float]) -> str:
+    """A few human-readable lines of an evaluation summary."""
+
+    def pct(key: str) -> str:
+        v = summary.get(key, float("nan"))
+        return "  n/a" if not math.isfinite(v) else f"{100 * v:5.1f}%"
+
+    lines = [
+        f"episodes {int(summary['episodes'])}: success {pct('success_rate')}  crash {pct('crash_rate')}  "
+        f"obstacle hit {pct('obstacle_hit_rate')}  timeout {pct('timeout_rate')}",
+        f"mean return {summary.get('mean_return', float('nan')):.1f}  "
+        f"mean length {summary.get('mean_length', float('nan')):.0f} steps",
+    ]
+    errs = [(k[5:], v) for k, v in summary.items() if k.startswith("mean_err_") or k.startswith("mean_dist_")]
+    if errs:
+        lines.append("mean " + "  ".join(f"{k} {v:.3f}" for k, v in errs if math.isfinite(v)))
+    return "\n".join(lines)
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point of ``curiofly eval``."""
+    args = tyro.cli(EvalArgs, args=argv, prog="curiofly eval")
+    result, path = evaluate_run(
+        args.run, args.episodes, args.seed, args.num_envs, args.checkpoint, args.trajectories, args.device
+    )
+    print(format_eval(result.summary))
+    print(f"written: {path}", file=sys.stderr if args.json else sys.stdout)
+    if args.json:
+        print(json.dumps(_json_ready(result.summary)))
+    return 0

@@ -1,0 +1,288 @@
+"""One PPO iteration: act -> step -> store -> curiosity -> advantages -> update (SPEC §5).
+
+`Trainer` owns everything that changes during training (env, networks, observation normaliser,
+optimisers, random streams, counters, the optional curiosity module) and nothing that writes files:
+`curiofly.train.runner` adds logging, checkpoints and evaluation around it; `curiofly bench train`
+times it bare.
+
+Order inside one iteration (the normaliser is frozen from the start of the rollout to the end of the
+update, so the stored log-probabilities are exactly those of the policy being updated):
+
+1. rollout: T steps of N copies with the Gaussian policy on the normalised observation;
+2. curiosity (if any): ``intrinsic_reward(block)``, ``observe(block)``, ``update(iteration)``;
+3. values V (and V_C) of every s_t and s_{t+1} in one batched pass, per-head GAE, combined advantage;
+4. PPO update;
+5. the observation normaliser absorbs the rollout's observations.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from typing import Any, Protocol
+
+import torch
+from torch import Tensor
+
+from curiofly.algos.gae import compute_advantages
+from curiofly.algos.ppo import PPO
+from curiofly.curiosity.base import CuriosityModule
+from curiofly.nets.actor_critic import ActorCritic
+from curiofly.nets.normalizer import RunningMeanStd
+from curiofly.storage.rollout import RolloutBuffer, TrainBatch
+from curiofly.train.config import TrainConfig
+from curiofly.train.episode_stats import EpisodeStats
+
+__all__ = ["BatchedEnv", "CuriosityFactory", "Trainer", "build_env", "build_model"]
+
+
+class BatchedEnv(Protocol):
+    """The batched task env contract of ``curiofly.envs.make_env`` (what the trainer relies on)."""
+
+    num_envs: int
+    obs_dim: int
+    act_dim: int
+    device: torch.device
+    dtype: torch.dtype
+
+    def reset(self, seed: int | None = None) -> tuple[Tensor, dict[str, Any]]: ...
+
+    def step(self, actions: Tensor) -> tuple[Tensor, Tensor, Tensor, Tensor, dict[str, Any]]: ...
+
+
+CuriosityFactory = Callable[[BatchedEnv], CuriosityModule]
+"""Builds a curiosity module for the run's env (called once, after the env exists)."""
+
+
+def build_env(
+    cfg: TrainConfig, num_envs: int | None = None, seed: int | None = None, compile: bool | None = None
+) -> BatchedEnv:
+    """The run's task env from its config (``num_envs``, ``seed`` and ``compile`` override the config's)."""
+    from curiofly.envs import make_env
+
+    if compile is None:
+        compile = {"on": True, "off": False, "auto": None}[cfg.env_compile]
+
+    return make_env(
+        cfg.task,
+        num_envs=cfg.num_envs if num_envs is None else num_envs,
+        device=cfg.device,
+        seed=cfg.seed if seed is None else seed,
+        config=cfg.task_config,
+        sim=cfg.sim,
+        vehicle=cfg.vehicle,
+        compile=compile,
+    )
+
+
+def build_model(cfg: TrainConfig, obs_dim: int, act_dim: int, num_value_heads: int) -> ActorCritic:
+    """The networks, initialised from the run's seed."""
+    gen = torch.Generator().manual_seed(cfg.seed)
+    n = cfg.net
+    model = ActorCritic(
+        obs_dim,
+        act_dim,
+        num_value_heads,
+        split=n.split,
+        hidden=n.hidden,
+        learn_log_std=n.learn_log_std,
+        log_std_init=n.log_std_init,
+        policy_out_std=n.policy_out_std,
+        value_out_std=n.value_out_std,
+        generator=gen,
+        matmul_dtype=None if n.matmul_dtype == "float32" else torch.bfloat16,
+    )
+    return model.to(cfg.device)
+
+
+class Trainer:
+    """PPO (one head) or PPO with a curiosity module (two heads) on a batched env.
+
+    Args:
+        cfg: the run's configuration.
+        env: a batched env following the `BatchedEnv` contract; default: `build_env(cfg)`.
+        curiosity: a `CuriosityModule`, a `CuriosityFactory` that builds one from the env, or None for
+            plain PPO. With a module the networks get the curiosity head V_C and its own optimiser.
+    """
+
+    def __init__(
+        self,
+        cfg: TrainConfig,
+        env: BatchedEnv | None = None,
+        curiosity: CuriosityModule | CuriosityFactory | None = None,
+    ) -> None:
+        self.cfg = cfg
+        self.device = torch.device(cfg.device)
+        if cfg.threads:
+            torch.set_num_threads(cfg.threads)
+        if cfg.flush_denormal and self.device.type == "cpu":
+            torch.set_flush_denormal(True)
+        self.env = env if env is not None else build_env(cfg)
+        if self.env.num_envs != cfg.num_envs:
+            raise ValueError(
+                f"TrainConfig.num_envs is {cfg.num_envs} but the env has {self.env.num_envs} copies"
+            )
+        if curiosity is not None and not isinstance(curiosity, CuriosityModule):
+            curiosity = curiosity(self.env)
+        self.curiosity: CuriosityModule | None = curiosity
+        heads = 1 if curiosity is None else 2
+        obs_dim, act_dim = self.env.obs_dim, self.env.act_dim
+        if cfg.net.split >= obs_dim:
+            raise ValueError(
+                f"NetConfig.split must be below the observation size {obs_dim}, got {cfg.net.split}"
+            )
+        self.model = build_model(cfg, obs_dim, act_dim, heads)
+        self.obs_rms = RunningMeanStd((obs_dim,), cfg.net.obs_clip, cfg.net.obs_var_floor).to(self.device)
+        self.ppo = PPO(self.model, cfg.ppo)
+        self.generator = torch.Generator(device=self.device).manual_seed(cfg.seed + 1)  # actions, minibatches
+        t, n = cfg.steps_per_env, cfg.num_envs
+        self.buffer = RolloutBuffer(t, n, obs_dim, act_dim, self.device, torch.float32)
+        self.stats = EpisodeStats(t, n, self.device)
+        self.iteration = 0  # PPO updates done
+        self.env_steps = 0  # environment steps taken in training
+        self.episodes = 0  # training episodes finished
+        self.elapsed_s = 0.0  # wall time spent in iterations (accumulates over resumes)
+        self._obs: Tensor | None = None  # (N, O) current raw observation
+        self._reset_seed = cfg.seed
+
+    @property
+    def num_value_heads(self) -> int:
+        """1 for plain PPO, 2 with a curiosity module."""
+        return self.model.num_value_heads
+
+    # ------------------------------------------------------------------------------------- rollout
+    @torch.no_grad()
+    def collect(self) -> dict[str, float]:
+        """Fill the rollout buffer with T steps of every copy; returns the episode and reward means."""
+        if self._obs is None:
+            obs, _ = self.env.reset(seed=self._reset_seed)
+            self._obs = obs.to(torch.float32)
+        obs = self._obs
+        buf, model, gen = self.buffer, self.model, self.generator
+        mean_obs, inv_std = (s.to(torch.float32) for s in self.obs_rms.scale())
+        clip = self.obs_rms.clip
+        for t in range(buf.num_steps):
+            obs_n = ((obs - mean_obs) * inv_std).clamp_(-clip, clip)  # (N, O)
+            actions, logp = model.sample(model.action_mean(obs_n), gen)  # (N, A), (N,)
+            next_obs, reward, terminated, truncated, info = self.env.step(actions)
+            done = terminated | truncated  # (N,)
+            final = info.get("final_obs")
+            stored_next = next_obs if final is None else torch.where(done.unsqueeze(-1), final, next_obs)
+            buf.insert(t, obs, actions, logp, reward, terminated, truncated, stored_next)
+            self.stats.record(t, info, done)
+            obs = next_obs
+        self._obs = obs
+        self.env_steps += buf.num_steps * buf.num_envs
+        out = self.stats.summarize()
+        self.episodes += int(out.get("episode/count", 0))
+        out["reward/ext"] = float(buf.rewards.mean())
+        return out
+
+    # -------------------------------------------------------------------------------------- learning
+    @torch.no_grad()
+    def _advantages(self, rewards_int: Tensor | None) -> TrainBatch:
+        buf = self.buffer
+        t, n, o = buf.obs.shape
+        both = torch.cat((buf.obs.reshape(t * n, o), buf.next_obs.reshape(t * n, o)))  # (2B, O)
+        both_n = self.obs_rms.normalize(both)
+        values_all = self.model.values(both_n)  # (2B, H)
+        heads = values_all.shape[1]
+        values = values_all[: t * n].reshape(t, n, heads)  # (T, N, H) V(s_t)
+        next_values = values_all[t * n :].reshape(t, n, heads)  # (T, N, H) V(s_{t+1})
+        rewards = buf.rewards.unsqueeze(-1)  # (T, N, 1)
+        if heads == 2:
+            r_int = rewards_int if rewards_int is not None else torch.zeros_like(buf.rewards)
+            rewards = torch.cat((rewards, r_int.to(rewards.dtype).unsqueeze(-1)), -1)  # (T, N, 2)
+        p = self.cfg.ppo
+        adv = compute_advantages(
+            rewards, values, next_values, buf.terminated, buf.truncated, p.gamma, p.gae_lambda
+        )
+        b = t * n
+        return TrainBatch(
+            obs=both_n[:b],
+            actions=buf.actions.reshape(b, -1),
+            logp_old=buf.logp.reshape(b),
+            advantages=adv.policy.reshape(b),
+            returns=adv.returns.reshape(b, heads),
+            values_old=values.reshape(b, heads),
+        )
+
+    def learn(self) -> dict[str, float]:
+        """Curiosity, advantages, PPO update and normaliser update on the filled buffer."""
+        out: dict[str, float] = {}
+        r_int = None
+        t0 = time.perf_counter()
+        if self.curiosity is not None:
+            block = self.buffer.curiosity_block()
+            r_int = self.curiosity.intrinsic_reward(block)  # (T, N)
+            self.curiosity.observe(block)
+            out.update({f"curiosity/{k}": v for k, v in self.curiosity.update(self.iteration).items()})
+            out["reward/int"] = float(r_int.mean())
+        t1 = time.perf_counter()
+        if self.cfg.ppo.anneal_lr:
+            self.ppo.set_learning_rate(1.0 - self.iteration / self.cfg.num_iterations)
+        batch = self._advantages(r_int)
+        out.update(self.ppo.update(batch, self.generator))
+        self.obs_rms.update(self.buffer.obs)
+        self.iteration += 1
+        out["time/curiosity_s"] = t1 - t0
+        return out
+
+    def iterate(self) -> dict[str, float]:
+        """One rollout and one update; returns every metric of the iteration (dict[str, float])."""
+        t0 = time.perf_counter()
+        metrics = self.collect()
+        t1 = time.perf_counter()
+        metrics.update(self.learn())
+        t2 = time.perf_counter()
+        steps = self.buffer.num_steps * self.buffer.num_envs
+        self.elapsed_s += t2 - t0
+        metrics["time/rollout_s"] = t1 - t0
+        metrics["time/update_s"] = t2 - t1 - metrics["time/curiosity_s"]
+        metrics["perf/env_steps_per_s"] = steps / (t2 - t0)
+        metrics["perf/rollout_steps_per_s"] = steps / (t1 - t0)
+        return metrics
+
+    # ------------------------------------------------------------------------------------ policy use
+    @torch.no_grad()
+    def act_deterministic(self, obs: Tensor) -> Tensor:
+        """The evaluation action (the Gaussian's mean) for raw observations (N, O)."""
+        return self.model.action_mean(self.obs_rms.normalize(obs.to(torch.float32)))
+
+    # ------------------------------------------------------------------------------------ checkpoint
+    def state_dict(self) -> dict[str, Any]:
+        """Everything needed to continue: networks, both optimisers, normaliser, RNG states, counters."""
+        return {
+            "model": self.model.state_dict(),
+            "optimizers": self.ppo.state_dict(),
+            "obs_rms": self.obs_rms.state_dict(),
+            "rng": {"generator": self.generator.get_state(), "torch": torch.get_rng_state()},
+            "counters": {
+                "iteration": self.iteration,
+                "env_steps": self.env_steps,
+                "episodes": self.episodes,
+                "elapsed_s": self.elapsed_s,
+            },
+            "num_value_heads": self.num_value_heads,
+            "curiosity": None if self.curiosity is None else self.curiosity.state_dict(),
+        }
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        """Restore a `state_dict`. The env restarts from fresh episodes (seeded from the iteration)."""
+        if state["num_value_heads"] != self.num_value_heads:
+            raise ValueError(
+                f"checkpoint has {state['num_value_heads']} value heads, this run {self.num_value_heads}: "
+                "resume with the same --algo"
+            )
+        self.model.load_state_dict(state["model"])
+        self.ppo.load_state_dict(state["optimizers"])
+        self.obs_rms.load_state_dict(state["obs_rms"])
+        self.generator.set_state(state["rng"]["generator"])
+        torch.set_rng_state(state["rng"]["torch"])
+        c = state["counters"]
+        self.iteration, self.env_steps = int(c["iteration"]), int(c["env_steps"])
+        self.episodes, self.elapsed_s = int(c["episodes"]), float(c["elapsed_s"])
+        if self.curiosity is not None and state.get("curiosity") is not None:
+            self.curiosity.load_state_dict(state["curiosity"])
+        self._obs = None
+        self._reset_seed = self.cfg.seed + 1_000_003 * self.iteration

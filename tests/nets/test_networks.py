@@ -1,0 +1,86 @@
+"""The paper's networks: split input, Gaussian policy, value heads, running normalisation."""
+
+import math
+
+import numpy as np
+import pytest
+import torch
+
+from curiofly.nets import ActorCritic, RunningMeanStd, SplitInputMLP
+
+
+def test_split_input_layer_sizes():
+    net = SplitInputMLP(38, 28, 256, 4)
+    assert net.first.weight.shape == (256, 28)
+    assert net.second.weight.shape == (256, 266)
+    assert net.out.weight.shape == (4, 256)
+
+
+def test_tail_entries_enter_at_the_second_layer():
+    net = SplitInputMLP(38, 28, 256, 1, generator=torch.Generator().manual_seed(0))
+    x = torch.zeros(1, 38, requires_grad=True)
+    net(x).sum().backward()
+    # tail gradient flows only through the second layer's last 10 input columns
+    w2 = net.second.weight
+    expected_tail = (net.out.weight @ w2[:, 256:]).flatten()  # tanh'(0) = 1 at the zero input's biases
+    assert torch.allclose(x.grad[0, 28:], expected_tail, atol=1e-6)
+
+
+def test_normc_rows_and_seed():
+    a = SplitInputMLP(38, 28, 256, 4, out_std=0.01, generator=torch.Generator().manual_seed(3))
+    b = SplitInputMLP(38, 28, 256, 4, out_std=0.01, generator=torch.Generator().manual_seed(3))
+    assert torch.equal(a.out.weight, b.out.weight)
+    assert a.out.weight.norm(dim=1).tolist() == pytest.approx([0.01] * 4, rel=1e-5)
+    assert a.first.weight.norm(dim=1).mean().item() == pytest.approx(1.0, rel=1e-5)
+
+
+def test_heads_and_param_groups():
+    one = ActorCritic(num_value_heads=1)
+    two = ActorCritic(num_value_heads=2)
+    assert one(torch.zeros(2, 38)).values.shape == (2, 1)
+    assert two(torch.zeros(2, 38)).values.shape == (2, 2)
+    main, cur = set(map(id, two.main_parameters())), set(map(id, two.curiosity_value_parameters()))
+    assert not main & cur and main | cur == set(map(id, two.parameters()))
+    assert list(one.curiosity_value_parameters()) == []
+
+
+def test_fixed_sigma_is_not_a_parameter_and_learned_is():
+    fixed = ActorCritic()
+    learned = ActorCritic(learn_log_std=True)
+    assert "log_std" not in dict(fixed.named_parameters()) and fixed.log_std.exp().tolist() == [1.0] * 4
+    assert "log_std" in dict(learned.named_parameters())
+
+
+def test_log_prob_and_entropy_match_torch_normal():
+    ac = ActorCritic(log_std_init=-0.5, generator=torch.Generator().manual_seed(0))
+    mean = torch.randn(5, 4)
+    actions, logp = ac.sample(mean, torch.Generator().manual_seed(1))
+    ref = torch.distributions.Normal(mean, torch.full((4,), math.exp(-0.5)))
+    assert torch.allclose(logp, ref.log_prob(actions).sum(-1), atol=1e-5)
+    assert torch.allclose(ac.log_prob(mean, actions), logp, atol=1e-5)
+    assert ac.entropy().item() == pytest.approx(ref.entropy().sum(-1)[0].item(), rel=1e-6)
+
+
+def test_running_mean_std_matches_numpy_and_floors_and_clips():
+    g = torch.Generator().manual_seed(0)
+    a, b = torch.randn(100, 3, generator=g) * 3 + 1, torch.randn(50, 3, generator=g)
+    rms = RunningMeanStd((3,), epsilon=0.0)
+    rms.update(a)
+    rms.update(b)
+    data = torch.cat((a, b)).double().numpy()
+    assert np.allclose(rms.mean.numpy(), data.mean(0)) and np.allclose(rms.var.numpy(), data.var(0))
+    const = RunningMeanStd((1,))
+    const.update(torch.ones(10, 1))
+    assert const.normalize(torch.tensor([[1.05]])).item() == pytest.approx(0.5, rel=1e-3)  # std floored: 0.1
+    assert const.normalize(torch.tensor([[100.0]])).item() == 5.0
+
+
+def test_bfloat16_second_layer_stays_close_to_float32():
+    a = SplitInputMLP(38, 28, 256, 4, out_std=1.0, generator=torch.Generator().manual_seed(0))
+    b = SplitInputMLP(38, 28, 256, 4, out_std=1.0, generator=torch.Generator().manual_seed(0),
+                      matmul_dtype=torch.bfloat16)  # fmt: skip
+    x = torch.randn(64, 38, generator=torch.Generator().manual_seed(1))
+    ya, yb = a(x), b(x)
+    assert yb.dtype == torch.float32 and (ya - yb).abs().max().item() < 0.05 * ya.abs().max().item()
+    yb.sum().backward()
+    assert b.second.weight.grad.dtype == torch.float32

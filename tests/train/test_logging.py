@@ -1,0 +1,54 @@
+"""Episode statistics, metrics files and the evaluation of a policy (fake env)."""
+
+import csv
+import math
+
+import numpy as np
+import torch
+
+from curiofly.train.episode_stats import EpisodeStats
+from curiofly.train.evaluate import evaluate_policy
+from curiofly.train.logger import MetricsLogger, read_metrics
+
+
+def test_episode_means_only_over_finished_episodes():
+    stats = EpisodeStats(2, 2)
+    for t, done in enumerate(([True, False], [False, True])):
+        d = torch.tensor(done)
+        info = {
+            "episode": {"done": d, "return": torch.tensor([10.0 * (t + 1), 99.0]), "crashed": torch.ones(2),
+                        "dist_obstacles": torch.full((2,), float("nan"))},
+            "reward_terms": {"r_pos": torch.tensor([1.0, 3.0])},
+        }  # fmt: skip
+        stats.record(t, info, d)
+    out = stats.summarize()
+    assert out["episode/count"] == 2.0
+    assert out["episode/return"] == (10.0 + 99.0) / 2  # copy 0 at t=0 (10), copy 1 at t=1 (99)
+    assert out["episode/failed_fly"] == 1.0 and math.isnan(out["episode/dist_obstacles"])
+    assert out["reward/r_pos"] == 2.0
+
+
+def test_logger_widens_csv_and_keeps_nan_empty(tmp_path):
+    log = MetricsLogger(tmp_path, tensorboard=False)
+    log.log(1, 100, 1.0, {"a": 1.0})
+    log.log(2, 200, 2.0, {"a": float("nan"), "b": 2.0})
+    rows = list(csv.DictReader(open(tmp_path / "metrics.csv")))
+    assert rows[0]["b"] == "" and rows[1]["a"] == "" and rows[1]["b"] == "2.0"
+    assert read_metrics(tmp_path)[1]["a"] is None
+    resumed = MetricsLogger(tmp_path, tensorboard=False, resume_iteration=1)
+    assert [r["iteration"] for r in resumed.rows] == [1]
+
+
+def test_evaluate_policy_counts_first_episodes_and_records_trajectories(fake_env_cls):
+    env = fake_env_cls(3, time_limit=12)
+    result = evaluate_policy(lambda obs: torch.zeros(obs.shape[0], 4), env, episodes=5, trajectories=2)
+    s = result.summary
+    assert s["episodes"] == 5 and 0.0 <= s["success_rate"] <= 1.0 and "mean_err_x" in s
+    assert s["success_rate"] + s["crash_rate"] + s["timeout_rate"] == 1.0
+    tr = result.trajectories
+    assert tr["positions"].shape[0] == 2 and tr["positions"].shape[2] == 3
+    first_len = tr["lengths"][0]
+    assert (
+        np.isfinite(tr["positions"][0, :first_len]).all() and np.isnan(tr["positions"][0, first_len:]).all()
+    )
+    assert tr["obstacles"].shape == (2, 3, 2) and np.allclose(tr["obstacles"][0, 0], [3.0, 3.0], atol=1e-5)

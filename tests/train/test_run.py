@@ -1,0 +1,145 @@
+"""The run loop's outputs, checkpoints and resume, and the train / eval command lines (on the fake env)."""
+
+import csv
+import json
+
+import torch
+
+from curiofly.train import checkpoint as ckpt
+from curiofly.train.config import OutputConfig, PPOConfig, TrainConfig, config_from_dict, config_to_dict
+from curiofly.train.logger import read_metrics
+from curiofly.train.runner import train
+from curiofly.train.trainer import Trainer
+
+
+def tiny(tmp_path, **kw) -> TrainConfig:
+    base = dict(
+        task="hover",
+        num_envs=4,
+        steps_per_env=16,
+        total_steps=64 * 3,
+        out=str(tmp_path),
+        name="run",
+        ppo=PPOConfig(epochs=1, minibatch_size=32),
+        env_compile="off",
+        output=OutputConfig(
+            tensorboard=False, progress=False, eval_episodes=4, checkpoint_every=2, visitation_every=2
+        ),
+    )
+    base.update(kw)
+    return TrainConfig(**base)
+
+
+def test_config_round_trips_through_json():
+    cfg = TrainConfig(task="hover", ppo=PPOConfig(lr=1e-3, grad_clip="global"))
+    again = config_from_dict(TrainConfig, json.loads(json.dumps(config_to_dict(cfg))))
+    assert again == cfg
+
+
+def test_train_writes_the_run_folder(tmp_path, patch_build_env):
+    result = train(
+        tiny(
+            tmp_path,
+            output=OutputConfig(progress=False, eval_episodes=4, checkpoint_every=2, visitation_every=2),
+        ),
+        echo=False,
+    )
+    run = result.run_dir
+    assert config_from_dict(TrainConfig, json.loads((run / "config.json").read_text())).num_envs == 4
+    rows = list(csv.DictReader(open(run / "metrics.csv")))
+    assert [int(r["iteration"]) for r in rows] == [1, 2, 3]
+    assert {"episode/return", "episode/failed_fly", "loss/value", "ppo/approx_kl", "reward/r_pos"} <= set(
+        rows[0]
+    )
+    assert len(read_metrics(run)) == 3
+    assert sorted(p.name for p in (run / "visitation").iterdir()) == [
+        "visit_0000002.npz",
+        "visit_0000003.npz",
+    ]
+    assert [p.name for p in ckpt.checkpoint_paths(run)] == ["ckpt_0000002.pt", "ckpt_0000003.pt"]
+    assert any((run / "tb").iterdir())
+    assert (run / "eval" / "eval_0000003.json").exists() and (
+        run / "eval" / "trajectories_0000003.npz"
+    ).exists()
+    assert result.eval_summary["episodes"] == 4
+    assert "evaluation" in (run / "summary.txt").read_text()
+    assert not list((run / "checkpoints").glob("*.tmp"))
+
+
+def test_checkpoint_round_trip_gives_identical_actions(tmp_path, fake_env_cls):
+    cfg = tiny(tmp_path)
+    a = Trainer(cfg, env=fake_env_cls(4))
+    a.iterate()
+    a.iterate()
+    path = ckpt.save_checkpoint(tmp_path, a.iteration, a.state_dict())
+    b = Trainer(TrainConfig(**{**cfg.__dict__, "seed": 7}), env=fake_env_cls(4))
+    b.load_state_dict(ckpt.load_checkpoint(path))
+    obs = torch.randn(16, 38) * 3
+    assert torch.equal(a.act_deterministic(obs), b.act_deterministic(obs))
+    mean = a.model.action_mean(a.obs_rms.normalize(obs))
+    sa, _ = a.model.sample(mean, a.generator)
+    sb, _ = b.model.sample(mean, b.generator)
+    assert torch.equal(sa, sb)  # the action-noise stream continues identically
+    assert b.iteration == 2 and b.env_steps == a.env_steps
+    for sa_, sb_ in zip(a.ppo.optimizers, b.ppo.optimizers, strict=True):
+        assert torch.equal(sa_.state_dict()["state"][0]["exp_avg"], sb_.state_dict()["state"][0]["exp_avg"])
+
+
+def test_keep_prunes_old_checkpoints(tmp_path):
+    for it in range(1, 6):
+        ckpt.save_checkpoint(tmp_path, it, {"x": it}, keep=2)
+    assert [p.name for p in ckpt.checkpoint_paths(tmp_path)] == ["ckpt_0000004.pt", "ckpt_0000005.pt"]
+    assert ckpt.load_checkpoint(tmp_path)["x"] == 5
+
+
+def test_resume_continues_from_the_last_checkpoint(tmp_path, patch_build_env):
+    cfg = tiny(
+        tmp_path, output=OutputConfig(tensorboard=False, progress=False, eval_episodes=0, checkpoint_every=2)
+    )
+    first = train(cfg, echo=False)
+    assert first.trainer.iteration == 3
+    resumed = train(
+        TrainConfig(**{**cfg.__dict__, "resume": str(first.run_dir), "total_steps": 64 * 5}), echo=False
+    )
+    assert resumed.trainer.iteration == 5 and resumed.trainer.env_steps == 64 * 5
+    assert [r["iteration"] for r in read_metrics(first.run_dir)] == [1, 2, 3, 4, 5]
+
+
+def test_cli_train_then_eval(tmp_path, patch_build_env, capsys):
+    from curiofly.cli import main
+
+    args = "train --algo ppo --task hover --seed 3 --total-steps 128 --num-envs 4 --steps-per-env 16"
+    args += " --ppo.epochs 1 --output.eval-episodes 4 --output.no-progress --name cli --out"
+    rc = main(args.split() + [str(tmp_path)])
+    assert rc == 0
+    out = capsys.readouterr().out
+    assert "evaluation" in out and str(tmp_path / "cli") in out
+    rc = main(["eval", str(tmp_path / "cli"), "--episodes", "6", "--json"])
+    assert rc == 0
+    last = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert last["episodes"] == 6
+    assert {"success_rate", "crash_rate", "obstacle_hit_rate", "mean_return"} <= set(last)
+    cfg = json.loads((tmp_path / "cli" / "config.json").read_text())
+    assert cfg["seed"] == 3 and cfg["preset"] == "hover-demo"
+
+
+def test_cli_refuses_to_overwrite_a_run(tmp_path, patch_build_env, capsys):
+    from curiofly.train.cli import main
+
+    args = "--task hover --total-steps 64 --num-envs 4 --steps-per-env 16 --name x --output.eval-episodes 0"
+    args = args.split() + ["--output.no-progress", "--out", str(tmp_path)]
+    assert main(args) == 0
+    assert main(args) == 2
+    assert "--resume" in capsys.readouterr().err
+
+
+def test_cli_train_then_eval_on_the_real_env(tmp_path, capsys):
+    from curiofly.cli import main
+
+    args = "train --algo ppo --task hover --total-steps 128 --num-envs 4 --steps-per-env 16 --ppo.epochs 1"
+    args += " --env-compile off --hover.time-limit 200 --output.eval-episodes 2 --output.no-progress"
+    args += " --output.no-tensorboard --name real --out"
+    assert main(args.split() + [str(tmp_path)]) == 0
+    assert main(["eval", str(tmp_path / "real"), "--episodes", "3", "--json"]) == 0
+    last = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert last["episodes"] == 3 and 0.0 <= last["success_rate"] <= 1.0

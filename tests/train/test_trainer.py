@@ -1,0 +1,119 @@
+"""The PPO iteration on a fake env: storage, truncation bootstrap, curiosity plug-in, metrics."""
+
+import math
+
+import pytest
+import torch
+
+from curiofly.curiosity.base import CuriosityBlock, CuriosityModule
+from curiofly.train.config import OutputConfig, PPOConfig, TrainConfig
+from curiofly.train.trainer import Trainer
+
+
+def tiny_config(**kw) -> TrainConfig:
+    base = dict(
+        num_envs=4,
+        steps_per_env=32,
+        total_steps=4 * 32 * 3,
+        ppo=PPOConfig(epochs=2, minibatch_size=64),
+        env_compile="off",
+        output=OutputConfig(tensorboard=False, progress=False, eval_episodes=4, checkpoint_every=2),
+    )
+    base.update(kw)
+    return TrainConfig(**base)
+
+
+class RecordingCuriosity(CuriosityModule):
+    """Constant r_int = 1, records the order of calls."""
+
+    def __init__(self):
+        self.calls: list[str] = []
+        self.updates = 0
+
+    def intrinsic_reward(self, block: CuriosityBlock) -> torch.Tensor:
+        self.calls.append("reward")
+        assert block.obs.shape[:2] == block.rewards.shape == block.terminated.shape
+        return torch.ones_like(block.rewards)
+
+    def observe(self, block: CuriosityBlock) -> None:
+        self.calls.append("observe")
+
+    def update(self, ppo_update: int) -> dict[str, float]:
+        self.calls.append(f"update{ppo_update}")
+        self.updates += 1
+        return {"loss": 0.5}
+
+    def state_dict(self):
+        return {"updates": self.updates}
+
+    def load_state_dict(self, state):
+        self.updates = state["updates"]
+
+
+def test_plain_ppo_iteration_metrics(fake_env_cls):
+    trainer = Trainer(tiny_config(), env=fake_env_cls(4, time_limit=16))
+    assert trainer.num_value_heads == 1 and len(trainer.ppo.optimizers) == 1
+    m = trainer.iterate()
+    assert trainer.env_steps == 128 and trainer.iteration == 1
+    for key in (
+        "episode/return",
+        "episode/success",
+        "episode/failed_fly",
+        "episode/err_z",
+        "reward/r_pos",
+        "loss/policy",
+        "loss/value",
+        "ppo/approx_kl",
+        "ppo/explained_var",
+        "perf/env_steps_per_s",
+    ):
+        assert key in m and isinstance(m[key], float), key
+    assert "loss/value_int" not in m and m["episode/count"] > 0
+    assert math.isfinite(m["episode/return"])
+
+
+def test_truncation_stores_final_obs_as_next_obs(fake_env_cls):
+    env = fake_env_cls(2, time_limit=10)
+    trainer = Trainer(tiny_config(num_envs=2, steps_per_env=12), env=env)
+    trainer.collect()
+    buf = trainer.buffer
+    t_done = buf.done[:, 0].nonzero().flatten()[0].item()
+    # after the reset the next step's obs is a fresh spawn, not the stored final obs
+    assert not torch.equal(buf.next_obs[t_done, 0], buf.obs[t_done + 1, 0])
+    # where the episode continues, next_obs[t] is obs[t + 1]
+    cont = (~buf.done[:-1, 0]).nonzero().flatten()
+    assert torch.equal(buf.next_obs[cont, 0], buf.obs[cont + 1, 0])
+
+
+def test_curiosity_module_plugs_in_with_a_second_head(fake_env_cls):
+    cur = RecordingCuriosity()
+    trainer = Trainer(tiny_config(), env=fake_env_cls(4), curiosity=cur)
+    assert trainer.num_value_heads == 2 and len(trainer.ppo.optimizers) == 2
+    m1 = trainer.iterate()
+    m2 = trainer.iterate()
+    assert cur.calls == ["reward", "observe", "update0", "reward", "observe", "update1"]
+    assert m1["curiosity/loss"] == 0.5 and m2["reward/int"] == 1.0
+    assert "loss/value_int" in m2 and "ppo/explained_var_int" in m2
+
+
+def test_curiosity_factory_gets_the_env(fake_env_cls):
+    env = fake_env_cls(4)
+    seen = []
+
+    def factory(e):
+        seen.append(e)
+        return RecordingCuriosity()
+
+    trainer = Trainer(tiny_config(), env=env, curiosity=factory)
+    assert seen == [env] and isinstance(trainer.curiosity, RecordingCuriosity)
+
+
+def test_same_seed_same_numbers(fake_env_cls):
+    a = Trainer(tiny_config(), env=fake_env_cls(4, time_limit=16)).iterate()
+    b = Trainer(tiny_config(), env=fake_env_cls(4, time_limit=16)).iterate()
+    assert a["loss/policy"] == b["loss/policy"] and a["episode/return"] == b["episode/return"]
+
+
+def test_num_envs_mismatch_is_a_value_error(fake_env_cls):
+    with pytest.raises(ValueError, match="num_envs"):
+        Trainer(tiny_config(num_envs=8), env=fake_env_cls(4))
