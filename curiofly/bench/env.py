@@ -2,8 +2,10 @@
 
 Times `BatchedQuadEnv.step` end to end -- action checks, motor layer, physics, obstacles, reward,
 observation, automatic resets, the visitation grid and the periodic spawn-pool refills -- and reports the
-median over repeats. With ``--compile`` (default) the first step compiles the core (tens of seconds on CPU),
-which is excluded from the timing and reported separately.
+median over repeats (wall clock, and per CPU-second of the process). With ``--compile`` (default) the
+first step compiles the core (tens of seconds on CPU), which is excluded from the timing and reported
+separately. On a machine that other work keeps busy, ``--threads 1`` gives steadier numbers: OpenMP's
+barriers stall whenever a thread is descheduled.
 
     curiofly bench env --task l2fc --num-envs 4096 --json
 """
@@ -46,13 +48,14 @@ def bench_env(
     for i in range(warmup):
         env.step(actions[i % 16])
     sync()
-    rates = []
+    rates, cpu_rates = [], []
     for _ in range(repeats):
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         for i in range(steps):
             env.step(actions[i % 16])
         sync()
         rates.append(num_envs * steps / (time.perf_counter() - t0))
+        cpu_rates.append(num_envs * steps / max(time.process_time() - c0, 1e-9))
     return {
         "env_steps_per_s": statistics.median(rates),
         "num_envs": num_envs,
@@ -63,6 +66,8 @@ def bench_env(
         "repeats": repeats,
         "min_env_steps_per_s": min(rates),
         "max_env_steps_per_s": max(rates),
+        # Per CPU-second of this process: with one thread, a figure a busy machine disturbs much less.
+        "env_steps_per_cpu_s": statistics.median(cpu_rates),
         "first_step_s": first_step_s,
         "threads": torch.get_num_threads(),
     }
@@ -99,17 +104,21 @@ def main(argv: list[str] | None = None) -> int:
     print(f"task={args.task} device={args.device} compile={args.compile} threads={torch.get_num_threads()}")
     if args.compile:
         print("(the first step of each N compiles the step core: expect tens of seconds per N on CPU)")
-    print(f"{'num_envs':>9} {'env-steps/s':>14} {'min':>12} {'max':>12} {'first step s':>13} {'compiled':>9}")
+    header = (
+        f"{'num_envs':>9} {'env-steps/s':>14} {'min':>12} {'max':>12} {'per CPU-s':>12} {'first step s':>13}"
+    )
+    print(f"{header} {'compiled':>9}")
     for n in sizes:
         r = bench_env(args.task, n, args.steps, args.device, args.compile, args.repeats)
         results.append(r)
         print(
             f"{n:>9} {r['env_steps_per_s']:>14,.0f} {r['min_env_steps_per_s']:>12,.0f} "
-            f"{r['max_env_steps_per_s']:>12,.0f} {r['first_step_s']:>13.2f} {r['compiled']!s:>9}",
+            f"{r['max_env_steps_per_s']:>12,.0f} {r['env_steps_per_cpu_s']:>12,.0f} "
+            f"{r['first_step_s']:>13.2f} {r['compiled']!s:>9}",
             flush=True,
         )
     if args.json:
-        out = dict(results[-1])
+        out: dict[str, object] = dict(results[-1])
         if len(results) > 1:
             out["results"] = results
         print(json.dumps(out))

@@ -124,7 +124,7 @@ class BatchedQuadEnv:
         self._eager_core = build_step_core(config, self.vehicle, self.sim, geo)
         self.compiled = bool(compile) if compile is not None else num_envs >= COMPILE_MIN_ENVS
         # The C++ wrapper replaces inductor's Python glue (buffer allocation, views): ~50 us less per step.
-        options = {"cpp_wrapper": True} if self.device.type == "cpu" else {}
+        options: dict[str, Any] = {"cpp_wrapper": True} if self.device.type == "cpu" else {}
         self._core = (
             torch.compile(self._eager_core, fullgraph=True, dynamic=False, options=options)
             if self.compiled
@@ -143,8 +143,18 @@ class BatchedQuadEnv:
         self._sector_offset = arange % NUM_SECTORS if stagger else torch.zeros_like(arange)
         cells = config.visitation_cells
         self._visitation = torch.zeros(cells, cells, dtype=torch.int64, device=self.device)
-        self.state: TaskState | None = None
-        """The full task state; may be replaced (tests and tools construct states this way)."""
+        self._state: TaskState | None = None
+
+    @property
+    def state(self) -> TaskState | None:
+        """The full task state of the N copies (None before the first `reset`)."""
+        return self._state
+
+    @state.setter
+    def state(self, value: TaskState) -> None:
+        """Replace the state (tests and tools construct states this way); stored as dense copies, the
+        layout the compiled step expects, so that a constructed state does not trigger a recompile."""
+        self._state = dense_state(value)
 
     # ------------------------------------------------------------------------------------------- random
 
@@ -206,7 +216,7 @@ class BatchedQuadEnv:
         state, obs = unpack_fresh(rows, resets + 1)
         self._refill_used(state.resets)
         self._draw_noise()
-        self.state = dense_state(state)
+        self.state = state
         return obs.clone(), {}
 
     def _check(self, actions: Any) -> Tensor:
@@ -219,9 +229,7 @@ class BatchedQuadEnv:
             raise ValueError(f"actions must have shape {shape}, got {tuple(actions.shape)}")
         if not actions.is_floating_point():
             raise ValueError(f"actions must be a floating-point tensor of shape {shape}, got {actions.dtype}")
-        if not bool(torch.isfinite(actions).all()):
-            raise ValueError(f"actions of shape {shape} must be finite (got NaN or inf)")
-        return actions
+        return actions  # finiteness is checked inside the step core (one fused reduction)
 
     def _run_core(self, actions: Tensor) -> StepOutput:
         assert self.state is not None
@@ -257,8 +265,10 @@ class BatchedQuadEnv:
             self._refill_used(self.state.resets)
             self._draw_noise()
         out = self._run_core(actions)
+        if self.check_actions and not bool(out.actions_finite):  # nothing is committed on bad input
+            raise ValueError(f"actions of shape ({self.num_envs}, {ACT_DIM}) must be finite (got NaN or inf)")
         self._block_pos += 1
-        self.state = out.state
+        self._state = out.state
         self._visitation.view(-1).index_add_(0, out.visit_index.reshape(-1), out.visit_weight.reshape(-1))
         ep = out.episode
         episode = {
@@ -332,10 +342,10 @@ def make_env(
     >>> tuple(obs.shape), env.obs_dim, env.act_dim
     ((4, 38), 38, 4)
     """
-    expected = {"l2fc": L2FCConfig, "hover": HoverConfig}
+    expected: dict[str, type[L2FCConfig] | type[HoverConfig]] = {"l2fc": L2FCConfig, "hover": HoverConfig}
     if task not in expected:
         raise ValueError(f"task must be 'l2fc' or 'hover', got {task!r}")
-    cfg = config if config is not None else expected[task]()
+    cfg: TaskConfig = config if config is not None else expected[task]()
     if not isinstance(cfg, expected[task]):
         raise ValueError(
             f"config for task {task!r} must be a {expected[task].__name__}, got {type(cfg).__name__}"

@@ -91,6 +91,7 @@ class StepOutput(NamedTuple):
     episode: EpisodeStats  # of the episode that ended (where done)
     visit_index: Tensor  # (R, N) int64 flat visitation cell of each sub-step
     visit_weight: Tensor  # (R, N) int64 1 where that sub-step counts (alive, inside the grid)
+    actions_finite: Tensor  # () bool: every action entry was finite
 
 
 def _select(mask: Tensor, a: Tensor, b: Tensor) -> Tensor:
@@ -153,7 +154,7 @@ def fresh_rows(starts: Starts, cfg: TaskConfig) -> Tensor:
 def unpack_fresh(rows: Tensor, resets: Tensor) -> tuple[TaskState, Tensor]:
     """(N, FRESH_DIM) rows and the copies' start counts (N,) -> (fresh TaskState, its observation (N, 38))."""
     n = rows.shape[0]
-    pos, quat, heading, obstacles, obs = torch.split(rows, _FRESH_SPLITS, dim=-1)
+    pos, quat, heading, obstacles, obs = torch.split(rows, list(_FRESH_SPLITS), dim=-1)
     zeros3 = rows.new_zeros(n, 3)
     zeros4 = rows.new_zeros(n, 4)
     izeros = torch.zeros_like(resets)
@@ -303,6 +304,7 @@ def build_step_core(cfg: TaskConfig, vehicle: VehicleConfig, sim: SimConfig, geo
             episode=episode,
             visit_index=torch.stack(visit_index),
             visit_weight=torch.stack(visit_weight),
+            actions_finite=torch.isfinite(action).all(),
         )
 
     return core

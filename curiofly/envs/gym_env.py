@@ -103,6 +103,7 @@ class QuadEnv(gym.Env[np.ndarray, np.ndarray]):
         if seed is None and self.env.state is None:
             seed = int(self.np_random.integers(2**31))  # gymnasium's convention: unseeded is random
         obs, _ = self.env.reset(seed=seed)
+        assert self.env.state is not None
         self._trail = [self.env.state.vehicle.pos[0].cpu().numpy().copy()]
         self._view = None
         return obs[0].cpu().numpy().astype(np.float32), {}

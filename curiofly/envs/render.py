@@ -15,7 +15,7 @@ __all__ = ["render_frame"]
 
 
 def render_frame(
-    pos: Sequence[float],
+    pos: Sequence[float] | np.ndarray,
     yaw: float,
     obstacles: np.ndarray,
     goal: Sequence[float],

@@ -3,9 +3,6 @@
 Sampling runs outside any compiled region (a ``torch.Generator`` does not trace), vectorised over the M
 starts asked for: each obstacle is drawn for all M at once and only the rare draws that break a distance
 constraint are redrawn.
-
-A start is packed as one row of ``START_DIM`` numbers so that the batched env can keep a pool of them:
-``[x, y, z, yaw, roll, pitch, o0x, o0y, o1x, o1y, o2x, o2y]``.
 """
 
 from __future__ import annotations
@@ -22,7 +19,6 @@ from curiofly.envs.observation import MAX_OBSTACLES
 __all__ = [
     "NUM_SECTORS",
     "SECTOR_BANDS",
-    "START_DIM",
     "Starts",
     "place_obstacles",
     "sample_hover_starts",
@@ -30,9 +26,6 @@ __all__ = [
     "sample_starts",
     "sector_bounds",
 ]
-
-START_DIM = 6 + 2 * MAX_OBSTACLES
-"""Numbers per packed start."""
 
 # The 12 cells of the 4 x 4 grid over the ring, SPEC §3 order. Bands along an axis, with inner half-width
 # i and outer o: 0 = [-o, -i], 1 = [-i, 0], 2 = [0, i], 3 = [i, o]. Entries are (x band, y band).
@@ -61,19 +54,6 @@ class Starts(NamedTuple):
     roll: Tensor  # (M,) rad (0 unless random tilt is on)
     pitch: Tensor  # (M,) rad
     obstacles: Tensor  # (M, MAX_OBSTACLES, 2) obstacle centres; unused slots are 0
-
-    def pack(self) -> Tensor:
-        """(M, START_DIM) rows in the module's layout."""
-        m = self.pos.shape[0]
-        angles = torch.stack((self.yaw, self.roll, self.pitch), dim=-1)  # (M, 3)
-        return torch.cat((self.pos, angles, self.obstacles.reshape(m, 2 * MAX_OBSTACLES)), dim=-1)
-
-    @staticmethod
-    def unpack(rows: Tensor) -> Starts:
-        """Inverse of `pack` for (M, START_DIM) rows."""
-        m = rows.shape[0]
-        obstacles = rows[:, 6:].reshape(m, MAX_OBSTACLES, 2)
-        return Starts(rows[:, 0:3], rows[:, 3], rows[:, 4], rows[:, 5], obstacles)
 
 
 def sector_bounds(inner: float, outer: float) -> Tensor:

@@ -64,6 +64,16 @@ def test_bad_actions_raise_value_error_naming_the_shape(make, actions, match) ->
         env.step(actions)
 
 
+def test_non_finite_actions_change_nothing(make) -> None:
+    env = make(quiet_l2fc(), n=2)
+    before = env.state
+    with pytest.raises(ValueError, match="finite"):
+        env.step(torch.tensor([[0.0, 0.0, 0.0, 0.0], [0.0, float("nan"), 0.0, 0.0]]))
+    assert env.state is before and int(env.visitation.sum()) == 0
+    env.step(torch.zeros(2, 4))
+    assert env.state.step.tolist() == [1, 1]
+
+
 def test_step_before_reset_raises() -> None:
     env = make_env("hover", 1, compile=False)
     with pytest.raises(RuntimeError, match="reset"):
@@ -231,3 +241,22 @@ def test_episode_metrics_are_means_over_the_episode(make) -> None:
     assert ep["dist_goal"].item() == pytest.approx(math.sqrt(1 + 4 + 0.25), abs=1e-3)
     assert ep["err_roll"].item() < 1e-3 and ep["err_pitch"].item() < 1e-3
     assert math.isnan(ep["dist_obstacles"].item())  # no obstacles in Hover
+
+
+def test_compile_is_on_from_256_copies_unless_told() -> None:
+    assert make_env("hover", 256, compile=None).compiled
+    assert not make_env("hover", 255, compile=None).compiled
+    assert not make_env("hover", 256, compile=False).compiled
+
+
+def test_a_failing_compiler_falls_back_to_eager_with_a_warning() -> None:
+    env = make_env("hover", 2, compile=True, config=quiet_hover())
+    env.reset(seed=0)
+
+    def broken(*args):
+        raise RuntimeError("no C++ compiler")
+
+    env._core = broken
+    with pytest.warns(UserWarning, match="running eager"):
+        obs, *_ = env.step(torch.zeros(2, 4))
+    assert not env.compiled and obs.shape == (2, 38)
