@@ -17,9 +17,10 @@ $(STAMP): pyproject.toml
 	$(VENV)/bin/python -m pip install --quiet -e '.[dev]'
 	touch $(STAMP)
 
+# The main job: PPO learns Hover (preset 'hover-demo', 3M env steps, about 10 min on 2 cores), then
+# evaluates the deterministic policy and prints where the run folder, metrics and figures are.
 demo: $(STAMP)
-	$(VENV)/bin/curiofly validate physics
-	$(VENV)/bin/curiofly bench sim --num-envs 4096
+	$(VENV)/bin/curiofly train --algo ppo --task hover --out runs
 
 test: $(STAMP)
 	$(VENV)/bin/python -m pytest -q

@@ -122,7 +122,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--steps-per-env", type=int, default=1024)
     parser.add_argument("--iterations", type=int, default=3, help="timed rollouts + updates per library")
     parser.add_argument("--warmup", type=int, default=1, help="untimed iterations first (env compile)")
-    parser.add_argument("--threads", type=int, default=0, help="torch threads for both (0: default)")
+    parser.add_argument("--threads", type=int, default=1, help="torch threads for both (0: torch default)")
     parser.add_argument("--json", action="store_true")
     args = parser.parse_args(argv)
     if args.threads:

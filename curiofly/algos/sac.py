@@ -5,15 +5,17 @@ the batched env through `curiofly.algos.sb3_vec_env.SB3VecEnv` and writes the sa
 (see `curiofly.train.runner`): config.json, metrics.csv / metrics.jsonl, tb/, visitation/, checkpoints/,
 eval/ and summary.txt.
 
+- Environment: on the command line ``--task`` takes the env (task config, sim, vehicle) and the metrics
+  window of PPO's preset for that task (`task_base`), so both algorithms train on the same env.
 - Iterations: SAC has no rollouts, so a metrics row covers a window of ``window_steps`` environment steps,
-  by default the PPO rollout size (16384), so that SAC and PPO curves share their x positions. The row
-  has every PPO column, in PPO's order; the PPO update columns that SAC cannot fill (`PPO_ONLY_COLUMNS`)
-  are NaN (empty cells), and SAC's own follow: loss/actor, loss/critic, loss/ent_coef, sac/ent_coef
-  (window means over the gradient steps), sac/n_updates, sac/replay_size. ``time/rollout_s`` is the
-  time spent inside the env's step, ``time/update_s`` the rest (SAC's action selection, replay buffer
-  and gradient steps interleave with the env steps).
+  PPO's rollout size (16384 for L2FC, 4096 with the Hover preset), so SAC and PPO curves share x
+  positions. The row has every PPO column, in PPO's order; the PPO update columns that SAC cannot
+  fill (`PPO_ONLY_COLUMNS`) are NaN (empty cells); SAC's own follow: loss/actor, loss/critic,
+  loss/ent_coef, sac/ent_coef (window means over the gradient steps), sac/n_updates, sac/replay_size.
+  ``time/rollout_s`` is the time spent inside the env's step, ``time/update_s`` the rest (SAC's action
+  selection, replay buffer and gradient steps interleave with the env steps).
 - Checkpoints (``checkpoints/ckpt_<iteration>.pt``, written atomically): the SB3 model (its own zip
-  format, as bytes: networks, optimisers, entropy coefficient, step counters) and the filled part of
+  format, as a uint8 tensor: networks, optimisers, entropy coefficient, step counters) and the filled part of
   the replay buffer, so ``--resume`` continues where the run stopped.
 - Defaults are SB3 2.x's: buffer 1e6, learning_starts 100, batch 256, tau 0.005, gamma 0.99, train_freq 1,
   gradient_steps 1, lr 3e-4, entropy coefficient learned ("auto"), MlpPolicy [256, 256]. One env copy by
@@ -56,7 +58,7 @@ from curiofly.train.checkpoint import (
     read_json,
     save_checkpoint,
 )
-from curiofly.train.config import OutputConfig, TrainConfig, config_from_dict, config_to_dict
+from curiofly.train.config import PRESETS, OutputConfig, TrainConfig, config_from_dict, config_to_dict
 from curiofly.train.evaluate import EvalResult, evaluate_policy
 from curiofly.train.logger import MetricsLogger
 from curiofly.train.progress import Progress, format_summary
@@ -73,6 +75,7 @@ __all__ = [
     "load_sac_policy",
     "main",
     "parse_sac_config",
+    "task_base",
     "train_sac",
 ]
 
@@ -214,8 +217,8 @@ class SACTrainConfig:
     """N: parallel env copies (1: the paper's single env). SB3 takes one vector step of N transitions
     per gradient phase."""
     window_steps: int = TrainConfig().rollout_size
-    """Environment steps per metrics row ('iteration'); default: the PPO rollout size (16384), so the
-    curves of both algorithms line up."""
+    """Environment steps per metrics row ('iteration'): PPO's rollout size, so the curves of both
+    algorithms line up (16384; on the command line the task's PPO preset's, e.g. 4096 for hover)."""
     out: str = "runs"
     """Parent folder of the run folder."""
     name: str = ""
@@ -233,8 +236,9 @@ class SACTrainConfig:
     flush_denormal: bool = True
     """Flush denormal floats to zero on CPU."""
     checkpoint_replay_buffer: bool = True
-    """Store the filled part of the replay buffer in every checkpoint (needed for an exact resume; about
-    330 bytes per transition). False: a resumed run starts with an empty buffer."""
+    """Store the filled part of the replay buffer in every checkpoint (needed for an exact resume; 332
+    bytes per transition, so up to 332 MB at the default capacity). False: a resumed run starts with an
+    empty buffer."""
     sac: SACConfig = field(default_factory=SACConfig)
     """SB3 SAC hyperparameters."""
     output: OutputConfig = field(default_factory=OutputConfig)
@@ -313,10 +317,13 @@ def _replay(model: SAC) -> ReplayBuffer:
     return model.replay_buffer
 
 
+# Arrays travel as tensors: torch.save stores tensor data raw, while pickled numpy arrays and bytes grow
+# by about a third under its pickle protocol 2.
 def _buffer_state(buf: ReplayBuffer) -> dict[str, Any]:
     n = buf.buffer_size if buf.full else buf.pos
     return {"pos": buf.pos, "full": buf.full, "buffer_size": buf.buffer_size} | {
-        k: getattr(buf, k)[:n] for k in _BUFFER_ARRAYS
+        k: torch.from_numpy(getattr(buf, k)[:n])
+        for k in _BUFFER_ARRAYS  # (n, N, ...) filled rows
     }
 
 
@@ -329,7 +336,7 @@ def _restore_buffer(buf: ReplayBuffer, state: dict[str, Any]) -> None:
             "--resume: the checkpoint's replay buffer does not fit this run (buffer_size, num_envs)"
         )
     for k in _BUFFER_ARRAYS:
-        getattr(buf, k)[: len(state[k])] = state[k]
+        getattr(buf, k)[: len(state[k])] = state[k].numpy()
     buf.pos, buf.full = int(state["pos"]), bool(state["full"])
 
 
@@ -338,7 +345,7 @@ def _checkpoint(run_dir: Path, model: SAC, cfg: SACTrainConfig, counters: dict[s
     model.save(blob)
     state = {
         "algo": "sac",
-        "sb3_model": blob.getvalue(),
+        "sb3_model": torch.frombuffer(bytearray(blob.getvalue()), dtype=torch.uint8),  # SB3's zip
         "replay_buffer": _buffer_state(_replay(model)) if cfg.checkpoint_replay_buffer else None,
         # SB3 samples replay minibatches from numpy's legacy global generator
         "rng": {"torch": torch.get_rng_state(), "numpy": np.random.get_state()},  # noqa: NPY002
@@ -353,7 +360,8 @@ def _load_model(state: dict[str, Any], cfg: SACTrainConfig, vec: SB3VecEnv | Non
         raise ValueError("not a SAC checkpoint: evaluate or resume it with its own --algo")
     live = {k: v for k, v in cfg.sac.sb3_kwargs().items() if k not in _FIXED_ON_RESUME + ("policy_kwargs",)}
     extra = live if vec is not None else {"buffer_size": 1}  # evaluation: no replay memory
-    return SAC.load(io.BytesIO(state["sb3_model"]), env=vec, device=cfg.device, **extra)
+    blob = io.BytesIO(state["sb3_model"].numpy().tobytes())
+    return SAC.load(blob, env=vec, device=cfg.device, **extra)
 
 
 def _check_resume(cfg: SACTrainConfig, saved: dict[str, Any]) -> None:
@@ -451,7 +459,7 @@ def train_sac(
         ckpt = latest_checkpoint(run_dir)
         if ckpt is None:
             raise ValueError(f"--resume {run_dir}: no checkpoint under {run_dir / 'checkpoints'}")
-        state = load_checkpoint(ckpt, map_location=cfg.device)
+        state = load_checkpoint(ckpt)  # on CPU: SB3 moves its own tensors
         _check_resume(cfg, state["config"])
         model = _load_model(state, cfg, vec)
         if state["replay_buffer"] is not None:
@@ -533,7 +541,7 @@ def _load_run(run: str | Path, checkpoint: str, device: str) -> tuple[SACTrainCo
     cfg = config_from_dict(SACTrainConfig, read_json(run / "config.json"))
     if device:
         cfg = dataclasses.replace(cfg, device=device)
-    state = load_checkpoint(checkpoint or run, map_location=cfg.device)
+    state = load_checkpoint(checkpoint or run)
     model = _load_model(state, cfg, None)
     model.policy.set_training_mode(False)
     return cfg, model, state
@@ -617,10 +625,32 @@ def _flag_value(argv: list[str], flag: str) -> str | None:
     return value
 
 
+def task_base(task: str) -> SACTrainConfig:
+    """The base configuration of ``--task``: the environment and metrics window of PPO's preset for it.
+
+    ``curiofly train --algo sac --task hover`` then trains on exactly the env that ``--algo ppo --task
+    hover`` does (the 'hover-demo' preset's Hover reward, 4096-step rollouts) and logs on the same step
+    grid; for 'l2fc' that is the paper's env and 16384 steps. The SAC hyperparameters stay SB3's.
+    """
+    from curiofly.train.cli import TASK_PRESETS
+
+    ppo = PRESETS[TASK_PRESETS.get(task, "paper")]
+    return SACTrainConfig(
+        task=task,  # type: ignore[arg-type]  # validated by SACTrainConfig
+        window_steps=ppo.rollout_size,
+        l2fc=ppo.l2fc,
+        hover=ppo.hover,
+        sim=ppo.sim,
+        vehicle=ppo.vehicle,
+    )
+
+
 def parse_sac_config(argv: list[str]) -> SACTrainConfig:
-    """The full `SACTrainConfig` from command-line flags; ``--resume RUN`` starts from RUN's config.json."""
+    """The full `SACTrainConfig` from command-line flags (flags override a base, as for PPO).
+
+    Base: ``--resume RUN``'s config.json, else `task_base` of ``--task`` (default 'l2fc').
+    """
     resume = _flag_value(argv, "--resume")
-    base = SACTrainConfig()
     if resume:
         path = Path(resume) / "config.json"
         if not path.exists():
@@ -631,6 +661,8 @@ def parse_sac_config(argv: list[str]) -> SACTrainConfig:
         if data.get("algo") != "sac":
             raise ValueError(f"--resume {resume}: a {data.get('algo')!r} run, not a SAC run")
         base = dataclasses.replace(config_from_dict(SACTrainConfig, data), resume=resume)
+    else:
+        base = task_base(_flag_value(argv, "--task") or "l2fc")
     description = (
         "Train Stable-Baselines3's SAC (default hyperparameters, SPEC §8) on a curiofly task and write a run "
         "folder like PPO's (config.json, metrics.csv/jsonl, tb/, visitation/, checkpoints/, eval/)."

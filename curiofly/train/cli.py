@@ -27,9 +27,30 @@ __all__ = ["CURIOSITY", "TASK_PRESETS", "main", "parse_config"]
 TASK_PRESETS = {"hover": "hover-demo", "l2fc": "paper"}
 """The preset a task gets when neither --preset nor --resume is given."""
 
-CURIOSITY: dict[str, Callable[[TrainConfig], CuriosityFactory | None]] = {"ppo": lambda cfg: None}
+
+def _curiosity(kind: str) -> Callable[[TrainConfig], CuriosityFactory]:
+    """Builder of a ``kind`` curiosity module ('icm' | 'hcm') from the run's config, seeded by the run."""
+
+    def build(cfg: TrainConfig) -> CuriosityFactory:
+        from curiofly.curiosity import make_curiosity
+
+        def factory(env):  # type: ignore[no-untyped-def]
+            config = cfg.icm if kind == "icm" else cfg.hcm
+            return make_curiosity(kind, config, env.obs_dim, env.act_dim, env.num_envs, env.device, cfg.seed)
+
+        return factory
+
+    return build
+
+
+CURIOSITY: dict[str, Callable[[TrainConfig], CuriosityFactory | None]] = {
+    "ppo": lambda cfg: None,
+    "ppo-icm": _curiosity("icm"),
+    "ppo-hcm": _curiosity("hcm"),
+}
 """--algo -> builder of the run's curiosity (None: plain PPO with one value head). A builder returns a
-factory ``env -> CuriosityModule`` so the module is made once the env exists."""
+factory ``env -> CuriosityModule`` so the module is made once the env exists. '--algo sac' goes to
+`curiofly.algos.sac.main` with its own flags."""
 
 
 def _flag_value(argv: list[str], flag: str) -> str | None:
@@ -41,6 +62,17 @@ def _flag_value(argv: list[str], flag: str) -> str | None:
         elif arg.startswith(flag + "="):
             value = arg.split("=", 1)[1]
     return value
+
+
+def _is_algo_flag(argv: list[str], i: int) -> bool:
+    """Whether argv[i] is part of an ``--algo X`` / ``--algo=X`` pair (SAC's own CLI has no --algo)."""
+    return argv[i].startswith("--algo=") or argv[i] == "--algo" or (i > 0 and argv[i - 1] == "--algo")
+
+
+def _resumes_sac(argv: list[str]) -> bool:
+    resume = _flag_value(argv, "--resume")
+    path = Path(resume) / "config.json" if resume else None
+    return bool(path and path.exists() and read_json(path).get("algo") == "sac")
 
 
 def _description() -> str:
@@ -77,6 +109,10 @@ def main(argv: list[str] | None = None) -> int:
     from curiofly.train.runner import train
 
     args = list(sys.argv[1:] if argv is None else argv)
+    if _flag_value(args, "--algo") == "sac" or _resumes_sac(args):
+        from curiofly.algos.sac import main as sac_main
+
+        return sac_main([a for i, a in enumerate(args) if not _is_algo_flag(args, i)])
     try:
         cfg = parse_config(args)
         if cfg.algo not in CURIOSITY:

@@ -14,6 +14,7 @@ from dataclasses import dataclass, field
 from typing import Any, Literal
 
 from curiofly.config import HoverConfig, L2FCConfig, SimConfig, TaskConfig, VehicleConfig, check_positive
+from curiofly.curiosity.config import HCMConfig, ICMConfig
 
 __all__ = [
     "PRESETS",
@@ -160,8 +161,10 @@ class TrainConfig:
     """Named base configuration, applied before the other flags: 'paper' (the paper's PPO on L2FC) or
     'hover-demo' (the README's Hover run). Empty: the task's own ('hover' -> 'hover-demo', 'l2fc' ->
     'paper'). Recorded in config.json."""
-    algo: Literal["ppo"] = "ppo"
-    """Algorithm. 'ppo': plain PPO, one value head, no curiosity reward."""
+    algo: Literal["ppo", "ppo-icm", "ppo-hcm"] = "ppo"
+    """Algorithm. 'ppo': plain PPO, one value head, no curiosity reward; 'ppo-icm' / 'ppo-hcm': two-head
+    PPO with ICM (SPEC §6) or the paper's HCM (SPEC §7) feeding the curiosity head V_C. ('sac' is
+    handled by `curiofly.algos.sac`, which has its own flags.)"""
     task: Literal["l2fc", "hover"] = "l2fc"
     """Task: 'l2fc' (reach the goal past three obstacles) or 'hover' (no obstacles, spawn near goal)."""
     seed: int = 0
@@ -192,6 +195,10 @@ class TrainConfig:
     """Flush denormal floats to zero on CPU (saturated tanh units otherwise slow backward passes 10x+)."""
     ppo: PPOConfig = field(default_factory=PPOConfig)
     """PPO hyperparameters."""
+    icm: ICMConfig = field(default_factory=ICMConfig)
+    """ICM configuration, used when algo is 'ppo-icm'."""
+    hcm: HCMConfig = field(default_factory=HCMConfig)
+    """HCM configuration, used when algo is 'ppo-hcm'."""
     net: NetConfig = field(default_factory=NetConfig)
     """Network shapes and initialisation."""
     output: OutputConfig = field(default_factory=OutputConfig)
@@ -234,23 +241,22 @@ class TrainConfig:
 
 
 # Named base configurations. "paper" is SPEC §5 as written (the L2FC defaults). "hover-demo" is the
-# README's main job: PPO that learns Hover on a 2-core CPU in about 10-15 minutes. With the paper's values
-# PPO on Hover learns to survive but never succeeds, for three reasons (see the PPO report): the
-# velocity reward (+0.3 |v| + 0.06 |w|, the authors' sign) pays for bobbing and drifting rather than
-# holding still; at gamma = 0.99 hovering for ever (~10 / (1 - gamma) = 1000) is worth more than the
-# +500 that ends the episode, so success is avoided; and a fixed sigma = 1 is too noisy to hold a
-# +-0.25 m box. The changes, each one flag: no velocity reward, gamma 0.98 (hovering ~500 = success),
-# a learned log-std starting at sigma = 0.37 (the paper's entropy bonus 0.01 then keeps it exploring;
-# without the bonus sigma collapses and the policy settles to hover ~2 m off the goal), 5 epochs over
-# 16 x 256 rollouts (faster iterations), and the learning rate annealed to 0 (a settled final policy).
+# README's main job: PPO that learns Hover on a 2-core CPU in about 10 minutes. With the paper's values PPO
+# on Hover learns to survive but never succeeds: the velocity reward (+0.3 |v| + 0.06 |w|, the authors'
+# sign) pays for bobbing and drifting rather than holding still; at gamma = 0.99 hovering for ever is worth
+# ~10 / (1 - gamma) = 1000, more than the +500 that ends the episode, so success is avoided (and a lower
+# gamma makes the slow xy corrections not worth their tilt penalty); and a fixed sigma = 1 is too noisy to
+# hold a +-0.25 m box. The changes, each one flag: no velocity reward and a success reward of 1500 (Hover's
+# task config), a learned log-std starting at sigma = 0.37, and 5 epochs over 16 x 256 rollouts (cheaper,
+# more frequent updates). gamma, lambda, clip, entropy, lr and the gradient clip stay the paper's.
 HOVER_DEMO = TrainConfig(
     preset="hover-demo",
     task="hover",
     total_steps=3_000_000,
     steps_per_env=256,
-    ppo=PPOConfig(gamma=0.98, epochs=5, anneal_lr=True),
+    ppo=PPOConfig(epochs=5),
     net=NetConfig(learn_log_std=True, log_std_init=-1.0),
-    hover=HoverConfig(reward_lin_vel_weight=0.0, reward_ang_vel_weight=0.0),
+    hover=HoverConfig(reward_lin_vel_weight=0.0, reward_ang_vel_weight=0.0, success_reward=1500.0),
     output=OutputConfig(checkpoint_every=50, visitation_every=50, eval_episodes=50),
 )
 

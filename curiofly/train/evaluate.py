@@ -293,7 +293,13 @@ def format_eval(summary: dict[str, float]) -> str:
 def main(argv: list[str] | None = None) -> int:
     """Entry point of ``curiofly eval``."""
     args = tyro.cli(EvalArgs, args=argv, prog="curiofly eval")
-    result, path = evaluate_run(
+    config_path = Path(args.run) / "config.json"
+    is_sac = config_path.exists() and read_json(config_path).get("algo") == "sac"
+    if is_sac:
+        from curiofly.algos.sac import evaluate_sac_run as run_eval
+    else:
+        run_eval = evaluate_run
+    result, path = run_eval(
         args.run, args.episodes, args.seed, args.num_envs, args.checkpoint, args.trajectories, args.device
     )
     print(format_eval(result.summary))

@@ -19,13 +19,16 @@ from curiofly.algos.sac import (
     load_sac_for_eval,
     load_sac_policy,
     main,
+    task_base,
 )
 from curiofly.algos.sb3_vec_env import SB3VecEnv
 from curiofly.config import HoverConfig
 from curiofly.envs import make_env
 from curiofly.train import evaluate
 from curiofly.train.checkpoint import checkpoint_paths, load_checkpoint
-from curiofly.train.config import OutputConfig, PPOConfig, TrainConfig
+from curiofly.train.cli import TASK_PRESETS
+from curiofly.train.cli import main as train_cli
+from curiofly.train.config import PRESETS, OutputConfig, PPOConfig, TrainConfig
 from curiofly.train.logger import read_metrics
 from curiofly.train.runner import train
 
@@ -48,11 +51,11 @@ SMOKE_FLAGS = [
 
 @pytest.fixture(scope="module")
 def sac_run(tmp_path_factory):
-    """A finished SAC smoke run (written through main(), as ``curiofly train --algo sac`` does)."""
+    """A finished SAC smoke run, through ``curiofly train --algo sac``."""
     out = tmp_path_factory.mktemp("sac")
     threads = torch.get_num_threads()
     try:
-        assert main(["--algo", "sac", *SMOKE_FLAGS, "--out", str(out), "--name", "run"]) == 0
+        assert train_cli(["--algo", "sac", *SMOKE_FLAGS, "--out", str(out), "--name", "run"]) == 0
     finally:
         torch.set_num_threads(threads)
     return out / "run"
@@ -105,11 +108,7 @@ def test_metrics_have_every_ppo_column_in_ppo_order(sac_run, tmp_path):
     assert {"loss/actor", "loss/critic", "sac/ent_coef"} <= set(sac_columns[len(ppo_columns) :])
 
 
-def test_eval_json_of_the_run(sac_run, monkeypatch, capsys):
-    try:
-        evaluate.load_policy(sac_run)
-    except ValueError:  # curiofly eval not wired to SAC runs yet: apply the lead's dispatch here
-        monkeypatch.setattr(evaluate, "load_policy", load_sac_for_eval)
+def test_curiofly_eval_json_of_the_run(sac_run, capsys):
     assert evaluate.main([str(sac_run), "--episodes", "4", "--json"]) == 0
     summary = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
     assert summary["episodes"] == 4 and summary["iteration"] == 4
@@ -168,6 +167,13 @@ def test_vec_env_marks_time_limits_apart_from_crashes():
     assert stats["episode/failed_fly"] == 1.0 and stats["episode/count"] == len(ended)
 
 
+def test_cli_base_is_the_env_and_window_of_the_tasks_ppo_preset():
+    for task, preset in TASK_PRESETS.items():
+        base, ppo = task_base(task), PRESETS[preset]
+        assert base.task_config == ppo.task_config and base.window_steps == ppo.rollout_size
+        assert base.sac == SACConfig() and base.num_envs == 1
+
+
 def test_invalid_settings_name_the_field(tmp_path):
     with pytest.raises(ValueError, match="SACConfig.batch_size"):
         SACConfig(batch_size=0)
@@ -176,3 +182,24 @@ def test_invalid_settings_name_the_field(tmp_path):
     with pytest.raises(ValueError, match="window_steps"):
         SACTrainConfig(num_envs=3, window_steps=1000)
     assert main(["--resume", str(tmp_path / "nothing")]) == 2
+
+
+def test_interrupt_mid_window_checkpoints_and_resume_finishes_the_window(tmp_path, monkeypatch):
+    original = SB3VecEnv.step_wait
+    calls = {"n": 0}
+
+    def step_wait(self):
+        calls["n"] += 1
+        if calls["n"] == 150:  # 596 env steps done: inside the second window
+            raise KeyboardInterrupt
+        return original(self)
+
+    monkeypatch.setattr(SB3VecEnv, "step_wait", step_wait)
+    flags = [*SMOKE_FLAGS, "--total-steps", "1024", "--out", str(tmp_path), "--name", "run"]
+    assert main([*flags, "--output.no-tensorboard", "--output.eval-episodes", "0"]) == 130
+    state = load_checkpoint(tmp_path / "run")
+    assert state["counters"]["iteration"] == 1 and state["counters"]["env_steps"] == 596
+    monkeypatch.setattr(SB3VecEnv, "step_wait", original)
+    assert main(["--resume", str(tmp_path / "run"), "--output.eval-episodes", "0"]) == 0
+    rows = read_metrics(tmp_path / "run")
+    assert [(r["iteration"], r["env_steps"]) for r in rows] == [(1, 512), (2, 1024)]

@@ -3,6 +3,7 @@
 import csv
 import json
 
+import pytest
 import torch
 
 from curiofly.train import checkpoint as ckpt
@@ -143,3 +144,22 @@ def test_cli_train_then_eval_on_the_real_env(tmp_path, capsys):
     assert main(["eval", str(tmp_path / "real"), "--episodes", "3", "--json"]) == 0
     last = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
     assert last["episodes"] == 3 and 0.0 <= last["success_rate"] <= 1.0
+
+
+def test_interrupt_writes_a_checkpoint_to_resume_from(tmp_path, patch_build_env, monkeypatch):
+    cfg = tiny(tmp_path, total_steps=64 * 6)
+    original = Trainer.iterate
+
+    def iterate(self):
+        if self.iteration == 4:
+            raise KeyboardInterrupt
+        return original(self)
+
+    monkeypatch.setattr(Trainer, "iterate", iterate)
+    with pytest.raises(KeyboardInterrupt):
+        train(cfg, echo=False)
+    run = tmp_path / "run"
+    assert ckpt.latest_checkpoint(run).name == "ckpt_0000004.pt"
+    monkeypatch.setattr(Trainer, "iterate", original)
+    done = train(TrainConfig(**{**cfg.__dict__, "resume": str(run)}), echo=False)
+    assert done.trainer.iteration == 6 and [r["iteration"] for r in read_metrics(run)] == [1, 2, 3, 4, 5, 6]
