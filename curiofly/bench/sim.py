@@ -15,6 +15,7 @@ from curiofly.envs.motor_layer import MotorLayer, motor_layer_step
 __all__ = ["bench_sim", "main"]
 
 DEFAULT_NUM_ENVS = (1, 64, 1024, 4096, 16384)
+NOISE_BLOCK = 16  # control steps of OU noise drawn at once
 
 
 def bench_sim(
@@ -22,8 +23,9 @@ def bench_sim(
 ) -> dict[str, float]:
     """Time ``steps`` control steps of N copies (motor layer + physics); median over ``repeats``.
 
-    Actions are random in a band around hover, drawn outside the timed loop; the OU noise is drawn each
-    step as in the env. Returns env_steps_per_s, compile_s (first-call time) and the per-repeat figures.
+    Actions are random in a band around hover, drawn outside the timed loop; the OU noise is drawn in
+    blocks of 16 steps, as in the task env. Returns env_steps_per_s (median), min, max and compile_s
+    (the first calls' time).
     """
     sim = Simulator(sim=sim_config, device=device)
     layer = MotorLayer(MotorLayerConfig(), dt=sim_config.dt, device=device, dtype=sim.dtype)
@@ -51,9 +53,10 @@ def bench_sim(
         if device != "cpu":
             torch.cuda.synchronize()
         t0 = time.perf_counter()
-        for _ in range(steps):
-            white = torch.randn(num_envs, 4, generator=gen, device=device, dtype=sim.dtype)
-            state, layer_state = fused(state, layer_state, action, white)
+        for k in range(steps):
+            if k % NOISE_BLOCK == 0:  # one draw per block of steps, as the task env does
+                noise = torch.randn(NOISE_BLOCK, num_envs, 4, generator=gen, device=device, dtype=sim.dtype)
+            state, layer_state = fused(state, layer_state, action, noise[k % NOISE_BLOCK])
         if device != "cpu":
             torch.cuda.synchronize()
         rates.append(num_envs * steps / (time.perf_counter() - t0))
