@@ -58,6 +58,7 @@ from curiofly.train.checkpoint import (
     read_json,
     save_checkpoint,
 )
+from curiofly.train.cli import TASK_PRESETS, flag_value
 from curiofly.train.config import PRESETS, OutputConfig, TrainConfig, config_from_dict, config_to_dict
 from curiofly.train.evaluate import EvalResult, evaluate_policy
 from curiofly.train.logger import MetricsLogger
@@ -615,16 +616,6 @@ def evaluate_sac_run(
 
 
 # ------------------------------------------------------------------------------------- command line
-def _flag_value(argv: list[str], flag: str) -> str | None:
-    value = None
-    for i, arg in enumerate(argv):
-        if arg == flag and i + 1 < len(argv):
-            value = argv[i + 1]
-        elif arg.startswith(flag + "="):
-            value = arg.split("=", 1)[1]
-    return value
-
-
 def task_base(task: str) -> SACTrainConfig:
     """The base configuration of ``--task``: the environment and metrics window of PPO's preset for it.
 
@@ -632,7 +623,6 @@ def task_base(task: str) -> SACTrainConfig:
     hover`` does (the 'hover-demo' preset's Hover reward, 4096-step rollouts) and logs on the same step
     grid; for 'l2fc' that is the paper's env and 16384 steps. The SAC hyperparameters stay SB3's.
     """
-    from curiofly.train.cli import TASK_PRESETS
 
     ppo = PRESETS[TASK_PRESETS.get(task, "paper")]
     return SACTrainConfig(
@@ -650,7 +640,7 @@ def parse_sac_config(argv: list[str]) -> SACTrainConfig:
 
     Base: ``--resume RUN``'s config.json, else `task_base` of ``--task`` (default 'l2fc').
     """
-    resume = _flag_value(argv, "--resume")
+    resume = flag_value(argv, "--resume")
     if resume:
         path = Path(resume) / "config.json"
         if not path.exists():
@@ -662,7 +652,7 @@ def parse_sac_config(argv: list[str]) -> SACTrainConfig:
             raise ValueError(f"--resume {resume}: a {data.get('algo')!r} run, not a SAC run")
         base = dataclasses.replace(config_from_dict(SACTrainConfig, data), resume=resume)
     else:
-        base = task_base(_flag_value(argv, "--task") or "l2fc")
+        base = task_base(flag_value(argv, "--task") or "l2fc")
     description = (
         "Train Stable-Baselines3's SAC (default hyperparameters, SPEC §8) on a curiofly task and write a run "
         "folder like PPO's (config.json, metrics.csv/jsonl, tb/, visitation/, checkpoints/, eval/)."

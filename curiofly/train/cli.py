@@ -22,7 +22,7 @@ from curiofly.train.checkpoint import read_json
 from curiofly.train.config import PRESETS, TrainConfig, config_from_dict
 from curiofly.train.trainer import CuriosityFactory
 
-__all__ = ["CURIOSITY", "TASK_PRESETS", "main", "parse_config"]
+__all__ = ["CURIOSITY", "TASK_PRESETS", "flag_value", "main", "parse_config"]
 
 TASK_PRESETS = {"hover": "hover-demo", "l2fc": "paper"}
 """The preset a task gets when neither --preset nor --resume is given."""
@@ -53,7 +53,7 @@ factory ``env -> CuriosityModule`` so the module is made once the env exists. '-
 `curiofly.algos.sac.main` with its own flags."""
 
 
-def _flag_value(argv: list[str], flag: str) -> str | None:
+def flag_value(argv: list[str], flag: str) -> str | None:
     """The value of ``--flag X`` / ``--flag=X`` in argv (last one wins), without consuming it."""
     value = None
     for i, arg in enumerate(argv):
@@ -70,7 +70,7 @@ def _is_algo_flag(argv: list[str], i: int) -> bool:
 
 
 def _resumes_sac(argv: list[str]) -> bool:
-    resume = _flag_value(argv, "--resume")
+    resume = flag_value(argv, "--resume")
     path = Path(resume) / "config.json" if resume else None
     return bool(path and path.exists() and read_json(path).get("algo") == "sac")
 
@@ -86,9 +86,9 @@ def _description() -> str:
 
 def parse_config(argv: list[str]) -> TrainConfig:
     """Resolve the full `TrainConfig` from command-line arguments (see the module docstring)."""
-    resume = _flag_value(argv, "--resume")
-    preset = _flag_value(argv, "--preset")
-    task = _flag_value(argv, "--task")
+    resume = flag_value(argv, "--resume")
+    preset = flag_value(argv, "--preset")
+    task = flag_value(argv, "--task")
     if resume:
         path = Path(resume) / "config.json"
         if not path.exists():
@@ -109,7 +109,7 @@ def main(argv: list[str] | None = None) -> int:
     from curiofly.train.runner import train
 
     args = list(sys.argv[1:] if argv is None else argv)
-    if _flag_value(args, "--algo") == "sac" or _resumes_sac(args):
+    if flag_value(args, "--algo") == "sac" or _resumes_sac(args):
         from curiofly.algos.sac import main as sac_main
 
         return sac_main([a for i, a in enumerate(args) if not _is_algo_flag(args, i)])

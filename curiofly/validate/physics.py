@@ -273,6 +273,12 @@ def main(argv: list[str] | None = None) -> int:
         help="integration substeps per 10 ms control step (default: %(default)s)",
     )
     parser.add_argument(
+        "--motor-substeps",
+        type=int,
+        default=SimConfig.motor_substeps,
+        help="motor-model steps per control step; 1 = RotorS basic.world's 10 ms (default: %(default)s)",
+    )
+    parser.add_argument(
         "--dtype",
         choices=("float32", "float64"),
         default=SimConfig.dtype,
@@ -285,7 +291,8 @@ def main(argv: list[str] | None = None) -> int:
         help="vehicle mass in kg (default: %(default)s; Gazebo flew 0.731)",
     )
     args = parser.parse_args(argv)
-    sim_config = SimConfig(integrator=args.integrator, substeps=args.substeps, dtype=args.dtype)
+    steps = {"substeps": args.substeps, "motor_substeps": args.motor_substeps}
+    sim_config = SimConfig(integrator=args.integrator, dtype=args.dtype, **steps)
     vehicle = VehicleConfig(mass=args.mass)
     if vehicle.mass != VehicleConfig.mass:
         print("note: the full-thrust acceleration check expects 20.8 m/s^2, SPEC's value at 0.716 kg")
