@@ -121,6 +121,8 @@ def format_summary(
         f"  visitation   {run_dir / 'visitation'}",
         f"  checkpoint   {info['checkpoint']}",
     ]
+    if (run_dir / "figures" / "overview.png").exists():
+        out.append(f"  figure       {run_dir / 'figures' / 'overview.png'}  (curves + visitation)")
     if eval_path is not None:
         out.append(f"  evaluation   {eval_path}")
     out += [f"  evaluate again: curiofly eval {run_dir}", line]

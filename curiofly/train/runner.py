@@ -158,6 +158,12 @@ def train(
         )
         eval_summary = result.summary
         eval_summary["wall_s"] = time.perf_counter() - t0
+    try:
+        from curiofly.viz.run_figure import plot_run_overview
+
+        plot_run_overview(run_dir)
+    except (OSError, ValueError, RuntimeError) as err:  # a figure must not cost the finished run
+        print(f"curiofly train: warning: overview figure not written: {err}", file=sys.stderr)
     info = {
         "algo": cfg.algo,
         "task": cfg.task,

@@ -163,3 +163,25 @@ def test_interrupt_writes_a_checkpoint_to_resume_from(tmp_path, patch_build_env,
     monkeypatch.setattr(Trainer, "iterate", original)
     done = train(TrainConfig(**{**cfg.__dict__, "resume": str(run)}), echo=False)
     assert done.trainer.iteration == 6 and [r["iteration"] for r in read_metrics(run)] == [1, 2, 3, 4, 5, 6]
+
+
+def test_overview_figure_of_a_run_folder(tmp_path) -> None:
+    """The end-of-run figure draws from metrics.csv and the last visitation grid."""
+    import csv
+
+    import numpy as np
+
+    from curiofly.viz.run_figure import plot_run_overview
+
+    keys = ["iteration", "env_steps", "episode/return", "episode/success", "episode/failed_fly",
+            "episode/obstacle_hit", "episode/dist_goal"]  # fmt: skip
+    with (tmp_path / "metrics.csv").open("w", newline="") as f:
+        writer = csv.DictWriter(f, keys)
+        writer.writeheader()
+        writer.writerows({k: i for k in keys} for i in range(1, 4))
+    (tmp_path / "visitation").mkdir()
+    counts = np.zeros((200, 200))
+    np.savez(tmp_path / "visitation" / "visit_0000003.npz", counts=counts, first_iteration=1,
+             last_iteration=3, env_steps=10, half_width=10.0, cell=0.1)  # fmt: skip
+    path = plot_run_overview(tmp_path)
+    assert path == tmp_path / "figures" / "overview.png" and path.stat().st_size > 1000

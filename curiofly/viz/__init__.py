@@ -1,0 +1,1 @@
+"""Figures from run folders: training curves and visitation heatmaps."""

@@ -1,0 +1,65 @@
+"""One overview figure of a run folder: the curves a person looks at first, and where the vehicle went.
+
+Written to ``<run>/figures/overview.png`` at the end of `curiofly train`: episode return, success and
+failed-fly rates, and distance to the goal per iteration (from metrics.csv), plus the visitation heatmap
+of the last saved window (SPEC §3's grid).
+"""
+
+from __future__ import annotations
+
+import csv
+import math
+from pathlib import Path
+
+import numpy as np
+
+__all__ = ["plot_run_overview"]
+
+
+def _column(rows: list[dict[str, str]], key: str) -> np.ndarray:
+    return np.array([float(r[key]) if r.get(key) not in (None, "") else math.nan for r in rows])
+
+
+def plot_run_overview(run_dir: str | Path) -> Path:
+    """Draw the overview figure of ``run_dir`` and return its path (written atomically)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    run_dir = Path(run_dir)
+    metrics = run_dir / "metrics.csv"
+    if not metrics.exists():
+        raise ValueError(f"{run_dir} has no metrics.csv; pass a folder written by curiofly train")
+    with metrics.open() as f:
+        rows = list(csv.DictReader(f))
+    steps = _column(rows, "env_steps") / 1e6
+    fig, axes = plt.subplots(1, 4, figsize=(18, 4))
+    axes[0].plot(steps, _column(rows, "episode/return"))
+    axes[0].set(title="episode return", xlabel="env steps (M)")
+    axes[1].plot(steps, _column(rows, "episode/success"), label="success")
+    axes[1].plot(steps, _column(rows, "episode/failed_fly"), label="failed fly")
+    axes[1].plot(steps, _column(rows, "episode/obstacle_hit"), label="obstacle hit")
+    axes[1].set(title="rates per iteration", xlabel="env steps (M)", ylim=(-0.02, 1.02))
+    axes[1].legend()
+    axes[2].plot(steps, _column(rows, "episode/dist_goal"))
+    axes[2].set(title="mean distance to goal (m)", xlabel="env steps (M)")
+    grids = sorted((run_dir / "visitation").glob("visit_*.npz"))
+    if grids:
+        grid = np.load(grids[-1])
+        half = float(grid["half_width"])
+        counts = np.log1p(grid["counts"].T)  # counts are x-major; imshow wants rows = y
+        axes[3].imshow(counts, origin="lower", extent=(-half, half, -half, half), cmap="magma")
+        first, last = int(grid["first_iteration"]), int(grid["last_iteration"])
+        axes[3].set(title=f"visitation, iterations {first}-{last} (log)", xlabel="x (m)", ylabel="y (m)")
+    else:
+        axes[3].set_axis_off()
+    fig.suptitle(run_dir.name)
+    fig.tight_layout()
+    out = run_dir / "figures" / "overview.png"
+    out.parent.mkdir(parents=True, exist_ok=True)
+    tmp = out.with_suffix(".tmp.png")
+    fig.savefig(tmp, dpi=80)
+    plt.close(fig)
+    tmp.replace(out)
+    return out
