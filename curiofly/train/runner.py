@@ -19,7 +19,9 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import signal
 import sys
+import threading
 import time
 from datetime import datetime
 from pathlib import Path
@@ -75,6 +77,34 @@ def _save_visitation(
     env.reset_visitation()
 
 
+class _StopRequest:
+    """SIGINT (Ctrl-C) and SIGTERM stop the run after the current iteration, with a checkpoint; a second
+    signal stops at once. (A run started in the background by a shell ignores SIGINT: use kill -TERM.)"""
+
+    def __init__(self) -> None:
+        self.requested = False
+        self.previous: dict[int, Any] = {}
+        if threading.current_thread() is not threading.main_thread():
+            return
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            if signal.getsignal(sig) is not signal.SIG_IGN:
+                self.previous[sig] = signal.signal(sig, self._handle)
+
+    def _handle(self, signum: int, frame: Any) -> None:
+        if self.requested:
+            raise KeyboardInterrupt
+        self.requested = True
+        print(
+            f"\n{signal.Signals(signum).name}: stopping after this iteration (again: at once)",
+            file=sys.stderr,
+        )
+
+    def restore(self) -> None:
+        """Put the previous handlers back."""
+        for sig, handler in self.previous.items():
+            signal.signal(sig, handler)
+
+
 def _checkpoint(run_dir: Path, trainer: Trainer, cfg: TrainConfig) -> Path:
     state = trainer.state_dict()
     state["config"] = config_to_dict(cfg)
@@ -122,8 +152,11 @@ def train(
     progress = Progress(cfg.num_iterations * cfg.rollout_size, trainer.env_steps, cfg.output.progress)
     window_start = trainer.iteration + 1
     ckpt_path = latest_checkpoint(run_dir)
+    stop = _StopRequest()
     try:
         while trainer.iteration < cfg.num_iterations:
+            if stop.requested:
+                raise KeyboardInterrupt
             metrics = trainer.iterate()
             logger.log(trainer.iteration, trainer.env_steps, trainer.elapsed_s, metrics)
             progress.update(cfg.rollout_size, metrics)
@@ -142,6 +175,8 @@ def train(
             file=sys.stderr,
         )
         raise
+    finally:
+        stop.restore()
     progress.close()
     logger.close()
     if window_start <= trainer.iteration:

@@ -2,6 +2,8 @@
 
 import csv
 import json
+import os
+import signal
 
 import pytest
 import torch
@@ -185,3 +187,20 @@ def test_overview_figure_of_a_run_folder(tmp_path) -> None:
              last_iteration=3, env_steps=10, half_width=10.0, cell=0.1)  # fmt: skip
     path = plot_run_overview(tmp_path)
     assert path == tmp_path / "figures" / "overview.png" and path.stat().st_size > 1000
+
+
+def test_sigterm_stops_after_the_iteration_with_a_checkpoint(tmp_path, patch_build_env, monkeypatch):
+    cfg = tiny(tmp_path, total_steps=64 * 6)
+    original = Trainer.iterate
+
+    def iterate(self):
+        if self.iteration == 2:
+            os.kill(os.getpid(), signal.SIGTERM)  # arrives mid-iteration: the iteration still finishes
+        return original(self)
+
+    monkeypatch.setattr(Trainer, "iterate", iterate)
+    before = signal.getsignal(signal.SIGTERM)
+    with pytest.raises(KeyboardInterrupt):
+        train(cfg, echo=False)
+    assert ckpt.latest_checkpoint(tmp_path / "run").name == "ckpt_0000003.pt"
+    assert signal.getsignal(signal.SIGTERM) is before
