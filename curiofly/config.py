@@ -7,7 +7,7 @@ time. Every field has a docstring: the CLI is generated from them.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, fields
+from dataclasses import dataclass
 from typing import Literal
 
 __all__ = ["MotorLayerConfig", "SimConfig", "VehicleConfig", "check_positive", "check_range"]
@@ -157,10 +157,6 @@ class MotorLayerConfig:
         """c = min(1, 4 dt / damping_time): 0.16 at dt = 0.01 s."""
         return min(1.0, 4.0 * dt / self.damping_time)
 
-
-def field_names(cls: type) -> list[str]:
-    """Names of a dataclass's fields, in order (used by the CLI and the tests)."""
-    return [f.name for f in fields(cls)]
 
 
 # ----------------------------------------------------------------------------------------------------------
