@@ -158,7 +158,6 @@ class MotorLayerConfig:
         return min(1.0, 4.0 * dt / self.damping_time)
 
 
-
 # ----------------------------------------------------------------------------------------------------------
 # Task environments (SPEC §3): L2FC and Hover. Appended section, owned by the task-env code (curiofly/envs).
 # ----------------------------------------------------------------------------------------------------------

@@ -5,8 +5,17 @@ of minibatch-512 Adam over the rollout -- after warm-up iterations (the first on
 torch.compile). Also reports where the time goes and the update's achieved GFLOP/s against the
 analytic FLOP count of the three (or two) 28 -> 256 -> (266) -> 256 networks.
 
+With ``--algo ppo-icm`` / ``ppo-hcm`` the window holds a whole number of the module's training periods
+(``train_every`` PPO updates) and starts and ends at the same phase of the schedule (just after an
+update that started a training), so a background training in flight at its end stands for the one in
+flight at its start: the figure is the steady-state end-to-end rate with curiosity training included.
+A random policy's episodes are far shorter than HCM's 2n-step window, so by default the bench lets
+HCM's segments cross episode ends: every step is then a centre and pays for its bonus, the cost late
+in training when episodes are long (``--within-episodes`` times the run's own setting instead).
+
     curiofly bench train --algo ppo --json
-    curiofly bench train --heads 2            # the two-head update that PPO+ICM / PPO+HCM run
+    curiofly bench train --algo ppo-hcm --json   # the paper's PPO+HCM (issue bar: 1500 env-steps/s)
+    curiofly bench train --heads 2               # the two-head update alone, r_int = 0
 
 The Stable-Baselines3 comparison on the same env is ``benchmarks/sb3_ppo_compare.py``.
 """
@@ -54,6 +63,7 @@ def update_flops(samples: int, epochs: int, heads: int, obs_dim: int = 38, split
 
 
 def bench_train(
+    algo: str = "ppo",
     task: str = "l2fc",
     num_envs: int = 16,
     steps_per_env: int = 1024,
@@ -65,13 +75,27 @@ def bench_train(
     device: str = "cpu",
     seed: int = 0,
     matmul_dtype: str = "float32",
+    within_episodes: bool = False,
+    background: str | None = None,
 ) -> dict[str, Any]:
-    """Time ``iterations`` training iterations after ``warmup`` ones; return the figures as a dict."""
+    """Time ``iterations`` training iterations after ``warmup`` ones; return the figures as a dict.
+
+    For a curiosity ``algo``, ``iterations`` is rounded up to a multiple of the module's ``train_every``;
+    ``background`` ('off' | 'exact' | 'overlap'; None: the config's default) sets HCM's background
+    training.
+    """
+    from curiofly.train.cli import CURIOSITY
     from curiofly.train.config import PRESETS
     from curiofly.train.trainer import Trainer
 
+    base = PRESETS["paper"]
+    hcm = dataclasses.replace(base.hcm, cross_episodes=base.hcm.cross_episodes or not within_episodes)
+    if background is not None:
+        hcm = dataclasses.replace(hcm, background_training=background)
     cfg = dataclasses.replace(
-        PRESETS["paper"],
+        base,
+        algo=algo,
+        hcm=hcm,
         task=task,
         num_envs=num_envs,
         steps_per_env=steps_per_env,
@@ -81,22 +105,38 @@ def bench_train(
         seed=seed,
         net=dataclasses.replace(PRESETS["paper"].net, matmul_dtype=matmul_dtype),
     )
-    trainer = Trainer(cfg, curiosity=ZeroCuriosity() if heads == 2 else None)
+    curiosity = CURIOSITY[algo](cfg)
+    if curiosity is None and heads == 2:
+        curiosity = lambda env: ZeroCuriosity()  # noqa: E731
+    heads = 1 if curiosity is None else 2
+    period = {"ppo-icm": cfg.icm.train_every, "ppo-hcm": cfg.hcm.train_every}.get(algo, 1)
+    iterations = -(-iterations // period) * period
+    if period > 1:  # the window starts just after an update that trains: warm-up of 1 + k x period updates
+        warmup = 1 + -(-max(warmup - 1, 0) // period) * period
+    trainer = Trainer(cfg, curiosity=curiosity)
     t0 = time.perf_counter()
     for _ in range(warmup):
         trainer.iterate()
     warmup_s = time.perf_counter() - t0
-    rollout = update = 0.0
+    rollout = update = curious = 0.0
+    trainings, centres = 0.0, []
     t0 = time.perf_counter()
     for _ in range(iterations):
         m = trainer.iterate()
         rollout += m["time/rollout_s"]
-        update += m["time/update_s"] + m["time/curiosity_s"]
+        update += m["time/update_s"]
+        curious += m["time/curiosity_s"]
+        trainings += m.get("curiosity/trained", 0.0)
+        if "curiosity/centre_fraction" in m:
+            centres.append(m["curiosity/centre_fraction"])
     total = time.perf_counter() - t0
+    if trainer.curiosity is not None:
+        trainer.curiosity.wait()
     steps = iterations * cfg.rollout_size
     flops = update_flops(cfg.rollout_size, cfg.ppo.epochs, heads, hidden=cfg.net.hidden, split=cfg.net.split)
     return {
         "env_steps_per_s": steps / total,
+        "algo": algo,
         "task": task,
         "heads": heads,
         "num_envs": num_envs,
@@ -107,6 +147,10 @@ def bench_train(
         "iterations": iterations,
         "rollout_s_per_iter": rollout / iterations,
         "update_s_per_iter": update / iterations,
+        "curiosity_s_per_iter": curious / iterations,
+        "curiosity_trainings": trainings,
+        "centre_fraction": sum(centres) / len(centres) if centres else None,
+        "background_training": cfg.hcm.background_training if algo == "ppo-hcm" else None,
         "rollout_env_steps_per_s": steps / rollout,
         "update_gflop_per_iter": flops / 1e9,
         "update_gflop_per_s": flops * iterations / update / 1e9,
@@ -121,7 +165,12 @@ def bench_train(
 def main(argv: list[str] | None = None) -> int:
     """Parse ``argv``, run the benchmark, print a summary (and JSON on the last line with --json)."""
     parser = argparse.ArgumentParser(prog="curiofly bench train", description=__doc__.splitlines()[0])
-    parser.add_argument("--algo", choices=("ppo",), default="ppo", help="algorithm (plain PPO)")
+    parser.add_argument(
+        "--algo",
+        choices=("ppo", "ppo-icm", "ppo-hcm"),
+        default="ppo",
+        help="plain PPO, or two-head PPO with ICM / the paper's HCM (paper configuration)",
+    )
     parser.add_argument("--task", choices=("l2fc", "hover"), default="l2fc")
     parser.add_argument("--num-envs", type=int, default=16, help="N parallel copies")
     parser.add_argument("--steps-per-env", type=int, default=1024, help="T; N * T = rollout (paper: 16384)")
@@ -135,12 +184,26 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--device", default="cpu")
     parser.add_argument("--matmul-dtype", choices=("float32", "bfloat16"), default="float32",
                         help="dtype of the networks' second-layer matmul (bfloat16: AMX)")  # fmt: skip
+    parser.add_argument(
+        "--within-episodes",
+        action="store_true",
+        help="HCM: keep the run's rule that segments stay within episodes (with a random "
+        "policy almost no step is then a centre)",
+    )
+    parser.add_argument(
+        "--background",
+        choices=("off", "exact", "overlap", "config"),
+        default="config",
+        help="HCM's background training (config: the HCMConfig default, 'overlap')",
+    )
     parser.add_argument("--json", action="store_true", help="print one JSON object on the last line")
     args = parser.parse_args(argv)
     if args.iterations < 1 or args.warmup < 0 or args.num_envs < 1 or args.steps_per_env < 1:
         parser.error("--iterations, --num-envs, --steps-per-env must be >= 1 and --warmup >= 0")
-    r = bench_train(args.task, args.num_envs, args.steps_per_env, args.iterations, args.warmup, args.heads,
-                    args.threads, args.env_compile, args.device, matmul_dtype=args.matmul_dtype)  # fmt: skip
+    background = None if args.background == "config" else args.background
+    r = bench_train(args.algo, args.task, args.num_envs, args.steps_per_env, args.iterations, args.warmup,
+                    args.heads, args.threads, args.env_compile, args.device, matmul_dtype=args.matmul_dtype,
+                    within_episodes=args.within_episodes, background=background)  # fmt: skip
     head = (
         f"{args.algo} on {r['task']}, {r['heads']} value head(s), N={r['num_envs']} x T={r['steps_per_env']}"
     )
@@ -154,6 +217,15 @@ def main(argv: list[str] | None = None) -> int:
         f"{r['update_gflop_per_s']:.0f} GFLOP/s)\n"
         f"  warm-up      {r['warmup_s']:>9.1f} s  (env compiled: {r['env_compiled']})"
     )
+    if r["heads"] == 2 and args.algo != "ppo":
+        fraction = r["centre_fraction"]
+        print(
+            f"  curiosity    {r['curiosity_s_per_iter']:>9.2f} s/iter  "
+            f"({r['curiosity_trainings']:.0f} trainings in {r['iterations']} iterations"
+            + (f", {fraction:.0%} of steps are centres" if fraction is not None else "")
+            + (f", background training {r['background_training']}" if r["background_training"] else "")
+            + ")"
+        )
     if args.json:
         print(json.dumps(r))
     return 0

@@ -41,6 +41,10 @@ class CuriosityModule(ABC):
     def update(self, ppo_update: int) -> dict[str, float]:
         """Train if the schedule says so at PPO update number ``ppo_update`` (0-based); return metrics."""
 
+    def wait(self) -> None:
+        """Block until training started in the background (if the module does that) has finished."""
+        return None
+
     @abstractmethod
     def state_dict(self) -> dict[str, Any]:
         """Networks, optimisers, buffer contents and position, counters: everything to resume."""

@@ -153,12 +153,17 @@ class HCMConfig:
     batch_size: int = 512
     """Minibatch size, drawn uniformly with replacement, independently for each of the K members (member
     k of A and member k of B share theirs: they read the same stored segments)."""
-    background_training: bool = False
-    """Run a scheduled training in a background thread: update() starts it and returns, and the next
-    intrinsic_reward / observe / update / state_dict waits for it. The numbers are exactly those of the
-    foreground mode (nothing reads the networks while they train); the train_* metrics then arrive one
-    update() late. On a 2-core CPU with one torch thread per thread, the training then runs beside
-    PPO's update and the next rollout instead of after them."""
+    background_training: Literal["off", "exact", "overlap"] = "overlap"
+    """Where a scheduled training runs. 'off': inside update(), on the run loop's thread. 'exact': in a
+    background thread that update() starts; the next bonus waits for it, so every number equals 'off'
+    (the training overlaps only PPO's update and the next rollout). 'overlap': the training has until
+    the bonus of the block ``train_every`` updates later to finish; the blocks in between are scored by
+    a copy of the networks from before it, and their segments join the buffer when it ends (the
+    training's data is the same as in 'off'). With train_every = 2 every other block is thus scored
+    by networks one training older; with train_every = 1 it equals 'exact'. On a 2-core CPU with one
+    torch thread each, 'overlap' runs the whole training beside the run loop: the paper's PPO+HCM
+    measured 1.05k ('off'), 1.44k ('exact') and about 2k ('overlap') env-steps/s. The train_* metrics
+    arrive one update() late in both background modes."""
     learning_rate: float = 1e-4
     """Adam learning rate."""
     grad_clip: float = 40.0
@@ -191,6 +196,7 @@ class HCMConfig:
         _check_choice(self, "bonus_form", ("paper", "code"))
         _check_choice(self, "ensemble_average", ("all", "first"))
         _check_choice(self, "reward_segment", ("paper", "code"))
+        _check_choice(self, "background_training", ("off", "exact", "overlap"))
         idx = self.state_indices
         if len(idx) < 3 or any(not isinstance(i, int) or i < 0 for i in idx) or len(set(idx)) != len(idx):
             raise ValueError(

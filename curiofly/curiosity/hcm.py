@@ -31,6 +31,7 @@ torch.Size([20, 2])
 
 from __future__ import annotations
 
+import copy
 import threading
 import time
 from typing import Any, NamedTuple
@@ -141,6 +142,16 @@ class HCM(CuriosityModule):
             torch.zeros(length, num_envs, dtype=torch.bool, device=self.device),
         )
         self.updates_trained = 0
+        self.overlap = cfg.background_training == "overlap"
+        """Score blocks with `scoring_nets` while a training runs on (see HCMConfig.background_training)."""
+        self.scoring_nets = self.nets
+        """The networks the bonus uses: `nets` itself, or in 'overlap' mode a frozen copy of them as of
+        the newest training whose results are due (the training thread updates `nets` in place)."""
+        if self.overlap:
+            self.scoring_nets = copy.deepcopy(self.nets).requires_grad_(False)
+        self._scoring_stale = False  # nets hold a training the scoring copy does not have yet
+        self._lag = 0  # blocks still to score with the scoring copy before the training must be joined
+        self._pending: list[tuple[Tensor, Tensor]] = []  # buffer additions held back during a training
         self._clock = Stopwatch(self.device)
         self._block_metrics: dict[str, float] = {}
         self._worker: threading.Thread | None = None  # a background training in flight
@@ -149,7 +160,7 @@ class HCM(CuriosityModule):
         self._finished: dict[str, float] = dict.fromkeys(_BACKGROUND_KEYS, _NAN)  # last background result
 
     def _join(self) -> None:
-        """Wait for a background training (if one runs) and re-raise its error."""
+        """Wait for a background training (if one runs), re-raise its error, add the held-back segments."""
         if self._worker is None:
             return
         self._clock.start("wait")
@@ -160,6 +171,21 @@ class HCM(CuriosityModule):
             error, self._worker_error = self._worker_error, None
             raise RuntimeError("HCM background training failed") from error
         self._finished = self._worker_out
+        for rows, starts in self._pending:
+            self.buffer.add(rows, starts)
+        self._pending = []
+
+    def _refresh_scoring_nets(self) -> None:
+        """'overlap' mode: the joined training's networks become the ones that score."""
+        if self._scoring_stale:
+            with torch.no_grad():
+                for mine, trained in zip(self.scoring_nets.parameters(), self.nets.parameters(), strict=True):
+                    mine.copy_(trained)
+            self._scoring_stale = False
+
+    def wait(self) -> None:
+        """Wait for a background training in flight (its train_* metrics arrive with the next update)."""
+        self._join()
 
     def _start_background_training(self) -> None:
         def work() -> None:
@@ -173,7 +199,8 @@ class HCM(CuriosityModule):
             except BaseException as error:  # handed to the main thread by _join
                 self._worker_error = error
 
-        self._worker = threading.Thread(target=work, name="hcm-training", daemon=True)
+        # Not a daemon: an interpreter that exits first lets the training finish instead of aborting.
+        self._worker = threading.Thread(target=work, name="hcm-training", daemon=False)
         self._worker.start()
 
     # ----------------------------------------------------------------------------------------- bonus
@@ -182,7 +209,7 @@ class HCM(CuriosityModule):
         """Bonuses of segments given as stored rows, ζ_back's and ζ_fwd's (M, n, D + 2) each; no grad."""
         cfg = self.config
         with torch.no_grad(), autocast(self.device, self.compute_dtype):  # (1, M, ...): shared by all
-            la, lb = self.nets.losses(back.unsqueeze(0), fwd.unsqueeze(0), cfg.reward_offset)
+            la, lb = self.scoring_nets.losses(back.unsqueeze(0), fwd.unsqueeze(0), cfg.reward_offset)
         ba, bb = self._bonus(la), self._bonus(lb)  # (K, M)
         if cfg.ensemble_average == "all":
             total = torch.cat([ba, bb]).mean(0)
@@ -225,24 +252,28 @@ class HCM(CuriosityModule):
 
     def intrinsic_reward(self, block: CuriosityBlock) -> Tensor:
         """r_int (T, N) of the block: spread bonuses of all valid centres (no state changes)."""
-        self._join()
+        if not self.overlap:
+            self._join()
+        elif self._lag == 0:  # the running training's results are due from this block on
+            self._join()
+            self._refresh_scoring_nets()
         self._clock.start("reward")
         cfg = self.config
         n, length = cfg.segment_length, cfg.carry_length
         seq = self._sequence(block)
         s, num = seq.ends.shape
         valid = valid_centres(seq.present, seq.ends, n, cfg.cross_episodes)  # (S - 2n + 1, N)
-        start, copy = valid.nonzero(as_tuple=True)
+        start, copies = valid.nonzero(as_tuple=True)
         sequence = seq.rows.transpose(0, 1).contiguous()  # (N, S, D + 2)
         centre = torch.zeros(s, num, device=self.device)
         parts: list[HCMBonus] = []
         for lo in range(0, start.numel(), cfg.inference_chunk):
             hi = lo + cfg.inference_chunk
-            c, t0 = copy[lo:hi], start[lo:hi]
+            c, t0 = copies[lo:hi], start[lo:hi]
             bonus = self.segment_bonus(
                 gather_windows(sequence, c, t0, n), gather_windows(sequence, c, t0 + n, n)
             )
-            centre[start[lo:hi] + n, copy[lo:hi]] = bonus.total
+            centre[start[lo:hi] + n, copies[lo:hi]] = bonus.total
             parts.append(bonus)
         r_int = spread(centre, self.kernel)[length:]  # (T, N)
         self._record_block(r_int, parts, start.numel())
@@ -275,8 +306,12 @@ class HCM(CuriosityModule):
     # -------------------------------------------------------------------------------------- observe
 
     def observe(self, block: CuriosityBlock) -> None:
-        """Add the block's valid segments to the FIFO and keep each copy's last 2n - 1 steps."""
-        self._join()
+        """Add the block's valid segments to the FIFO and keep each copy's last 2n - 1 steps.
+
+        While an 'overlap' training runs, the segments are held back and join the FIFO when it ends.
+        """
+        if not self.overlap:
+            self._join()
         self._clock.start("observe")
         cfg = self.config
         seq = self._sequence(block)
@@ -286,8 +321,13 @@ class HCM(CuriosityModule):
             covered = covered_steps(valid, cfg.segment_length).t()  # (N, S), copy-major
             rows = seq.rows.transpose(0, 1)[covered]  # (R, D + 2) the needed steps, copy by copy
             position = covered.flatten().long().cumsum(0) - 1  # (N S,) row of each covered step
-            copy, start = valid.t().nonzero(as_tuple=True)  # copy-major: increasing rows
-            self.buffer.add(rows, position[copy * s + start])
+            copy_index, start = valid.t().nonzero(as_tuple=True)  # copy-major: increasing rows
+            starts = position[copy_index * s + start]
+            if self._worker is not None:  # the training thread is reading the buffer
+                self._pending.append((rows, starts))
+            else:
+                self.buffer.add(rows, starts)
+        self._lag = max(0, self._lag - 1)
         length = cfg.carry_length
         self._carry = _Sequence(seq.rows[s - length :], seq.ends[s - length :], seq.present[s - length :])
         self._clock.stop("observe")
@@ -297,17 +337,24 @@ class HCM(CuriosityModule):
     def update(self, ppo_update: int) -> dict[str, float]:
         """Train all 2K networks if ``ppo_update % train_every == 0``; return this iteration's metrics.
 
-        With ``background_training`` the training starts here and runs on; the train_* metrics returned
-        are those of the last training that has finished.
+        In a background mode the training starts here and runs on; the train_* metrics returned are
+        those of the last training that has finished.
         """
-        self._join()
-        self._clock.start("train")
         cfg = self.config
-        train = ppo_update % cfg.train_every == 0 and len(self.buffer) > 0 and cfg.train_steps > 0
-        if cfg.background_training:
+        if not self.overlap:
+            self._join()
+        self._clock.start("train")
+        due = ppo_update % cfg.train_every == 0 and cfg.train_steps > 0
+        if due and self.overlap:
+            self._join()  # normally joined already, by the bonus of this block
+            self._refresh_scoring_nets()
+        train = due and len(self.buffer) > 0
+        if cfg.background_training != "off":
             losses, self._finished = self._finished, dict.fromkeys(_BACKGROUND_KEYS, _NAN)
             if train:
                 self._start_background_training()
+                self._scoring_stale = self.overlap
+                self._lag = cfg.train_every - 1 if self.overlap else 0
         else:
             losses = self._train() if train else dict.fromkeys(_TRAIN_KEYS, _NAN)
         self.updates_trained += int(train)
@@ -356,11 +403,17 @@ class HCM(CuriosityModule):
     # ---------------------------------------------------------------------------------- checkpoints
 
     def state_dict(self) -> dict[str, Any]:
-        """Networks, optimiser, buffer (live contents and position), carry, generator and counters."""
+        """Networks (and the scoring copy), optimiser, buffer, carry, generator and counters.
+
+        Waits for a training in flight; that does not change what the run computes afterwards.
+        """
         self._join()
         return {
             "kind": "hcm",
             "nets": self.nets.state_dict(),
+            "scoring_nets": self.scoring_nets.state_dict() if self.overlap else None,
+            "scoring_stale": self._scoring_stale,
+            "lag": self._lag,
             "optimiser": self.optimiser.state_dict(),
             "buffer": self.buffer.state_dict(),
             "carry": {name: value.clone() for name, value in self._carry._asdict().items()},
@@ -380,6 +433,10 @@ class HCM(CuriosityModule):
                 f"{tuple(self._carry.rows.shape)}: segment_length, carry_over and num_envs must match"
             )
         self.nets.load_state_dict(state["nets"])
+        if self.overlap:  # a state saved in another mode scores with its trained networks
+            self.scoring_nets.load_state_dict(state.get("scoring_nets") or state["nets"])
+        self._scoring_stale = bool(state.get("scoring_stale", False)) and self.overlap
+        self._lag = int(state.get("lag", 0)) if self.overlap else 0
         self.optimiser.load_state_dict(state["optimiser"])
         self.buffer.load_state_dict(state["buffer"])
         self._carry = _Sequence(*(carry[name].to(self.device) for name in _Sequence._fields))

@@ -18,6 +18,7 @@ SMALL = dict(
     batch_size=32,
     train_steps=5,
     compute_dtype="float32",
+    background_training="off",
 )
 
 
@@ -228,7 +229,7 @@ def test_bfloat16_bonus_matches_float32() -> None:
 def test_background_training_gives_the_same_numbers() -> None:
     blocks = [make_block(30, 2, seed=30 + k) for k in range(4)]
     fg = HCM(HCMConfig(**SMALL), 38, 4, 2, "cpu", seed=0)
-    bg = HCM(HCMConfig(**SMALL, background_training=True), 38, 4, 2, "cpu", seed=0)
+    bg = HCM(HCMConfig(**{**SMALL, "background_training": "exact"}), 38, 4, 2, "cpu", seed=0)
     fg_metrics, bg_metrics = [], []
     for k, block in enumerate(blocks):
         torch.testing.assert_close(bg.intrinsic_reward(block), fg.intrinsic_reward(block))
@@ -246,8 +247,59 @@ def test_background_training_gives_the_same_numbers() -> None:
     assert bg_metrics[1]["background_train_s"] > 0
 
 
+def test_overlap_training_scores_the_next_block_with_the_networks_before_it() -> None:
+    """'overlap' = 'off', except that the block after a training is scored by the previous networks."""
+    blocks = [make_block(30, 2, seed=40 + k) for k in range(6)]
+    cfg = {**SMALL, "train_every": 2}
+    fg = HCM(HCMConfig(**cfg), 38, 4, 2, "cpu", seed=0)
+    ov = HCM(HCMConfig(**{**cfg, "background_training": "overlap"}), 38, 4, 2, "cpu", seed=0)
+    for k, block in enumerate(blocks):
+        fg_reward = fg.intrinsic_reward(block)
+        ov_reward = ov.intrinsic_reward(block)
+        if k % 2 == 0:  # the training of update k - 2 is due: same networks as the foreground run
+            torch.testing.assert_close(ov_reward, fg_reward)
+        fg.observe(block)
+        ov.observe(block)
+        if k % 2 == 0 and k + 1 < len(blocks):  # foreground reference for block k + 1: score before training
+            stale = fg.intrinsic_reward(blocks[k + 1])
+        fg.update(k)
+        ov.update(k)
+        if k % 2 == 0 and k + 1 < len(blocks):
+            assert not torch.allclose(stale, fg.intrinsic_reward(blocks[k + 1]))  # the training did change it
+            torch.testing.assert_close(ov.intrinsic_reward(blocks[k + 1]), stale)
+    ov.wait()
+    assert len(ov.buffer) == len(fg.buffer)  # segments held back during a training were all added
+    torch.testing.assert_close(ov.buffer.state_dict()["rows"], fg.buffer.state_dict()["rows"])
+    for pf, po in zip(fg.nets.parameters(), ov.nets.parameters(), strict=True):
+        torch.testing.assert_close(pf, po)
+
+
+def test_overlap_checkpoint_mid_training_resumes_to_the_same_numbers() -> None:
+    blocks = [make_block(30, 2, seed=60 + k) for k in range(4)]
+    cfg = HCMConfig(**{**SMALL, "train_every": 2, "background_training": "overlap"})
+    run = HCM(cfg, 38, 4, 2, "cpu", seed=0)
+    for k in range(2):
+        run.intrinsic_reward(blocks[k])
+        run.observe(blocks[k])
+        run.update(k)
+        if k == 0:  # save while block 1 is still to be scored with the old networks
+            buffer = io.BytesIO()
+            torch.save(run.state_dict(), buffer)
+            buffer.seek(0)
+            resumed = HCM(cfg, 38, 4, 2, "cpu", seed=1)
+            resumed.load_state_dict(torch.load(buffer, weights_only=False))
+            torch.testing.assert_close(resumed.intrinsic_reward(blocks[1]), run.intrinsic_reward(blocks[1]))
+            resumed.observe(blocks[1])
+            resumed.update(1)
+    for k in range(2, 4):
+        torch.testing.assert_close(resumed.intrinsic_reward(blocks[k]), run.intrinsic_reward(blocks[k]))
+        for module in (run, resumed):
+            module.observe(blocks[k])
+            module.update(k)
+
+
 def test_background_training_errors_reach_the_caller(monkeypatch: pytest.MonkeyPatch) -> None:
-    hcm = HCM(HCMConfig(**SMALL, background_training=True), 38, 4, 1, "cpu", seed=0)
+    hcm = HCM(HCMConfig(**{**SMALL, "background_training": "exact"}), 38, 4, 1, "cpu", seed=0)
     block = make_block(20, 1)
     hcm.observe(block)
 
