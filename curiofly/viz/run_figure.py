@@ -1,8 +1,8 @@
 """One overview figure of a run folder: the curves a person looks at first, and where the vehicle went.
 
 Written to ``<run>/figures/overview.png`` at the end of `curiofly train`: episode return, success and
-failed-fly rates, and distance to the goal per iteration (from metrics.csv), plus the visitation heatmap
-of the last saved window (SPEC §3's grid).
+failed-fly rates, distance to the goal and, for a curiosity run, the intrinsic reward per iteration (from
+metrics.csv), plus the visitation heatmap of the last saved window (SPEC §3's grid).
 """
 
 from __future__ import annotations
@@ -35,8 +35,13 @@ def plot_run_overview(run_dir: str | Path) -> Path:
         rows = list(csv.DictReader(f))
     steps = _column(rows, "env_steps") / 1e6
     fig, axes = plt.subplots(1, 4, figsize=(18, 4))
-    axes[0].plot(steps, _column(rows, "episode/return"))
+    axes[0].plot(steps, _column(rows, "episode/return"), label="return")
     axes[0].set(title="episode return", xlabel="env steps (M)")
+    r_int = _column(rows, "reward/int")
+    if np.isfinite(r_int).any():  # a curiosity run: r_int per step, on its own scale
+        twin = axes[0].twinx()
+        twin.plot(steps, r_int, color="C3", alpha=0.7, label="r_int per step")
+        twin.set_ylabel("intrinsic reward per step", color="C3")
     axes[1].plot(steps, _column(rows, "episode/success"), label="success")
     axes[1].plot(steps, _column(rows, "episode/failed_fly"), label="failed fly")
     axes[1].plot(steps, _column(rows, "episode/obstacle_hit"), label="obstacle hit")

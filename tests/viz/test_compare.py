@@ -1,0 +1,63 @@
+"""`curiofly plot compare`: seed bands, smoothing, the final-window summary and bad input."""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+
+import numpy as np
+import pytest
+
+from curiofly.viz.compare import final_window_means, load_run, main, plot_comparison, smooth
+
+KEYS = ["iteration", "env_steps", "wall_s", "episode/return", "episode/failed_fly", "episode/success",
+        "reward/int"]  # fmt: skip
+
+
+def write_run(folder, algo: str, seed: int, returns: list[float], r_int: list[float] | None = None):
+    folder.mkdir(parents=True)
+    (folder / "config.json").write_text(json.dumps({"algo": algo, "seed": seed}))
+    with (folder / "metrics.csv").open("w", newline="") as f:
+        writer = csv.DictWriter(f, KEYS)
+        writer.writeheader()
+        for i, ret in enumerate(returns):
+            writer.writerow({
+                "iteration": i + 1, "env_steps": 100 * (i + 1), "wall_s": i, "episode/return": ret,
+                "episode/failed_fly": 0.5, "episode/success": "" if i == 0 else 0.25,
+                "reward/int": "" if r_int is None else r_int[i],
+            })  # fmt: skip
+    return folder
+
+
+def test_smooth_is_a_trailing_mean_that_skips_nans() -> None:
+    values = np.array([1.0, math.nan, 3.0, 5.0])
+    np.testing.assert_allclose(smooth(values, 2), [1.0, 1.0, 3.0, 4.0])
+    np.testing.assert_allclose(smooth(values, 1), values)
+    assert math.isnan(smooth(np.array([math.nan, 1.0]), 1)[0])
+
+
+def test_final_window_means_average_the_last_tenth(tmp_path) -> None:
+    run = load_run(write_run(tmp_path / "a", "ppo", 0, [float(i) for i in range(20)]))
+    means = final_window_means(run)
+    assert means["episode/return"] == pytest.approx(18.5)  # the last 2 of 20 iterations
+    assert means["episode/success"] == pytest.approx(0.25)
+    assert math.isnan(means["reward/int"]) and means["env_steps"] == 2000
+
+
+def test_plot_groups_seeds_and_writes_figure_and_summary(tmp_path) -> None:
+    runs = [
+        write_run(tmp_path / "ppo0", "ppo", 0, [1.0] * 10),
+        write_run(tmp_path / "ppo1", "ppo", 1, [3.0] * 12),  # longer: cut to the shorter seed in the band
+        write_run(tmp_path / "hcm0", "ppo-hcm", 0, [2.0] * 10, r_int=[0.1] * 10),
+    ]
+    path, summary = plot_comparison(runs, tmp_path / "fig" / "cmp.png", window=3)
+    assert path.stat().st_size > 1000 and path.with_suffix(".json").exists()
+    assert set(summary) == {"ppo", "ppo-hcm"} and len(summary["ppo"]) == 2
+    assert summary["ppo-hcm"][str(tmp_path / "hcm0")]["reward/int"] == pytest.approx(0.1)
+    assert not list(tmp_path.glob("fig/*.tmp*"))
+
+
+def test_cli_rejects_a_folder_that_is_not_a_run(tmp_path, capsys) -> None:
+    assert main([str(tmp_path), "--out", str(tmp_path / "x.png")]) == 2
+    assert "no config.json" in capsys.readouterr().err
