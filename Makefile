@@ -4,7 +4,7 @@ PYTHON ?= python3
 VENV := .venv
 STAMP := $(VENV)/.installed
 
-.PHONY: demo test lint setup
+.PHONY: demo demo-hover test lint setup
 
 setup: $(STAMP)
 
@@ -17,9 +17,14 @@ $(STAMP): pyproject.toml
 	$(VENV)/bin/python -m pip install --quiet -e '.[dev]'
 	touch $(STAMP)
 
-# The main job: PPO learns Hover (preset 'hover-demo', 3M env steps, about 10 min on 2 cores), then
-# evaluates the deterministic policy and prints where the run folder, metrics and figures are.
+# The main job: the paper's PPO+HCM on L2FC (preset 'paper', 1.5M env steps, about 15 min on 2 cores:
+# the run loop on one core, HCM's training on the other), then an evaluation of the deterministic policy
+# and where the run folder, metrics and figures are.
 demo: $(STAMP)
+	$(VENV)/bin/curiofly train --algo ppo-hcm --task l2fc --total-steps 1500000 --out runs
+
+# A shorter job that ends in successes: PPO learns Hover (preset 'hover-demo', 3M steps, ~8 min).
+demo-hover: $(STAMP)
 	$(VENV)/bin/curiofly train --algo ppo --task hover --out runs
 
 test: $(STAMP)

@@ -59,10 +59,12 @@ class Progress:
 
 
 def window_means(
-    rows: list[dict[str, Any]], keys: tuple[str, ...], fraction: float = 0.1
+    rows: list[dict[str, Any]], keys: tuple[str, ...], fraction: float = 0.1, last: bool = True
 ) -> dict[str, float]:
-    """Mean of each key over the last ``fraction`` of the rows (at least one), ignoring missing values."""
-    tail = rows[-max(1, int(len(rows) * fraction)) :] if rows else []
+    """Mean of each key over the last (or first) ``fraction`` of the rows (at least one), ignoring
+    missing values."""
+    size = max(1, int(len(rows) * fraction))
+    tail = (rows[-size:] if last else rows[:size]) if rows else []
     out = {}
     for key in keys:
         vals = [r[key] for r in tail if r.get(key) is not None and math.isfinite(r[key])]
@@ -93,7 +95,6 @@ def format_summary(
         "episode/obstacle_hit",
         "episode/length",
     )
-    w = window_means(rows, keys)
     sps = info["env_steps"] / info["elapsed_s"] if info["elapsed_s"] > 0 else float("nan")
     line = "-" * 78
     out = [
@@ -101,12 +102,18 @@ def format_summary(
         f"curiofly train: {info['algo']} on {info['task']} - {info['iterations']} iterations, "
         f"{info['env_steps']:,} env steps, {info['episodes']:,} episodes",
         f"wall time {info['elapsed_s'] / 60:.1f} min in training, {sps:,.0f} env-steps/s",
-        f"last 10% of training: return {_fmt(w['episode/return'], '.1f')}  "
-        f"success {_fmt(w['episode/success'], '.1f', 100, '%')}  "
-        f"failed fly {_fmt(w['episode/failed_fly'], '.1f', 100, '%')}  "
-        f"obstacle hit {_fmt(w['episode/obstacle_hit'], '.1f', 100, '%')}  "
-        f"length {_fmt(w['episode/length'], '.0f')}",
     ]
+    curious = any(r.get("reward/int") is not None for r in rows)
+    for name, last in (("first", False), ("last", True)):  # first vs last: did it learn?
+        w = window_means(rows, (*keys, "reward/int"), last=last)
+        out.append(
+            f"{name} 10% of training: return {_fmt(w['episode/return'], '.1f')}  "
+            f"success {_fmt(w['episode/success'], '.1f', 100, '%')}  "
+            f"failed fly {_fmt(w['episode/failed_fly'], '.1f', 100, '%')}  "
+            f"obstacle hit {_fmt(w['episode/obstacle_hit'], '.1f', 100, '%')}  "
+            f"length {_fmt(w['episode/length'], '.0f')}"
+            + (f"  r_int/step {_fmt(w['reward/int'], '.4f')}" if curious else "")
+        )
     if eval_summary is not None:
         from curiofly.train.evaluate import format_eval
 
