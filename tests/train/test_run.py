@@ -204,3 +204,25 @@ def test_sigterm_stops_after_the_iteration_with_a_checkpoint(tmp_path, patch_bui
         train(cfg, echo=False)
     assert ckpt.latest_checkpoint(tmp_path / "run").name == "ckpt_0000003.pt"
     assert signal.getsignal(signal.SIGTERM) is before
+
+
+def test_ppo_hcm_run_checkpoints_the_module_and_resumes(tmp_path, patch_build_env):
+    """`--algo ppo-hcm` end to end: r_int logged, HCM state in the checkpoint, resume restores it."""
+    from curiofly.curiosity import HCMConfig
+    from curiofly.train.cli import CURIOSITY
+
+    hcm = HCMConfig(segment_length=4, ensemble_size=2, hidden=16, batch_size=8, train_steps=2,
+                    cross_episodes=True, compute_dtype="float32")  # fmt: skip
+    cfg = tiny(tmp_path, algo="ppo-hcm", hcm=hcm, total_steps=64 * 4)
+    first = train(cfg, curiosity=CURIOSITY["ppo-hcm"](cfg), echo=False)
+    rows = list(csv.DictReader(open(first.run_dir / "metrics.csv")))
+    assert float(rows[-1]["reward/int"]) > 0 and float(rows[-1]["curiosity/buffer_segments"]) > 0
+    assert rows[0]["ppo/explained_var_int"] != ""
+    saved = ckpt.load_checkpoint(ckpt.latest_checkpoint(first.run_dir))["curiosity"]
+    assert saved["kind"] == "hcm" and saved["updates_trained"] == 2  # updates 0 and 2 of 4 (train_every 2)
+
+    more = TrainConfig(**{**cfg.__dict__, "resume": str(first.run_dir), "total_steps": 64 * 6})
+    resumed = train(more, curiosity=CURIOSITY["ppo-hcm"](more), echo=False)
+    module = resumed.trainer.curiosity
+    assert resumed.trainer.iteration == 6 and module.updates_trained == 3  # and update 4 after resuming
+    assert len(module.buffer) > saved["buffer"]["count"]
