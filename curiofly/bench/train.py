@@ -26,7 +26,7 @@ import argparse
 import dataclasses
 import json
 import time
-from typing import Any
+from typing import Any, Literal
 
 import torch
 
@@ -63,20 +63,20 @@ def update_flops(samples: int, epochs: int, heads: int, obs_dim: int = 38, split
 
 
 def bench_train(
-    algo: str = "ppo",
-    task: str = "l2fc",
+    algo: Literal["ppo", "ppo-icm", "ppo-hcm"] = "ppo",
+    task: Literal["l2fc", "hover"] = "l2fc",
     num_envs: int = 16,
     steps_per_env: int = 1024,
     iterations: int = 3,
     warmup: int = 1,
     heads: int = 1,
     threads: int = 1,
-    env_compile: str = "on",
+    env_compile: Literal["on", "off", "auto"] = "on",
     device: str = "cpu",
     seed: int = 0,
-    matmul_dtype: str = "float32",
+    matmul_dtype: Literal["float32", "bfloat16"] = "float32",
     within_episodes: bool = False,
-    background: str | None = None,
+    background: Literal["off", "exact", "overlap"] | None = None,
 ) -> dict[str, Any]:
     """Time ``iterations`` training iterations after ``warmup`` ones; return the figures as a dict.
 

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from collections.abc import Iterator
-from typing import NamedTuple
+from typing import Any, NamedTuple
 
 import torch
 from torch import Tensor
@@ -64,7 +64,7 @@ class RolloutBuffer:
                 f"RolloutBuffer needs num_steps >= 1 and num_envs >= 1, got {num_steps}, {num_envs}"
             )
         t, n = num_steps, num_envs
-        kw = {"device": device, "dtype": dtype}
+        kw: dict[str, Any] = {"device": device, "dtype": dtype}
         self.num_steps, self.num_envs = t, n
         self.obs = torch.zeros(t, n, obs_dim, **kw)  # (T, N, O) raw s_t
         self.next_obs = torch.zeros(t, n, obs_dim, **kw)  # (T, N, O) raw s_{t+1}, final obs where done

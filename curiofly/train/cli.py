@@ -15,6 +15,7 @@ import dataclasses
 import sys
 from collections.abc import Callable
 from pathlib import Path
+from typing import Literal
 
 import tyro
 
@@ -28,7 +29,7 @@ TASK_PRESETS = {"hover": "hover-demo", "l2fc": "paper"}
 """The preset a task gets when neither --preset nor --resume is given."""
 
 
-def _curiosity(kind: str) -> Callable[[TrainConfig], CuriosityFactory]:
+def _curiosity(kind: Literal["icm", "hcm"]) -> Callable[[TrainConfig], CuriosityFactory]:
     """Builder of a ``kind`` curiosity module ('icm' | 'hcm') from the run's config, seeded by the run."""
 
     def build(cfg: TrainConfig) -> CuriosityFactory:

@@ -260,7 +260,11 @@ def evaluate_run(
     path = folder / f"eval_{iteration:07d}.json"
     atomic_write_text(path, json.dumps(_json_ready(result.summary), indent=1) + "\n")
     if result.trajectories:
-        np.savez_compressed(folder / f"trajectories_{iteration:07d}.npz", **result.trajectories)
+        target = folder / f"trajectories_{iteration:07d}.npz"
+        tmp = target.with_name(target.name + ".tmp")
+        with tmp.open("wb") as f:  # written whole, then renamed: never a half-written file
+            np.savez_compressed(f, **result.trajectories)  # type: ignore[arg-type]
+        tmp.replace(target)
     return result, path
 
 

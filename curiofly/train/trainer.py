@@ -68,7 +68,7 @@ def build_env(
         num_envs=cfg.num_envs if num_envs is None else num_envs,
         device=cfg.device,
         seed=cfg.seed if seed is None else seed,
-        config=cfg.task_config,
+        config=cfg.task_config,  # type: ignore[arg-type]  # TaskConfig is L2FCConfig | HoverConfig
         sim=cfg.sim,
         vehicle=cfg.vehicle,
         compile=compile,

@@ -15,6 +15,7 @@ import csv
 import json
 import math
 import sys
+import warnings
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -132,7 +133,8 @@ def plot_comparison(run_dirs: list[str | Path], out: str | Path, window: int = 5
             steps, values = band
             colour = f"C{i}"
             x = steps / 1e6
-            with np.errstate(all="ignore"), _quiet_nan_warnings():
+            with warnings.catch_warnings():  # 'Mean of empty slice' where no seed ended an episode
+                warnings.simplefilter("ignore", RuntimeWarning)
                 ax.plot(x, np.nanmean(values, 0), color=colour, label=f"{algo} (n={len(group)})")
                 ax.fill_between(x, np.nanmin(values, 0), np.nanmax(values, 0), color=colour, alpha=0.2)
         ax.set(title=title, xlabel="env steps (M)")
@@ -155,20 +157,6 @@ def plot_comparison(run_dirs: list[str | Path], out: str | Path, window: int = 5
     tmp_json.write_text(json.dumps(summary, indent=2))
     tmp_json.replace(summary_path)
     return out, summary
-
-
-class _quiet_nan_warnings:
-    """Silence numpy's 'Mean of empty slice' where some seeds have no episode in an iteration."""
-
-    def __enter__(self) -> None:
-        import warnings
-
-        self._ctx = warnings.catch_warnings()
-        self._ctx.__enter__()
-        warnings.simplefilter("ignore", RuntimeWarning)
-
-    def __exit__(self, *exc: object) -> None:
-        self._ctx.__exit__(*exc)
 
 
 def _table(summary: dict) -> str:
