@@ -60,18 +60,18 @@ from curiofly.train.checkpoint import (
 )
 from curiofly.train.cli import TASK_PRESETS, flag_value
 from curiofly.train.config import PRESETS, OutputConfig, TrainConfig, config_from_dict, config_to_dict
-from curiofly.train.evaluate import EvalResult, evaluate_policy
+from curiofly.train.evaluate import evaluate_run
 from curiofly.train.logger import MetricsLogger
 from curiofly.train.progress import Progress, format_summary
 from curiofly.train.runner import resolve_run_dir
 from curiofly.train.trainer import BatchedEnv, build_env
+from curiofly.viz.run_figure import plot_run_overview
 
 __all__ = [
     "PPO_ONLY_COLUMNS",
     "SACConfig",
     "SACRunResult",
     "SACTrainConfig",
-    "evaluate_sac_run",
     "load_sac_for_eval",
     "load_sac_policy",
     "main",
@@ -521,11 +521,15 @@ def train_sac(
     eval_summary, eval_path = None, None
     if cfg.output.eval_episodes > 0:
         t0 = time.perf_counter()
-        result, eval_path = evaluate_sac_run(
+        result, eval_path = evaluate_run(
             run_dir, cfg.output.eval_episodes, trajectories=cfg.output.eval_trajectories, env=eval_env
         )
         eval_summary = result.summary
         eval_summary["wall_s"] = time.perf_counter() - t0
+    try:
+        plot_run_overview(run_dir)
+    except (OSError, ValueError, RuntimeError) as err:  # a figure must not cost the finished run
+        print(f"curiofly train: warning: overview figure not written: {err}", file=sys.stderr)
     info = {**counters, "algo": "sac", "task": cfg.task, "iterations": it, "checkpoint": ckpt_path}
     text = format_summary(run_dir, info, logger.rows, eval_summary, eval_path)
     atomic_write_text(run_dir / "summary.txt", text + "\n")
@@ -580,39 +584,6 @@ def load_sac_policy(
         return actions
 
     return act
-
-
-def evaluate_sac_run(
-    run: str | Path,
-    episodes: int = 100,
-    seed: int = -1,
-    num_envs: int = 0,
-    checkpoint: str = "",
-    trajectories: int = 4,
-    device: str = "",
-    env: BatchedEnv | None = None,
-) -> tuple[EvalResult, Path]:
-    """`curiofly.train.evaluate.evaluate_run` for a SAC run: writes eval/eval_<iteration>.json (+ .npz)."""
-    cfg, policy, state = load_sac_for_eval(run, checkpoint, device)
-    seed = cfg.seed + 1_000_003 if seed < 0 else seed
-    if env is None:
-        env = build_env(cfg, num_envs=num_envs or min(episodes, 256), seed=seed, compile=False)  # type: ignore[arg-type]
-    task = cfg.task_config
-    result = evaluate_policy(policy, env, episodes, trajectories, seed, task.goal, task.yaw_freeze_half_width)
-    iteration = int(state["counters"]["iteration"])
-    result.summary["iteration"] = float(iteration)
-    result.summary["train_env_steps"] = float(state["counters"]["env_steps"])
-    folder = Path(run) / "eval"
-    folder.mkdir(parents=True, exist_ok=True)
-    path = folder / f"eval_{iteration:07d}.json"
-    clean = {
-        k: None if not math.isfinite(v) else (int(v) if k in ("episodes", "iteration") else v)
-        for k, v in result.summary.items()
-    }
-    atomic_write_text(path, json.dumps(clean, indent=1) + "\n")
-    if result.trajectories:
-        np.savez_compressed(folder / f"trajectories_{iteration:07d}.npz", **result.trajectories)  # type: ignore[arg-type]
-    return result, path
 
 
 # ------------------------------------------------------------------------------------- command line

@@ -222,6 +222,16 @@ def load_policy(run: str | Path, checkpoint: str = "", device: str = "") -> tupl
     return cfg, policy, state
 
 
+def load_run_policy(run: str | Path, checkpoint: str = "", device: str = "") -> tuple[Any, Any, dict]:
+    """`load_policy` for any run folder: SAC runs (config.json's algo 'sac') load through SAC's loader."""
+    config_path = Path(run) / "config.json"
+    if config_path.exists() and read_json(config_path).get("algo") == "sac":
+        from curiofly.algos.sac import load_sac_for_eval
+
+        return load_sac_for_eval(run, checkpoint, device)
+    return load_policy(run, checkpoint, device)
+
+
 def _replace(cfg: TrainConfig, **changes: Any) -> TrainConfig:
     import dataclasses
 
@@ -238,14 +248,15 @@ def evaluate_run(
     device: str = "",
     env: Any = None,
 ) -> tuple[EvalResult, Path]:
-    """Evaluate a run folder's policy and write eval_<iteration>.json and trajectories_<iteration>.npz.
+    """Evaluate a run folder's policy (PPO, PPO+curiosity or SAC) and write eval_<iteration>.json and
+    trajectories_<iteration>.npz.
 
     Returns:
         (result, path of the JSON file).
     """
     from curiofly.train.trainer import build_env
 
-    cfg, policy, state = load_policy(run, checkpoint, device)
+    cfg, policy, state = load_run_policy(run, checkpoint, device)
     seed = cfg.seed + 1_000_003 if seed < 0 else seed
     if env is None:
         # eager: an evaluation is a few thousand steps, shorter than a compile of the step core
@@ -297,13 +308,7 @@ def format_eval(summary: dict[str, float]) -> str:
 def main(argv: list[str] | None = None) -> int:
     """Entry point of ``curiofly eval``."""
     args = tyro.cli(EvalArgs, args=argv, prog="curiofly eval")
-    config_path = Path(args.run) / "config.json"
-    is_sac = config_path.exists() and read_json(config_path).get("algo") == "sac"
-    if is_sac:
-        from curiofly.algos.sac import evaluate_sac_run as run_eval
-    else:
-        run_eval = evaluate_run
-    result, path = run_eval(
+    result, path = evaluate_run(
         args.run, args.episodes, args.seed, args.num_envs, args.checkpoint, args.trajectories, args.device
     )
     print(format_eval(result.summary))
