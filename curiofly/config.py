@@ -103,7 +103,9 @@ class SimConfig:
     dtype: Literal["float32", "float64"] = "float32"
     """Floating-point precision of the state."""
     compile: bool = False
-    """Fuse the control step with torch.compile (needs a C++ compiler on CPU; much faster for large N)."""
+    """Fuse the control step with torch.compile (needs a C++ compiler on CPU; much faster for large N).
+    A task env compiles its whole step, physics included, and takes this as its default when its own
+    ``compile`` is None; in training the run's ``env_compile`` decides."""
 
     def __post_init__(self) -> None:
         check_positive(self, "dt")

@@ -72,8 +72,9 @@ class BatchedQuadEnv:
         seed: seed used by the first `reset` when it gets none.
         sim: time stepping (``dt``, substeps, integrator, dtype).
         vehicle: vehicle constants.
-        compile: fuse the step core with torch.compile (fullgraph). None: on from 256 copies. The first
-            step then compiles (tens of seconds on CPU); if compiling fails the env warns and runs eager.
+        compile: fuse the step core (physics, motor layer, reward, termination, reset) with torch.compile
+            (fullgraph). None: on when ``sim.compile`` asks for it, else from 256 copies. The first step
+            then compiles (tens of seconds on CPU); if compiling fails the env warns and runs eager.
         check_actions: validate shape, dtype and finiteness of the actions at every step.
         pool_size: K, pre-drawn episode starts per copy (and steps per motor-noise block).
 
@@ -122,7 +123,9 @@ class BatchedQuadEnv:
 
         geo = RotorGeometry.build(self.vehicle, self.device, self.dtype)
         self._eager_core = build_step_core(config, self.vehicle, self.sim, geo)
-        self.compiled = bool(compile) if compile is not None else num_envs >= COMPILE_MIN_ENVS
+        if compile is None:  # the env compiles its whole step, physics included: sim.compile means that here
+            compile = self.sim.compile or num_envs >= COMPILE_MIN_ENVS
+        self.compiled = bool(compile)
         # The C++ wrapper replaces inductor's Python glue (buffer allocation, views): ~50 us less per step.
         options: dict[str, Any] = {"cpp_wrapper": True} if self.device.type == "cpu" else {}
         self._core = (

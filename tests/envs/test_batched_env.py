@@ -7,6 +7,7 @@ import math
 import pytest
 import torch
 
+from curiofly.config import SimConfig
 from curiofly.envs import EPISODE_KEYS, make_env
 
 from .conftest import place, quiet_hover, quiet_l2fc
@@ -247,6 +248,8 @@ def test_compile_is_on_from_256_copies_unless_told() -> None:
     assert make_env("hover", 256, compile=None).compiled
     assert not make_env("hover", 255, compile=None).compiled
     assert not make_env("hover", 256, compile=False).compiled
+    assert make_env("hover", 2, sim=SimConfig(compile=True)).compiled  # the sim's knob, when not told
+    assert not make_env("hover", 2, sim=SimConfig(compile=True), compile=False).compiled
 
 
 def test_a_failing_compiler_falls_back_to_eager_with_a_warning() -> None:
