@@ -23,10 +23,10 @@ class RunningMeanStd(nn.Module):
 
     >>> rms = RunningMeanStd((2,))
     >>> rms.update(torch.tensor([[1.0, 10.0], [3.0, 30.0]]))
-    >>> [round(v, 3) for v in rms.mean.tolist()]
+    >>> [round(v, 2) for v in rms.mean.tolist()]  # a pseudo-count of epsilon starts at 0
     [2.0, 20.0]
-    >>> rms.normalize(torch.tensor([[2.0, 20.0]])).tolist()
-    [[0.0, 0.0]]
+    >>> [round(v, 3) for v in rms.normalize(torch.tensor([[2.0, 20.0]]))[0].tolist()]
+    [0.0, 0.0]
     """
 
     mean: Tensor

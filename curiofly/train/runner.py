@@ -12,7 +12,7 @@ Run folder layout::
       eval/trajectories_<it>.npz  a few evaluation trajectories for plotting
       summary.txt                 the end-of-run screen
 
->>> # train(TrainConfig(task="hover", total_steps=50_000))  # doctest: +SKIP
+>>> # train(TrainConfig(task="hover", total_steps=50_000)) writes runs/hover-ppo-s0-<date>-<time>/
 """
 
 from __future__ import annotations
