@@ -60,12 +60,10 @@ from curiofly.train.checkpoint import (
 )
 from curiofly.train.cli import flag_value
 from curiofly.train.config import config_from_dict, config_to_dict
-from curiofly.train.evaluate import evaluate_run
 from curiofly.train.logger import MetricsLogger
-from curiofly.train.progress import Progress, format_summary
-from curiofly.train.runner import resolve_run_dir
+from curiofly.train.progress import Progress
+from curiofly.train.runner import finish_run, resolve_run_dir
 from curiofly.train.trainer import BatchedEnv, build_env
-from curiofly.viz.run_figure import plot_run_overview
 
 __all__ = [
     "PPO_ONLY_COLUMNS",
@@ -349,23 +347,8 @@ def train_sac(
         _save_visitation(run_dir, vec, vis_start, it, model.num_timesteps, cfg.task_config)
     if ckpt_path is None or not ckpt_path.name.endswith(f"{it:07d}.pt"):
         ckpt_path = _checkpoint(run_dir, model, cfg, counters)
-    eval_summary, eval_path = None, None
-    if cfg.output.eval_episodes > 0:
-        t0 = time.perf_counter()
-        result, eval_path = evaluate_run(
-            run_dir, cfg.output.eval_episodes, trajectories=cfg.output.eval_trajectories, env=eval_env
-        )
-        eval_summary = result.summary
-        eval_summary["wall_s"] = time.perf_counter() - t0
-    try:
-        plot_run_overview(run_dir)
-    except (OSError, ValueError, RuntimeError) as err:  # a figure must not cost the finished run
-        print(f"curiofly train: warning: overview figure not written: {err}", file=sys.stderr)
     info = {**counters, "algo": "sac", "task": cfg.task, "iterations": it, "checkpoint": ckpt_path}
-    text = format_summary(run_dir, info, logger.rows, eval_summary, eval_path)
-    atomic_write_text(run_dir / "summary.txt", text + "\n")
-    if echo:
-        print(text)
+    eval_summary, text = finish_run(run_dir, cfg.output, info, logger.rows, eval_env, echo)
     return SACRunResult(run_dir, model, eval_summary, text)
 
 

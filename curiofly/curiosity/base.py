@@ -31,7 +31,11 @@ class CuriosityModule(ABC):
 
     @abstractmethod
     def intrinsic_reward(self, block: CuriosityBlock) -> Tensor:
-        """r_int for every step of the block, (T, N), without changing any state."""
+        """r_int for every step of the block, (T, N).
+
+        It neither stores the block nor trains on it (a module may first complete a training it has
+        in flight, as HCM's background modes do).
+        """
 
     @abstractmethod
     def observe(self, block: CuriosityBlock) -> None:

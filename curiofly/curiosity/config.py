@@ -163,7 +163,8 @@ class HCMConfig:
     by networks one training older; with train_every = 1 it equals 'exact'. On a 2-core CPU with one
     torch thread each, 'overlap' runs the whole training beside the run loop: the paper's PPO+HCM
     measured 1.05k ('off'), 1.44k ('exact') and about 2k ('overlap') env-steps/s. The train_* metrics
-    arrive one update() late in both background modes."""
+    of a training arrive with the next update() ('exact') or the next training's update() ('overlap').
+    (A config.json of an older run may hold false / true here: read as 'off' / 'exact'.)"""
     learning_rate: float = 1e-4
     """Adam learning rate."""
     grad_clip: float = 40.0
@@ -196,6 +197,8 @@ class HCMConfig:
         _check_choice(self, "bonus_form", ("paper", "code"))
         _check_choice(self, "ensemble_average", ("all", "first"))
         _check_choice(self, "reward_segment", ("paper", "code"))
+        if isinstance(self.background_training, bool):  # config.json of runs before the modes existed
+            object.__setattr__(self, "background_training", "exact" if self.background_training else "off")
         _check_choice(self, "background_training", ("off", "exact", "overlap"))
         idx = self.state_indices
         if len(idx) < 3 or any(not isinstance(i, int) or i < 0 for i in idx) or len(set(idx)) != len(idx):

@@ -167,24 +167,22 @@ class HCM(CuriosityModule):
         self._worker.join()
         self._clock.stop("wait")
         self._worker = None
+        pending, self._pending = self._pending, []  # swapped first: an interrupt cannot add twice
+        for rows, starts in pending:  # also after a failed training: the buffer stays complete
+            self.buffer.add(rows, starts)
         if self._worker_error is not None:
             error, self._worker_error = self._worker_error, None
             raise RuntimeError("HCM background training failed") from error
         self._finished = self._worker_out
-        for rows, starts in self._pending:
-            self.buffer.add(rows, starts)
-        self._pending = []
 
     def _refresh_scoring_nets(self) -> None:
         """'overlap' mode: the joined training's networks become the ones that score."""
         if self._scoring_stale:
-            with torch.no_grad():
-                for mine, trained in zip(self.scoring_nets.parameters(), self.nets.parameters(), strict=True):
-                    mine.copy_(trained)
+            self.scoring_nets.load_state_dict(self.nets.state_dict())  # parameters and any buffers
             self._scoring_stale = False
 
     def wait(self) -> None:
-        """Wait for a background training in flight (its train_* metrics arrive with the next update)."""
+        """Wait for a background training in flight (its train_* metrics still arrive on schedule)."""
         self._join()
 
     def _start_background_training(self) -> None:
@@ -251,7 +249,10 @@ class HCM(CuriosityModule):
         )
 
     def intrinsic_reward(self, block: CuriosityBlock) -> Tensor:
-        """r_int (T, N) of the block: spread bonuses of all valid centres (no state changes)."""
+        """r_int (T, N) of the block: spread bonuses of all valid centres.
+
+        The block is not stored; a background training whose results are due is joined first.
+        """
         if not self.overlap:
             self._join()
         elif self._lag == 0:  # the running training's results are due from this block on
@@ -350,23 +351,28 @@ class HCM(CuriosityModule):
             self._refresh_scoring_nets()
         train = due and len(self.buffer) > 0
         if cfg.background_training != "off":
-            losses, self._finished = self._finished, dict.fromkeys(_BACKGROUND_KEYS, _NAN)
+            # Released on a fixed schedule ('overlap': at the next due update; 'exact': the next update),
+            # so the logged numbers do not depend on when a checkpoint joined the training.
+            losses = dict.fromkeys(_BACKGROUND_KEYS, _NAN)
+            if due or not self.overlap:
+                losses, self._finished = self._finished, losses
             if train:
-                self._start_background_training()
-                self._scoring_stale = self.overlap
+                self._scoring_stale = self.overlap  # set before the start: an interrupt saves them right
                 self._lag = cfg.train_every - 1 if self.overlap else 0
+                self._start_background_training()
         else:
             losses = self._train() if train else dict.fromkeys(_TRAIN_KEYS, _NAN)
         self.updates_trained += int(train)
         self._clock.stop("train")
         seconds = self._clock.pop()
+        held = sum(s.numel() for _, s in self._pending)  # counted as if added: checkpoints change nothing
         metrics = dict(self._block_metrics)
         metrics.update(losses)
         metrics.update(
             {
                 "trained": float(train),
-                "buffer_segments": float(len(self.buffer)),
-                "buffer_rows": float(self.buffer.stored_rows),
+                "buffer_segments": float(min(self.buffer.capacity, len(self.buffer) + held)),
+                "buffer_rows": float(self.buffer.stored_rows + sum(r.shape[0] for r, _ in self._pending)),
                 "time_reward_s": seconds.get("reward", 0.0),
                 "time_observe_s": seconds.get("observe", 0.0),
                 "time_train_s": seconds.get("train", 0.0),
@@ -378,9 +384,13 @@ class HCM(CuriosityModule):
 
     def _train(self) -> dict[str, float]:
         """train_steps Adam steps; member k of A and of B share a minibatch, the K members do not."""
+        params = self.nets.kind_parameters()
+        with torch.enable_grad():  # a thread starts with grad on, but update() may run under no_grad
+            return self._train_steps(params)
+
+    def _train_steps(self, params: dict[str, list[torch.nn.Parameter]]) -> dict[str, float]:
         cfg = self.config
         k = cfg.ensemble_size
-        params = self.nets.kind_parameters()
         sums = torch.zeros(4, device=self.device)
         for _ in range(cfg.train_steps):
             slots = self.buffer.sample_slots((k, cfg.batch_size), self.generator)  # (K, B)
@@ -414,6 +424,7 @@ class HCM(CuriosityModule):
             "scoring_nets": self.scoring_nets.state_dict() if self.overlap else None,
             "scoring_stale": self._scoring_stale,
             "lag": self._lag,
+            "finished": dict(self._finished),
             "optimiser": self.optimiser.state_dict(),
             "buffer": self.buffer.state_dict(),
             "carry": {name: value.clone() for name, value in self._carry._asdict().items()},
@@ -437,6 +448,7 @@ class HCM(CuriosityModule):
             self.scoring_nets.load_state_dict(state.get("scoring_nets") or state["nets"])
         self._scoring_stale = bool(state.get("scoring_stale", False)) and self.overlap
         self._lag = int(state.get("lag", 0)) if self.overlap else 0
+        self._finished = dict(state.get("finished") or dict.fromkeys(_BACKGROUND_KEYS, _NAN))
         self.optimiser.load_state_dict(state["optimiser"])
         self.buffer.load_state_dict(state["buffer"])
         self._carry = _Sequence(*(carry[name].to(self.device) for name in _Sequence._fields))

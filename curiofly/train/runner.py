@@ -31,12 +31,12 @@ import numpy as np
 
 from curiofly.curiosity.base import CuriosityModule
 from curiofly.train.checkpoint import atomic_write_text, latest_checkpoint, load_checkpoint, save_checkpoint
-from curiofly.train.config import TrainConfig, config_to_dict
+from curiofly.train.config import OutputConfig, TrainConfig, config_to_dict
 from curiofly.train.logger import MetricsLogger
 from curiofly.train.progress import Progress, format_summary
 from curiofly.train.trainer import BatchedEnv, CuriosityFactory, Trainer
 
-__all__ = ["RunResult", "resolve_run_dir", "train"]
+__all__ = ["RunResult", "finish_run", "resolve_run_dir", "train"]
 
 
 class RunResult(NamedTuple):
@@ -183,22 +183,6 @@ def train(
         _save_visitation(run_dir, trainer.env, trainer, window_start, cfg)
     if ckpt_path is None or not ckpt_path.name.endswith(f"{trainer.iteration:07d}.pt"):
         ckpt_path = _checkpoint(run_dir, trainer, cfg)
-    eval_summary, eval_path = None, None
-    if cfg.output.eval_episodes > 0:
-        from curiofly.train.evaluate import evaluate_run
-
-        t0 = time.perf_counter()
-        result, eval_path = evaluate_run(
-            run_dir, cfg.output.eval_episodes, trajectories=cfg.output.eval_trajectories, env=eval_env
-        )
-        eval_summary = result.summary
-        eval_summary["wall_s"] = time.perf_counter() - t0
-    try:
-        from curiofly.viz.run_figure import plot_run_overview
-
-        plot_run_overview(run_dir)
-    except (OSError, ValueError, RuntimeError) as err:  # a figure must not cost the finished run
-        print(f"curiofly train: warning: overview figure not written: {err}", file=sys.stderr)
     info = {
         "algo": cfg.algo,
         "task": cfg.task,
@@ -208,8 +192,49 @@ def train(
         "elapsed_s": trainer.elapsed_s,
         "checkpoint": ckpt_path,
     }
-    text = format_summary(run_dir, info, logger.rows, eval_summary, eval_path)
+    eval_summary, text = finish_run(run_dir, cfg.output, info, logger.rows, eval_env, echo)
+    return RunResult(run_dir, trainer, eval_summary, text)
+
+
+def finish_run(
+    run_dir: Path,
+    output: OutputConfig,
+    info: dict[str, Any],
+    rows: list[dict[str, Any]],
+    eval_env: BatchedEnv | None = None,
+    echo: bool = True,
+) -> tuple[dict[str, float] | None, str]:
+    """The end of every run, whatever its algorithm: evaluation, overview figure, summary.txt.
+
+    Args:
+        run_dir: the run folder, with its final checkpoint written.
+        output: the run's output settings (evaluation episodes and trajectories).
+        info: what `format_summary` shows of the run (algo, task, iterations, env_steps, ...).
+        rows: the logged metric rows.
+        eval_env: the evaluation env (default: built from the run's config with fresh seeds).
+        echo: print the summary.
+
+    Returns:
+        (evaluation summary or None, the summary text).
+    """
+    eval_summary, eval_path = None, None
+    if output.eval_episodes > 0:
+        from curiofly.train.evaluate import evaluate_run
+
+        t0 = time.perf_counter()
+        result, eval_path = evaluate_run(
+            run_dir, output.eval_episodes, trajectories=output.eval_trajectories, env=eval_env
+        )
+        eval_summary = result.summary
+        eval_summary["wall_s"] = time.perf_counter() - t0
+    try:
+        from curiofly.viz.run_figure import plot_run_overview
+
+        plot_run_overview(run_dir)
+    except (OSError, ValueError, RuntimeError) as err:  # a figure must not cost the finished run
+        print(f"curiofly train: warning: overview figure not written: {err}", file=sys.stderr)
+    text = format_summary(run_dir, info, rows, eval_summary, eval_path)
     atomic_write_text(run_dir / "summary.txt", text + "\n")
     if echo:
         print(text)
-    return RunResult(run_dir, trainer, eval_summary, text)
+    return eval_summary, text

@@ -247,31 +247,93 @@ def test_background_training_gives_the_same_numbers() -> None:
     assert bg_metrics[1]["background_train_s"] > 0
 
 
-def test_overlap_training_scores_the_next_block_with_the_networks_before_it() -> None:
-    """'overlap' = 'off', except that the block after a training is scored by the previous networks."""
-    blocks = [make_block(30, 2, seed=40 + k) for k in range(6)]
-    cfg = {**SMALL, "train_every": 2}
+@pytest.mark.parametrize("train_every", [1, 2, 4])
+def test_overlap_scores_each_block_with_the_networks_due_for_it(train_every: int) -> None:
+    """'overlap' = 'off', except that block j is scored by the networks of the newest training at an
+    update u <= j - train_every (so with train_every 1 it equals 'exact'); the training data are those
+    of 'off'."""
+    blocks = [make_block(30, 2, seed=40 + k) for k in range(9)]
+    cfg = {**SMALL, "train_every": train_every}
     fg = HCM(HCMConfig(**cfg), 38, 4, 2, "cpu", seed=0)
     ov = HCM(HCMConfig(**{**cfg, "background_training": "overlap"}), 38, 4, 2, "cpu", seed=0)
-    for k, block in enumerate(blocks):
-        fg_reward = fg.intrinsic_reward(block)
-        ov_reward = ov.intrinsic_reward(block)
-        if k % 2 == 0:  # the training of update k - 2 is due: same networks as the foreground run
-            torch.testing.assert_close(ov_reward, fg_reward)
+    snapshots = {-1: {k: v.clone() for k, v in fg.nets.state_dict().items()}}  # after training at update u
+    for j, block in enumerate(blocks):
+        due = max(u for u in snapshots if u <= j - train_every) if j >= train_every else -1
+        trained_now = {k: v.clone() for k, v in fg.nets.state_dict().items()}
+        fg.nets.load_state_dict(snapshots[due])
+        expected = fg.intrinsic_reward(block)
+        fg.nets.load_state_dict(trained_now)
+        torch.testing.assert_close(ov.intrinsic_reward(block), expected)
         fg.observe(block)
         ov.observe(block)
-        if k % 2 == 0 and k + 1 < len(blocks):  # foreground reference for block k + 1: score before training
-            stale = fg.intrinsic_reward(blocks[k + 1])
-        fg.update(k)
-        ov.update(k)
-        if k % 2 == 0 and k + 1 < len(blocks):
-            assert not torch.allclose(stale, fg.intrinsic_reward(blocks[k + 1]))  # the training did change it
-            torch.testing.assert_close(ov.intrinsic_reward(blocks[k + 1]), stale)
+        fg.update(j)
+        ov.update(j)
+        if j % train_every == 0:
+            snapshots[j] = {k: v.clone() for k, v in fg.nets.state_dict().items()}
     ov.wait()
     assert len(ov.buffer) == len(fg.buffer)  # segments held back during a training were all added
     torch.testing.assert_close(ov.buffer.state_dict()["rows"], fg.buffer.state_dict()["rows"])
     for pf, po in zip(fg.nets.parameters(), ov.nets.parameters(), strict=True):
         torch.testing.assert_close(pf, po)
+
+
+def test_overlap_training_runs_beside_the_loop_until_it_is_due(monkeypatch: pytest.MonkeyPatch) -> None:
+    import threading
+
+    hcm = HCM(HCMConfig(**{**SMALL, "train_every": 2, "background_training": "overlap"}), 38, 4, 2, "cpu", 0)
+    blocks = [make_block(30, 2, seed=70 + k) for k in range(3)]
+    release, started = threading.Event(), threading.Event()
+    original = hcm._train
+
+    def blocked() -> dict[str, float]:
+        started.set()
+        assert release.wait(30), "the test never released the training"
+        return original()
+
+    monkeypatch.setattr(hcm, "_train", blocked)
+    hcm.intrinsic_reward(blocks[0])
+    hcm.observe(blocks[0])
+    hcm.update(0)  # starts the training, returns at once
+    assert started.wait(10)
+    size = len(hcm.buffer)
+    hcm.intrinsic_reward(blocks[1])  # block 1 is scored while the training is still blocked
+    hcm.observe(blocks[1])
+    metrics = hcm.update(1)  # not due: no wait either
+    assert len(hcm.buffer) == size and metrics["buffer_segments"] > size  # held back, counted as added
+    assert hcm._worker is not None and hcm._worker.is_alive()
+    release.set()
+    hcm.intrinsic_reward(blocks[2])  # due: joins, then the held-back segments join the buffer
+    assert len(hcm.buffer) == metrics["buffer_segments"]
+
+
+def test_train_metrics_do_not_depend_on_checkpoints() -> None:
+    blocks = [make_block(30, 2, seed=80 + k) for k in range(6)]
+    cfg = HCMConfig(**{**SMALL, "train_every": 2, "background_training": "overlap"})
+    plain, saved = HCM(cfg, 38, 4, 2, "cpu", seed=0), HCM(cfg, 38, 4, 2, "cpu", seed=0)
+    for k, block in enumerate(blocks):
+        logs = []
+        for module in (plain, saved):
+            module.intrinsic_reward(block)
+            module.observe(block)
+            if module is saved:
+                module.state_dict()  # joins whatever is in flight
+            logs.append({key: v for key, v in module.update(k).items() if not key.startswith("time")})
+        logs = [{key: v for key, v in log.items() if key != "background_train_s"} for log in logs]
+        assert logs[0].keys() == logs[1].keys()
+        for key in logs[0]:
+            a, b = logs[0][key], logs[1][key]
+            assert (math.isnan(a) and math.isnan(b)) or a == pytest.approx(b), (k, key, a, b)
+        if k % 2 == 0 and k > 0:  # the losses of update k - 2's training arrive at update k
+            assert not math.isnan(logs[0]["train_inverse_loss_a"])
+        else:
+            assert math.isnan(logs[0]["train_inverse_loss_a"])
+
+
+def test_old_boolean_background_setting_is_read_as_a_mode() -> None:
+    assert HCMConfig(background_training=False).background_training == "off"  # type: ignore[arg-type]
+    assert HCMConfig(background_training=True).background_training == "exact"  # type: ignore[arg-type]
+    with pytest.raises(ValueError, match="background_training"):
+        HCMConfig(background_training="sometimes")  # type: ignore[arg-type]
 
 
 def test_overlap_checkpoint_mid_training_resumes_to_the_same_numbers() -> None:
@@ -296,6 +358,25 @@ def test_overlap_checkpoint_mid_training_resumes_to_the_same_numbers() -> None:
         for module in (run, resumed):
             module.observe(blocks[k])
             module.update(k)
+
+
+def test_overlap_training_errors_reach_the_caller_and_keep_the_buffer(monkeypatch) -> None:
+    hcm = HCM(HCMConfig(**{**SMALL, "train_every": 2, "background_training": "overlap"}), 38, 4, 1, "cpu", 0)
+    blocks = [make_block(30, 1, seed=90 + k) for k in range(3)]
+
+    def broken() -> dict[str, float]:
+        raise FloatingPointError("boom")
+
+    monkeypatch.setattr(hcm, "_train", broken)
+    hcm.intrinsic_reward(blocks[0])
+    hcm.observe(blocks[0])
+    hcm.update(0)
+    hcm.intrinsic_reward(blocks[1])  # not due yet: the error waits
+    hcm.observe(blocks[1])
+    expected = hcm.update(1)["buffer_segments"]
+    with pytest.raises(RuntimeError, match="background training failed"):
+        hcm.intrinsic_reward(blocks[2])
+    assert len(hcm.buffer) == expected  # the held-back segments were not lost
 
 
 def test_background_training_errors_reach_the_caller(monkeypatch: pytest.MonkeyPatch) -> None:
