@@ -221,7 +221,7 @@ def main(argv: list[str] | None = None) -> int:
         fraction = r["centre_fraction"]
         print(
             f"  curiosity    {r['curiosity_s_per_iter']:>9.2f} s/iter  "
-            f"({r['curiosity_trainings']:.0f} trainings in {r['iterations']} iterations"
+            f"({r['curiosity_trainings']:.0f} training(s) in {r['iterations']} iterations"
             + (f", {fraction:.0%} of steps are centres" if fraction is not None else "")
             + (f", background training {r['background_training']}" if r["background_training"] else "")
             + ")"
