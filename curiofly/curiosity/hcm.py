@@ -32,8 +32,6 @@ torch.Size([20, 2])
 from __future__ import annotations
 
 import copy
-import threading
-import time
 from typing import Any, NamedTuple
 
 import torch
@@ -59,6 +57,7 @@ from curiofly.curiosity.segments import (
     spread_kernel,
     valid_centres,
 )
+from curiofly.curiosity.training_thread import TrainingThread
 
 __all__ = ["HCM", "HCMBonus"]
 
@@ -154,26 +153,21 @@ class HCM(CuriosityModule):
         self._pending: list[tuple[Tensor, Tensor]] = []  # buffer additions held back during a training
         self._clock = Stopwatch(self.device)
         self._block_metrics: dict[str, float] = {}
-        self._worker: threading.Thread | None = None  # a background training in flight
-        self._worker_out: dict[str, float] = {}
-        self._worker_error: BaseException | None = None
+        self._worker = TrainingThread("hcm-training", self.device)
         self._finished: dict[str, float] = dict.fromkeys(_BACKGROUND_KEYS, _NAN)  # last background result
 
     def _join(self) -> None:
         """Wait for a background training (if one runs), re-raise its error, add the held-back segments."""
-        if self._worker is None:
+        if not self._worker.running:
             return
         self._clock.start("wait")
-        self._worker.join()
-        self._clock.stop("wait")
-        self._worker = None
-        pending, self._pending = self._pending, []  # swapped first: an interrupt cannot add twice
-        for rows, starts in pending:  # also after a failed training: the buffer stays complete
-            self.buffer.add(rows, starts)
-        if self._worker_error is not None:
-            error, self._worker_error = self._worker_error, None
-            raise RuntimeError("HCM background training failed") from error
-        self._finished = self._worker_out
+        try:
+            self._finished = self._worker.join()
+        finally:  # also after a failed training: the buffer stays complete
+            self._clock.stop("wait")
+            pending, self._pending = self._pending, []  # swapped first: an interrupt cannot add twice
+            for rows, starts in pending:
+                self.buffer.add(rows, starts)
 
     def _refresh_scoring_nets(self) -> None:
         """'overlap' mode: the joined training's networks become the ones that score."""
@@ -184,22 +178,6 @@ class HCM(CuriosityModule):
     def wait(self) -> None:
         """Wait for a background training in flight (its train_* metrics still arrive on schedule)."""
         self._join()
-
-    def _start_background_training(self) -> None:
-        def work() -> None:
-            try:
-                start = time.perf_counter()
-                out = self._train()
-                if self.device.type == "cuda":
-                    torch.cuda.synchronize(self.device)
-                out["background_train_s"] = time.perf_counter() - start
-                self._worker_out = out
-            except BaseException as error:  # handed to the main thread by _join
-                self._worker_error = error
-
-        # Not a daemon: an interpreter that exits first lets the training finish instead of aborting.
-        self._worker = threading.Thread(target=work, name="hcm-training", daemon=False)
-        self._worker.start()
 
     # ----------------------------------------------------------------------------------------- bonus
 
@@ -324,7 +302,7 @@ class HCM(CuriosityModule):
             position = covered.flatten().long().cumsum(0) - 1  # (N S,) row of each covered step
             copy_index, start = valid.t().nonzero(as_tuple=True)  # copy-major: increasing rows
             starts = position[copy_index * s + start]
-            if self._worker is not None:  # the training thread is reading the buffer
+            if self._worker.running:  # the training thread is reading the buffer
                 self._pending.append((rows, starts))
             else:
                 self.buffer.add(rows, starts)
@@ -359,7 +337,7 @@ class HCM(CuriosityModule):
             if train:
                 self._scoring_stale = self.overlap  # set before the start: an interrupt saves them right
                 self._lag = cfg.train_every - 1 if self.overlap else 0
-                self._start_background_training()
+                self._worker.start(self._train)
         else:
             losses = self._train() if train else dict.fromkeys(_TRAIN_KEYS, _NAN)
         self.updates_trained += int(train)

@@ -300,7 +300,7 @@ def test_overlap_training_runs_beside_the_loop_until_it_is_due(monkeypatch: pyte
     hcm.observe(blocks[1])
     metrics = hcm.update(1)  # not due: no wait either
     assert len(hcm.buffer) == size and metrics["buffer_segments"] > size  # held back, counted as added
-    assert hcm._worker is not None and hcm._worker.is_alive()
+    assert hcm._worker.running  # still blocked, not joined
     release.set()
     hcm.intrinsic_reward(blocks[2])  # due: joins, then the held-back segments join the buffer
     assert len(hcm.buffer) == metrics["buffer_segments"]
