@@ -251,12 +251,17 @@ def evaluate_run(
     """Evaluate a run folder's policy (PPO, PPO+curiosity or SAC) and write eval_<iteration>.json and
     trajectories_<iteration>.npz.
 
+    The names are those of the evaluation at the end of training when the episodes and the seed are
+    the run's own; any other evaluation gets ``-<episodes>ep-seed<seed>`` added, so it never replaces
+    the end-of-training one.
+
     Returns:
         (result, path of the JSON file).
     """
     from curiofly.train.trainer import build_env
 
     cfg, policy, state = load_run_policy(run, checkpoint, device)
+    own = seed < 0 and episodes == cfg.output.eval_episodes
     seed = cfg.seed + 1_000_003 if seed < 0 else seed
     if env is None:
         # eager: an evaluation is a few thousand steps, shorter than a compile of the step core
@@ -268,10 +273,11 @@ def evaluate_run(
     result.summary["train_env_steps"] = float(state["counters"]["env_steps"])
     folder = Path(run) / "eval"
     folder.mkdir(parents=True, exist_ok=True)
-    path = folder / f"eval_{iteration:07d}.json"
+    tag = f"{iteration:07d}" if own else f"{iteration:07d}-{episodes}ep-seed{seed}"
+    path = folder / f"eval_{tag}.json"
     atomic_write_text(path, json.dumps(_json_ready(result.summary), indent=1) + "\n")
     if result.trajectories:
-        target = folder / f"trajectories_{iteration:07d}.npz"
+        target = folder / f"trajectories_{tag}.npz"
         tmp = target.with_name(target.name + ".tmp")
         with tmp.open("wb") as f:  # written whole, then renamed: never a half-written file
             np.savez_compressed(f, **result.trajectories)  # type: ignore[arg-type]

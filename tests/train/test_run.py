@@ -124,6 +124,8 @@ def test_cli_train_then_eval(tmp_path, patch_build_env, capsys):
     assert {"success_rate", "crash_rate", "obstacle_hit_rate", "mean_return"} <= set(last)
     cfg = json.loads((tmp_path / "cli" / "config.json").read_text())
     assert cfg["seed"] == 3 and cfg["preset"] == "hover-demo"
+    evals = sorted(p.name for p in (tmp_path / "cli" / "eval").glob("eval_*.json"))
+    assert evals == ["eval_0000002-6ep-seed1000006.json", "eval_0000002.json"]  # the training's one is kept
 
 
 def test_cli_refuses_to_overwrite_a_run(tmp_path, patch_build_env, capsys):
