@@ -175,7 +175,7 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(
         prog="curiofly plot compare",
         description="Plot runs side by side, grouped by algorithm (mean over seeds, min-max band), and "
-        "print each run's means over its last 10%% of iterations.",
+        "print each run's means over its last 10% of iterations.",
     )
     parser.add_argument("runs", nargs="+", help="run folders written by curiofly train")
     parser.add_argument("--out", default="compare.png", help="figure path (a .json summary goes beside it)")
