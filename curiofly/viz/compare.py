@@ -11,7 +11,6 @@ algorithm are cut to the shortest of them, so every point of a band has all its 
 from __future__ import annotations
 
 import argparse
-import csv
 import json
 import math
 import sys
@@ -20,6 +19,8 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+
+from curiofly.viz.run_figure import read_metric_columns
 
 __all__ = ["PANELS", "RunCurves", "final_window_means", "load_run", "main", "plot_comparison", "smooth"]
 
@@ -50,20 +51,10 @@ def load_run(run_dir: str | Path) -> RunCurves:
     if not config.exists() or not metrics.exists():
         raise ValueError(f"{path} has no config.json and metrics.csv; pass folders written by curiofly train")
     cfg = json.loads(config.read_text())
-    with metrics.open() as f:
-        rows = list(csv.DictReader(f))
-    if not rows:
+    columns = read_metric_columns(metrics)
+    if "env_steps" not in columns or not columns["env_steps"].size:
         raise ValueError(f"{metrics} has no iterations yet")
-    keys = rows[0].keys()
-    columns = {k: np.array([_number(r.get(k)) for r in rows]) for k in keys}
     return RunCurves(path, str(cfg.get("algo", "?")), int(cfg.get("seed", 0)), columns["env_steps"], columns)
-
-
-def _number(text: str | None) -> float:
-    try:
-        return float(text) if text not in (None, "") else math.nan
-    except ValueError:
-        return math.nan
 
 
 def smooth(values: np.ndarray, window: int) -> np.ndarray:

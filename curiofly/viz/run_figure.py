@@ -13,11 +13,23 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["plot_run_overview"]
+__all__ = ["plot_run_overview", "read_metric_columns"]
 
 
-def _column(rows: list[dict[str, str]], key: str) -> np.ndarray:
-    return np.array([float(r[key]) if r.get(key) not in (None, "") else math.nan for r in rows])
+def read_metric_columns(metrics_csv: Path) -> dict[str, np.ndarray]:
+    """A run's metrics.csv as one float array per column; empty (or unparsable) cells are NaN."""
+    with metrics_csv.open() as f:
+        reader = csv.DictReader(f)
+        rows = list(reader)
+        keys = reader.fieldnames or []
+    return {k: np.array([_number(r.get(k)) for r in rows], dtype=float) for k in keys}
+
+
+def _number(text: str | None) -> float:
+    try:
+        return float(text) if text not in (None, "") else math.nan
+    except ValueError:
+        return math.nan
 
 
 def plot_run_overview(run_dir: str | Path) -> Path:
@@ -31,23 +43,27 @@ def plot_run_overview(run_dir: str | Path) -> Path:
     metrics = run_dir / "metrics.csv"
     if not metrics.exists():
         raise ValueError(f"{run_dir} has no metrics.csv; pass a folder written by curiofly train")
-    with metrics.open() as f:
-        rows = list(csv.DictReader(f))
-    steps = _column(rows, "env_steps") / 1e6
+    columns = read_metric_columns(metrics)
+    steps = columns["env_steps"] / 1e6
+    missing = np.full(steps.shape, math.nan)
+
+    def _column(key: str) -> np.ndarray:
+        return columns.get(key, missing)
+
     fig, axes = plt.subplots(1, 4, figsize=(18, 4))
-    axes[0].plot(steps, _column(rows, "episode/return"), label="return")
+    axes[0].plot(steps, _column("episode/return"), label="return")
     axes[0].set(title="episode return", xlabel="env steps (M)")
-    r_int = _column(rows, "reward/int")
+    r_int = _column("reward/int")
     if np.isfinite(r_int).any():  # a curiosity run: r_int per step, on its own scale
         twin = axes[0].twinx()
         twin.plot(steps, r_int, color="C3", alpha=0.7, label="r_int per step")
         twin.set_ylabel("intrinsic reward per step", color="C3")
-    axes[1].plot(steps, _column(rows, "episode/success"), label="success")
-    axes[1].plot(steps, _column(rows, "episode/failed_fly"), label="failed fly")
-    axes[1].plot(steps, _column(rows, "episode/obstacle_hit"), label="obstacle hit")
+    axes[1].plot(steps, _column("episode/success"), label="success")
+    axes[1].plot(steps, _column("episode/failed_fly"), label="failed fly")
+    axes[1].plot(steps, _column("episode/obstacle_hit"), label="obstacle hit")
     axes[1].set(title="rates per iteration", xlabel="env steps (M)", ylim=(-0.02, 1.02))
     axes[1].legend()
-    axes[2].plot(steps, _column(rows, "episode/dist_goal"))
+    axes[2].plot(steps, _column("episode/dist_goal"))
     axes[2].set(title="mean distance to goal (m)", xlabel="env steps (M)")
     grids = sorted((run_dir / "visitation").glob("visit_*.npz"))
     if grids:
