@@ -58,7 +58,7 @@ from curiofly.train.checkpoint import (
     read_json,
     save_checkpoint,
 )
-from curiofly.train.cli import flag_value
+from curiofly.train.cli import flag_value, resume_config
 from curiofly.train.config import config_from_dict, config_to_dict
 from curiofly.train.logger import MetricsLogger
 from curiofly.train.progress import Progress
@@ -408,12 +408,7 @@ def parse_sac_config(argv: list[str]) -> SACTrainConfig:
     """
     resume = flag_value(argv, "--resume")
     if resume:
-        path = Path(resume) / "config.json"
-        if not path.exists():
-            raise ValueError(
-                f"--resume {resume}: no config.json there; pass a folder written by curiofly train"
-            )
-        data = read_json(path)
+        data = resume_config(resume)
         if data.get("algo") != "sac":
             raise ValueError(f"--resume {resume}: a {data.get('algo')!r} run, not a SAC run")
         base = dataclasses.replace(config_from_dict(SACTrainConfig, data), resume=resume)

@@ -15,7 +15,7 @@ import dataclasses
 import sys
 from collections.abc import Callable
 from pathlib import Path
-from typing import Literal
+from typing import Any, Literal
 
 import tyro
 
@@ -23,7 +23,7 @@ from curiofly.train.checkpoint import read_json
 from curiofly.train.config import PRESETS, TrainConfig, config_from_dict
 from curiofly.train.trainer import CuriosityFactory
 
-__all__ = ["CURIOSITY", "TASK_PRESETS", "flag_value", "main", "parse_config"]
+__all__ = ["CURIOSITY", "TASK_PRESETS", "flag_value", "main", "parse_config", "resume_config"]
 
 TASK_PRESETS = {"hover": "hover-demo", "l2fc": "paper"}
 """The preset a task gets when neither --preset nor --resume is given."""
@@ -65,6 +65,14 @@ def flag_value(argv: list[str], flag: str) -> str | None:
     return value
 
 
+def resume_config(resume: str) -> dict[str, Any]:
+    """The config.json of the run folder ``--resume`` names, as a dict; ValueError if there is none."""
+    path = Path(resume) / "config.json"
+    if not path.exists():
+        raise ValueError(f"--resume {resume}: no config.json there; pass a folder written by curiofly train")
+    return read_json(path)
+
+
 def _is_algo_flag(argv: list[str], i: int) -> bool:
     """Whether argv[i] is part of an ``--algo X`` / ``--algo=X`` pair (SAC's own CLI has no --algo)."""
     return argv[i].startswith("--algo=") or argv[i] == "--algo" or (i > 0 and argv[i - 1] == "--algo")
@@ -91,12 +99,7 @@ def parse_config(argv: list[str]) -> TrainConfig:
     preset = flag_value(argv, "--preset")
     task = flag_value(argv, "--task")
     if resume:
-        path = Path(resume) / "config.json"
-        if not path.exists():
-            raise ValueError(
-                f"--resume {resume}: no config.json there; pass a folder written by curiofly train"
-            )
-        base = dataclasses.replace(config_from_dict(TrainConfig, read_json(path)), resume=resume)
+        base = dataclasses.replace(config_from_dict(TrainConfig, resume_config(resume)), resume=resume)
     else:
         name = preset or TASK_PRESETS.get(task or "", "paper")
         if name not in PRESETS:
