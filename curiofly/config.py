@@ -10,7 +10,7 @@ import math
 from dataclasses import dataclass
 from typing import Literal
 
-__all__ = ["MotorLayerConfig", "SimConfig", "VehicleConfig", "check_positive", "check_range"]
+__all__ = ["MotorLayerConfig", "SimConfig", "VehicleConfig", "check_int", "check_positive", "check_range"]
 
 
 def check_positive(obj: object, *names: str) -> None:
@@ -19,6 +19,15 @@ def check_positive(obj: object, *names: str) -> None:
         value = getattr(obj, name)
         if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
             raise ValueError(f"{type(obj).__name__}.{name} must be a finite number > 0, got {value!r}")
+
+
+def check_int(obj: object, name: str, low: int, high: int | None = None) -> None:
+    """Raise ValueError unless ``obj.name`` is an int in [low, high] (high None: unbounded)."""
+    value = getattr(obj, name)
+    is_int = isinstance(value, int) and not isinstance(value, bool)
+    if not (is_int and value >= low and (high is None or value <= high)):
+        bound = f"in [{low}, {high}]" if high is not None else f">= {low}"
+        raise ValueError(f"{type(obj).__name__}.{name} must be an int {bound}, got {value!r}")
 
 
 def check_range(obj: object, name: str, low: float, high: float) -> None:
@@ -167,15 +176,6 @@ class MotorLayerConfig:
 __all__ += ["HoverConfig", "L2FCConfig", "TaskConfig"]
 
 
-def _check_int(obj: object, name: str, low: int, high: int | None = None) -> None:
-    """Raise ValueError unless ``obj.name`` is an int in [low, high] (high None: unbounded)."""
-    value = getattr(obj, name)
-    is_int = isinstance(value, int) and not isinstance(value, bool)
-    if not (is_int and value >= low and (high is None or value <= high)):
-        bound = f"in [{low}, {high}]" if high is not None else f">= {low}"
-        raise ValueError(f"{type(obj).__name__}.{name} must be an int {bound}, got {value!r}")
-
-
 def _check_nonnegative(obj: object, *names: str) -> None:
     """Raise ValueError naming the first field among ``names`` that is not a finite number >= 0."""
     for name in names:
@@ -312,10 +312,10 @@ class TaskConfig:
             value = getattr(self, name)
             if not (isinstance(value, (int, float)) and math.isfinite(value)):
                 raise ValueError(f"{type(self).__name__}.{name} must be a finite number, got {value!r}")
-        _check_int(self, "grace_steps", 0)
-        _check_int(self, "hold_steps", 1)
-        _check_int(self, "time_limit", 1)
-        _check_int(self, "action_repeat", 1)
+        check_int(self, "grace_steps", 0)
+        check_int(self, "hold_steps", 1)
+        check_int(self, "time_limit", 1)
+        check_int(self, "action_repeat", 1)
         if not isinstance(self.hold_consecutive, bool):
             raise ValueError(
                 f"{type(self).__name__}.hold_consecutive must be a bool, got {self.hold_consecutive}"
@@ -412,9 +412,9 @@ class L2FCConfig(TaskConfig):
             raise ValueError(
                 f"L2FCConfig.ground_spawn_z must be below max_altitude, got {self.ground_spawn_z}"
             )
-        _check_int(self, "obstacles", 0, 3)
-        _check_int(self, "obstacle_fraction_denominator", 1)
-        _check_int(self, "obstacle_max_draws", 1)
+        check_int(self, "obstacles", 0, 3)
+        check_int(self, "obstacle_fraction_denominator", 1)
+        check_int(self, "obstacle_max_draws", 1)
         lo, hi = self.obstacle_fraction_numerators
         if not (isinstance(lo, int) and isinstance(hi, int) and 0 <= lo <= hi):
             raise ValueError(

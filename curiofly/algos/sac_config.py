@@ -12,17 +12,19 @@ import math
 from dataclasses import dataclass, field
 from typing import Any, Literal
 
-from curiofly.config import HoverConfig, L2FCConfig, SimConfig, TaskConfig, VehicleConfig, check_positive
+from curiofly.config import (
+    HoverConfig,
+    L2FCConfig,
+    SimConfig,
+    TaskConfig,
+    VehicleConfig,
+    check_int,
+    check_positive,
+)
 from curiofly.train.cli import TASK_PRESETS
 from curiofly.train.config import PRESETS, OutputConfig, TrainConfig
 
 __all__ = ["SACConfig", "SACTrainConfig", "task_base"]
-
-
-def _check_int(obj: object, name: str, low: int) -> None:
-    value = getattr(obj, name)
-    if not (isinstance(value, int) and not isinstance(value, bool) and value >= low):
-        raise ValueError(f"{type(obj).__name__}.{name} must be an int >= {low}, got {value!r}")
 
 
 def _auto_or_number(obj: object, name: str, allow_auto_init: bool) -> str | float:
@@ -90,10 +92,10 @@ class SACConfig:
         if self.tau > 1:
             raise ValueError(f"SACConfig.tau must be in (0, 1], got {self.tau!r}")
         for name in ("buffer_size", "batch_size", "train_freq", "n_steps", "target_update_interval"):
-            _check_int(self, name, 1)
-        _check_int(self, "learning_starts", 0)
-        _check_int(self, "gradient_steps", -1)
-        _check_int(self, "sde_sample_freq", -1)
+            check_int(self, name, 1)
+        check_int(self, "learning_starts", 0)
+        check_int(self, "gradient_steps", -1)
+        check_int(self, "sde_sample_freq", -1)
         _auto_or_number(self, "ent_coef", allow_auto_init=True)
         _auto_or_number(self, "target_entropy", allow_auto_init=False)
         if not self.net_arch or not all(isinstance(w, int) and w >= 1 for w in self.net_arch):
@@ -165,7 +167,7 @@ class SACTrainConfig:
         if self.task not in ("l2fc", "hover"):
             raise ValueError(f"SACTrainConfig.task must be 'l2fc' or 'hover', got {self.task!r}")
         for name, low in (("total_steps", 1), ("num_envs", 1), ("window_steps", 1), ("threads", 0)):
-            _check_int(self, name, low)
+            check_int(self, name, low)
         if self.env_compile not in ("on", "off", "auto"):
             raise ValueError(
                 f"SACTrainConfig.env_compile must be 'on', 'off' or 'auto', got {self.env_compile!r}"

@@ -10,7 +10,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Literal
 
-from curiofly.config import check_positive, check_range
+from curiofly.config import check_int, check_positive, check_range
 
 __all__ = ["HCM_STATE_INDICES", "ComputeDtype", "HCMConfig", "ICMConfig"]
 
@@ -18,12 +18,6 @@ ComputeDtype = Literal["float32", "bfloat16", "auto"]
 
 HCM_STATE_INDICES: tuple[int, ...] = (0, 1, 2, 9, 10, 11, 12, 13, 14, 15, 16, 17)
 """Observation entries of HCM's 12-number curiosity state: position x, y, z and the rotation matrix."""
-
-
-def _check_int(obj: object, name: str, low: int) -> None:
-    value = getattr(obj, name)
-    if not isinstance(value, int) or isinstance(value, bool) or value < low:
-        raise ValueError(f"{type(obj).__name__}.{name} must be an int >= {low}, got {value!r}")
 
 
 def _check_choice(obj: object, name: str, allowed: tuple[object, ...]) -> None:
@@ -34,8 +28,8 @@ def _check_choice(obj: object, name: str, allowed: tuple[object, ...]) -> None:
 
 def _check_training(obj: object) -> None:
     for name in ("buffer_size", "train_every", "batch_size", "inference_chunk"):
-        _check_int(obj, name, 1)
-    _check_int(obj, "train_steps", 0)
+        check_int(obj, name, 1)
+    check_int(obj, "train_steps", 0)
     check_positive(obj, "learning_rate", "grad_clip")
     rd = obj.round_decimals  # type: ignore[attr-defined]
     if rd is not None and (not isinstance(rd, int) or isinstance(rd, bool) or not 0 <= rd <= 6):
@@ -94,8 +88,8 @@ class ICMConfig:
             raise ValueError("ICMConfig.bonus_form must be 'mean_squared' when variant='authors'")
         check_positive(self, "eta")
         check_range(self, "beta", 0.0, 1.0)
-        _check_int(self, "hidden", 1)
-        _check_int(self, "encoder_layers", 1)
+        check_int(self, "hidden", 1)
+        check_int(self, "encoder_layers", 1)
         _check_training(self)
 
 
@@ -187,9 +181,9 @@ class HCMConfig:
         n = self.segment_length
         if not isinstance(n, int) or isinstance(n, bool) or n < 2 or n % 2:
             raise ValueError(f"HCMConfig.segment_length must be an even int >= 2, got {n!r}")
-        _check_int(self, "ensemble_size", 1)
-        _check_int(self, "feature_channels", 1)
-        _check_int(self, "hidden", 1)
+        check_int(self, "ensemble_size", 1)
+        check_int(self, "feature_channels", 1)
+        check_int(self, "hidden", 1)
         check_positive(self, "alpha")
         check_range(self, "beta", 0.0, 1.0)
         if not (isinstance(self.kappa, (int, float)) and 0.0 < self.kappa < 1.0):

@@ -13,7 +13,15 @@ import typing
 from dataclasses import dataclass, field
 from typing import Any, Literal
 
-from curiofly.config import HoverConfig, L2FCConfig, SimConfig, TaskConfig, VehicleConfig, check_positive
+from curiofly.config import (
+    HoverConfig,
+    L2FCConfig,
+    SimConfig,
+    TaskConfig,
+    VehicleConfig,
+    check_int,
+    check_positive,
+)
 from curiofly.curiosity.config import HCMConfig, ICMConfig
 
 __all__ = [
@@ -25,12 +33,6 @@ __all__ = [
     "config_from_dict",
     "config_to_dict",
 ]
-
-
-def _check_int(obj: object, name: str, low: int) -> None:
-    value = getattr(obj, name)
-    if not (isinstance(value, int) and not isinstance(value, bool) and value >= low):
-        raise ValueError(f"{type(obj).__name__}.{name} must be an int >= {low}, got {value!r}")
 
 
 @dataclass(frozen=True)
@@ -61,8 +63,8 @@ class NetConfig:
     """Floor of the running variance used to normalise (Baselines' RunningMeanStd)."""
 
     def __post_init__(self) -> None:
-        _check_int(self, "hidden", 1)
-        _check_int(self, "split", 1)
+        check_int(self, "hidden", 1)
+        check_int(self, "split", 1)
         check_positive(self, "policy_out_std", "value_out_std", "obs_clip")
         if self.matmul_dtype not in ("float32", "bfloat16"):
             raise ValueError(
@@ -118,8 +120,8 @@ class PPOConfig:
             value = getattr(self, name)
             if not (isinstance(value, (int, float)) and math.isfinite(value) and value >= 0):
                 raise ValueError(f"PPOConfig.{name} must be a finite number >= 0, got {value!r}")
-        _check_int(self, "epochs", 1)
-        _check_int(self, "minibatch_size", 1)
+        check_int(self, "epochs", 1)
+        check_int(self, "minibatch_size", 1)
         if self.grad_clip not in ("per-tensor", "global", "none"):
             raise ValueError(
                 f"PPOConfig.grad_clip must be 'per-tensor', 'global' or 'none', got {self.grad_clip!r}"
@@ -146,11 +148,11 @@ class OutputConfig:
     """Trajectories of that evaluation saved for plotting."""
 
     def __post_init__(self) -> None:
-        _check_int(self, "checkpoint_every", 1)
-        _check_int(self, "keep_checkpoints", 1)
-        _check_int(self, "visitation_every", 1)
-        _check_int(self, "eval_episodes", 0)
-        _check_int(self, "eval_trajectories", 0)
+        check_int(self, "checkpoint_every", 1)
+        check_int(self, "keep_checkpoints", 1)
+        check_int(self, "visitation_every", 1)
+        check_int(self, "eval_episodes", 0)
+        check_int(self, "eval_trajectories", 0)
 
 
 @dataclass(frozen=True)
@@ -215,10 +217,10 @@ class TrainConfig:
     def __post_init__(self) -> None:
         if self.task not in ("l2fc", "hover"):
             raise ValueError(f"TrainConfig.task must be 'l2fc' or 'hover', got {self.task!r}")
-        _check_int(self, "total_steps", 1)
-        _check_int(self, "num_envs", 1)
-        _check_int(self, "steps_per_env", 1)
-        _check_int(self, "threads", 0)
+        check_int(self, "total_steps", 1)
+        check_int(self, "num_envs", 1)
+        check_int(self, "steps_per_env", 1)
+        check_int(self, "threads", 0)
         if self.env_compile not in ("on", "off", "auto"):
             raise ValueError(
                 f"TrainConfig.env_compile must be 'on', 'off' or 'auto', got {self.env_compile!r}"
