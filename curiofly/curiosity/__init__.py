@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 from typing import Literal
 
 import torch
@@ -18,8 +19,36 @@ __all__ = [
     "CuriosityModule",
     "HCMConfig",
     "ICMConfig",
+    "hcm_config_for_repeat",
     "make_curiosity",
 ]
+
+
+def hcm_config_for_repeat(config: HCMConfig, action_repeat: int) -> HCMConfig:
+    """HCM's config in agent steps, for ``action_repeat`` R environment steps per agent step.
+
+    ``segment_length`` n counts environment steps (SPEC §1): the module sees n / R observations per
+    segment, and the spread's decay kappa per environment step becomes kappa^R per agent step (its 1/n
+    then divides by n / R, the segment's observations).
+
+    Raises:
+        ValueError: if n / R is not an even whole number (the encoder is a stride-2 convolution).
+
+    >>> hcm_config_for_repeat(HCMConfig(segment_length=200), 2).segment_length
+    100
+    """
+    if not isinstance(action_repeat, int) or action_repeat < 1:
+        raise ValueError(f"action_repeat must be an int >= 1, got {action_repeat!r}")
+    if action_repeat == 1:
+        return config
+    n = config.segment_length
+    if n % (2 * action_repeat):
+        raise ValueError(
+            f"HCMConfig.segment_length={n} counts environment steps; with action_repeat={action_repeat} "
+            f"HCM sees n / {action_repeat} observations per segment, which must be even: use a multiple of "
+            f"{2 * action_repeat} (the authors' 100 agent steps at repeat 2 are segment_length=200)"
+        )
+    return dataclasses.replace(config, segment_length=n // action_repeat, kappa=config.kappa**action_repeat)
 
 
 def make_curiosity(
@@ -30,8 +59,13 @@ def make_curiosity(
     num_envs: int,
     device: str | torch.device,
     seed: int,
+    action_repeat: int = 1,
 ) -> CuriosityModule:
     """Build the curiosity module of ``kind`` ('icm' or 'hcm'); ``config`` None takes its defaults.
+
+    ``action_repeat`` R: environment steps per agent step, i.e. per observation the module sees. HCM's
+    segment length and spread count environment steps (SPEC §1), so HCM is built on agent steps with
+    `hcm_config_for_repeat`.
 
     >>> module = make_curiosity("hcm", None, obs_dim=38, act_dim=4, num_envs=16, device="cpu", seed=0)
     >>> type(module).__name__, module.config.segment_length
@@ -46,5 +80,5 @@ def make_curiosity(
         config = HCMConfig() if config is None else config
         if not isinstance(config, HCMConfig):
             raise TypeError(f"make_curiosity('hcm', ...) needs an HCMConfig, got {type(config).__name__}")
-        return HCM(config, obs_dim, act_dim, num_envs, device, seed)
+        return HCM(hcm_config_for_repeat(config, action_repeat), obs_dim, act_dim, num_envs, device, seed)
     raise ValueError(f"make_curiosity kind must be 'icm' or 'hcm', got {kind!r}")

@@ -1,7 +1,7 @@
 """The one small interface between the run loop and a curiosity module (ICM, HCM).
 
-The run loop calls, once per rollout and in this order: `intrinsic_reward(block)` for the whole (T, N)
-block, `observe(block)` to add the block's experience to the module's buffer, and `update(ppo_update)`,
+The run loop calls, once per rollout and in this order: `intrinsic_reward(block)` for the (T, N) block
+of new steps, `observe(block)` to add the block's experience to the module's buffer, and `update(ppo_update)`,
 which trains on the module's own schedule with its own optimiser(s) and returns metrics to log.
 """
 
@@ -29,12 +29,23 @@ class CuriosityBlock(NamedTuple):
 class CuriosityModule(ABC):
     """A source of intrinsic reward r_int that trains itself on its own schedule."""
 
+    @property
+    def lookahead(self) -> int:
+        """L: steps after step t that the module must see before r_int,t is complete (0: at once).
+
+        With L > 0 the run loop holds each rollout's last L steps over to the next update, so that PPO
+        trains only on steps whose r_int is complete (HCM: 2n - 2).
+        """
+        return 0
+
     @abstractmethod
     def intrinsic_reward(self, block: CuriosityBlock) -> Tensor:
-        """r_int for every step of the block, (T, N).
+        """r_int (T, N) for the T steps that end `lookahead` steps before the block's end.
 
-        It neither stores the block nor trains on it (a module may first complete a training it has
-        in flight, as HCM's background modes do).
+        Blocks arrive in order and do not overlap. With L = 0 these are the block's own steps; with
+        L > 0 the previous block's last L steps and the block's first T - L (zeros for steps before the
+        first block). It neither stores the block nor trains on it (a module may first complete a
+        training it has in flight, as HCM's background modes do).
         """
 
     @abstractmethod

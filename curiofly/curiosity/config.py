@@ -105,7 +105,9 @@ class HCMConfig:
     """
 
     segment_length: int = 100
-    """n: steps per segment (1 s at 100 Hz). Even, since the encoder is a stride-2 convolution."""
+    """n: environment steps per segment (1 s at 100 Hz). Even, since the encoder is a stride-2
+    convolution. With the task's action_repeat R > 1, HCM works on the n / R observations of a segment
+    (which must be even) and ``kappa`` applies per environment step (`hcm_config_for_repeat`)."""
     ensemble_size: int = 5
     """Networks per sub-module kind: this many of A and as many of B, independently initialised."""
     alpha: float = 2.4
@@ -118,7 +120,8 @@ class HCMConfig:
     """'all': alpha x mean of all 2K bonuses (paper). 'first': alpha x mean of the first network of each
     kind only, the authors' list-concatenation slip (with alpha 2.4 it reproduces what they ran)."""
     kappa: float = 0.9
-    """Decay of the spread: the bonus of step t adds to r_int,t±x with weight kappa^x, x = 0 ... n - 1."""
+    """Decay of the spread: the bonus of step t adds to r_int,t±x with weight kappa^x, x = 0 ... n - 1
+    (x in environment steps)."""
     spread_divide_by_n: bool = True
     """Divide the spread weights by n (the authors' 1/n); False drops it (weights kappa^x)."""
     reward_segment: Literal["paper", "code"] = "paper"
@@ -131,8 +134,14 @@ class HCMConfig:
     shorter than 2n steps yields no segment, so no bonus and no training data (a random policy's L2FC
     episodes last ~40 steps: HCM stays silent until episodes outlast 2n)."""
     carry_over: bool = True
-    """Keep each copy's last 2n - 1 steps from the previous rollout, so that segments span rollouts and
-    every step becomes a centre once (those of a rollout's last n - 1 steps one rollout later)."""
+    """Keep each copy's last steps from the previous rollout, so that segments span rollouts and every
+    step becomes a centre once (those of a rollout's last n - 1 steps one rollout later)."""
+    complete_bonus: bool = True
+    """Every step PPO trains on carries its complete r_int: the run loop holds each rollout's last 2n - 2
+    steps over to the next update (`HCM.lookahead`), by which time the centres whose spread reaches them
+    have their whole future. False: those steps are trained at once, without the bonus of the centres
+    among the last n - 1 steps and of their spread, so about 2n / T of every rollout gets almost no
+    curiosity, by position rather than novelty (curiofly 0.1's behaviour). Needs carry_over."""
     feature_channels: int = 8
     """Output channels of the encoder's convolution (kernel 2, stride 2): φ has channels x n/2 features."""
     hidden: int = 256
@@ -199,6 +208,11 @@ class HCMConfig:
             raise ValueError(
                 f"HCMConfig.state_indices must be >= 3 distinct non-negative ints, got {self.state_indices!r}"
             )
+        if self.complete_bonus and not self.carry_over:
+            raise ValueError(
+                "HCMConfig.complete_bonus needs carry_over (the held-over steps' future "
+                "centres need the previous rollout's steps); set complete_bonus=False"
+            )
         _check_training(self)
 
     @property
@@ -207,9 +221,16 @@ class HCMConfig:
         return 2 * self.segment_length
 
     @property
+    def lookahead(self) -> int:
+        """Steps after step t that must be seen before r_int,t is complete: 2n - 2 with complete_bonus
+        (the last centre whose spread reaches t is t + n - 1; its window ends at t + 2n - 2), else 0."""
+        return 2 * self.segment_length - 2 if self.complete_bonus else 0
+
+    @property
     def carry_length(self) -> int:
-        """Steps of each copy kept for the next rollout: 2n - 1 with carry_over, else 0."""
-        return 2 * self.segment_length - 1 if self.carry_over else 0
+        """Steps of each copy kept for the next rollout, with carry_over: 2n - 1 for the windows of the
+        centres among the last n - 1 steps, plus the lookahead; else 0."""
+        return 2 * self.segment_length - 1 + self.lookahead if self.carry_over else 0
 
     @property
     def reward_offset(self) -> int:

@@ -1,16 +1,21 @@
 """HCM: the paper's High-level Curiosity Module behind the run loop's curiosity interface (SPEC §7).
 
-Per rollout the module sees a (T, N) block. It prepends each copy's last 2n - 1 steps of the previous
-rollout (the carry), so the sequence is S = 2n - 1 + T steps long; every centre e = n ... S - n then has
-its whole window at hand, and over successive rollouts each step is a centre exactly once: the centres of
-a rollout's last n - 1 steps are evaluated one rollout later, when their future has arrived (their
-bonus then reaches the new rollout's first steps through the spread; the part that falls on steps PPO has
-already used is dropped). Windows that would cross an episode end, or reach into the empty carry of the
-first rollout, are masked out.
+Per rollout the module sees a (T, N) block of new steps. It prepends each copy's last C steps of the
+previous rollouts (the carry) and scores every centre whose 2n-step window ends inside the new block, so
+over successive rollouts each step is a centre exactly once: the centres of a block's last n - 1 steps
+are scored with the next block, when their future has arrived.
 
 At each valid centre, all 2K sub-modules give a bonus; their mean (x alpha) is spread over the centre's
 neighbours with the kernel kappa^|x| / n, |x| < n, as one 1-D convolution. Without crossing episodes, a
 valid window lies inside one episode and so does its spread.
+
+The bonus of step t is complete once step t + 2n - 2 has been seen (`lookahead` L: the last centre that
+reaches t is t + n - 1). With ``complete_bonus`` (default) the carry is C = 2n - 1 + L steps, with the
+bonuses of the centres already scored, and `intrinsic_reward` returns r_int for the T steps ending L
+steps before the block's end -- the previous block's last L steps and this block's first T - L --, all
+complete; the run loop holds those L steps over to the next update. Without it, C = 2n - 1 and the
+block's own steps are returned, the last ones short of their future centres' bonus. Windows that would
+cross an episode end, or reach into the empty carry of the first rollout, are masked out.
 
 >>> import torch
 >>> from curiofly.curiosity.base import CuriosityBlock
@@ -21,6 +26,8 @@ valid window lies inside one episode and so does its spread.
 >>> block = CuriosityBlock(torch.rand(T, N, 38), torch.rand(T, N, 4), torch.rand(T, N, 38),
 ...                        torch.rand(T, N), torch.zeros(T, N, dtype=torch.bool),
 ...                        torch.zeros(T, N, dtype=torch.bool))
+>>> hcm.lookahead  # r_int is returned for the block's steps shifted back by 2n - 2
+6
 >>> hcm.intrinsic_reward(block).shape
 torch.Size([20, 2])
 >>> hcm.observe(block); len(hcm.buffer)  # first rollout: centres 4 ... 16 of each copy
@@ -70,6 +77,7 @@ class _Sequence(NamedTuple):
     rows: Tensor  # (S, N, D + 2) curiosity state, Γ's per-step value, 1
     ends: Tensor  # (S, N) bool, an episode ended at the step
     present: Tensor  # (S, N) bool, real data (False in the carry before the first rollout)
+    centre: Tensor  # (S, N) float32 bonus of the step as a centre (0 if not one, or not scored yet)
 
 
 class HCMBonus(NamedTuple):
@@ -139,7 +147,9 @@ class HCM(CuriosityModule):
             torch.zeros(length, num_envs, cfg.state_dim + 2, device=self.device),
             torch.zeros(length, num_envs, dtype=torch.bool, device=self.device),
             torch.zeros(length, num_envs, dtype=torch.bool, device=self.device),
+            torch.zeros(length, num_envs, device=self.device),
         )
+        self._scored: Tensor | None = None  # (S, N) centre bonuses of the block last scored, for observe
         self.updates_trained = 0
         self.overlap = cfg.background_training == "overlap"
         """Score blocks with `scoring_nets` while a training runs on (see HCMConfig.background_training)."""
@@ -178,6 +188,20 @@ class HCM(CuriosityModule):
     def wait(self) -> None:
         """Wait for a background training in flight (its train_* metrics still arrive on schedule)."""
         self._join()
+
+    @property
+    def lookahead(self) -> int:
+        """L: r_int is returned for the block's steps shifted back by this many (see the module doc)."""
+        return self.config.lookahead
+
+    def _new_windows(self, valid: Tensor) -> Tensor:
+        """``valid`` (S - 2n + 1, N) restricted to the windows that end in the new block: the first
+        C - (2n - 1) window starts were scored with an earlier block."""
+        scored = self.config.carry_length - (2 * self.config.segment_length - 1)
+        if scored > 0:
+            valid = valid.clone()
+            valid[:scored] = False
+        return valid
 
     # ----------------------------------------------------------------------------------------- bonus
 
@@ -223,13 +247,18 @@ class HCM(CuriosityModule):
             raise ValueError(f"block has {rows.shape[1]} copies, HCM was built for num_envs={self.num_envs}")
         carry = self._carry
         return _Sequence(
-            torch.cat([carry.rows, rows]), torch.cat([carry.ends, ends]), torch.cat([carry.present, present])
+            torch.cat([carry.rows, rows]),
+            torch.cat([carry.ends, ends]),
+            torch.cat([carry.present, present]),
+            torch.cat([carry.centre, rows.new_zeros(rows.shape[:2])]),
         )
 
     def intrinsic_reward(self, block: CuriosityBlock) -> Tensor:
-        """r_int (T, N) of the block: spread bonuses of all valid centres.
+        """r_int (T, N) of the T steps ending `lookahead` steps before the block's end (zeros for steps
+        before the first block): the spread bonuses of all valid centres.
 
-        The block is not stored; a background training whose results are due is joined first.
+        The block is not stored (`observe` does that, after this call); a background training whose
+        results are due is joined first.
         """
         if not self.overlap:
             self._join()
@@ -238,13 +267,12 @@ class HCM(CuriosityModule):
             self._refresh_scoring_nets()
         self._clock.start("reward")
         cfg = self.config
-        n, length = cfg.segment_length, cfg.carry_length
+        n = cfg.segment_length
         seq = self._sequence(block)
-        s, num = seq.ends.shape
-        valid = valid_centres(seq.present, seq.ends, n, cfg.cross_episodes)  # (S - 2n + 1, N)
-        start, copies = valid.nonzero(as_tuple=True)
+        valid = self._new_windows(valid_centres(seq.present, seq.ends, n, cfg.cross_episodes))
+        start, copies = valid.nonzero(as_tuple=True)  # (S - 2n + 1, N) window starts: centre = start + n
         sequence = seq.rows.transpose(0, 1).contiguous()  # (N, S, D + 2)
-        centre = torch.zeros(s, num, device=self.device)
+        centre = seq.centre  # (S, N): the carried centres' bonuses, zeros elsewhere
         parts: list[HCMBonus] = []
         for lo in range(0, start.numel(), cfg.inference_chunk):
             hi = lo + cfg.inference_chunk
@@ -254,7 +282,9 @@ class HCM(CuriosityModule):
             )
             centre[start[lo:hi] + n, copies[lo:hi]] = bonus.total
             parts.append(bonus)
-        r_int = spread(centre, self.kernel)[length:]  # (T, N)
+        self._scored = centre
+        first = cfg.carry_length - self.lookahead  # 2n - 1 with a carry, else 0
+        r_int = spread(centre, self.kernel)[first : first + block.rewards.shape[0]]  # (T, N)
         self._record_block(r_int, parts, start.numel())
         self._clock.stop("reward")
         return r_int
@@ -296,6 +326,10 @@ class HCM(CuriosityModule):
         seq = self._sequence(block)
         s = seq.ends.shape[0]
         valid = valid_centres(seq.present, seq.ends, cfg.segment_length, cfg.cross_episodes)
+        valid = self._new_windows(valid)
+        if self._scored is not None and self._scored.shape == seq.centre.shape:  # scored by intrinsic_reward
+            seq = seq._replace(centre=self._scored)
+        self._scored = None
         if valid.numel():
             covered = covered_steps(valid, cfg.segment_length).t()  # (N, S), copy-major
             rows = seq.rows.transpose(0, 1)[covered]  # (R, D + 2) the needed steps, copy by copy
@@ -308,7 +342,7 @@ class HCM(CuriosityModule):
                 self.buffer.add(rows, starts)
         self._lag = max(0, self._lag - 1)
         length = cfg.carry_length
-        self._carry = _Sequence(seq.rows[s - length :], seq.ends[s - length :], seq.present[s - length :])
+        self._carry = _Sequence(*(x[s - length :] for x in seq))
         self._clock.stop("observe")
 
     # --------------------------------------------------------------------------------------- update

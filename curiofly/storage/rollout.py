@@ -94,6 +94,21 @@ class RolloutBuffer:
         self.truncated[t].copy_(truncated)
         self.next_obs[t].copy_(next_obs)
 
+    def rows(self, start: int, stop: int) -> RolloutBuffer:
+        """Steps ``start ... stop - 1`` of every copy as a buffer of views (writes go to this one)."""
+        view = object.__new__(RolloutBuffer)
+        view.num_steps, view.num_envs = stop - start, self.num_envs
+        for name in _FIELDS:
+            setattr(view, name, getattr(self, name)[start:stop])
+        return view
+
+    def move_to_front(self, start: int) -> None:
+        """Copy steps ``start ... T - 1`` to ``0 ... T - 1 - start`` (steps held over for the next update)."""
+        count = self.num_steps - start
+        for name in _FIELDS:
+            field = getattr(self, name)
+            field[:count] = field[start:].clone()
+
     @property
     def done(self) -> Tensor:
         """(T, N) bool: an episode ended at step t (either way)."""
@@ -104,6 +119,9 @@ class RolloutBuffer:
         return CuriosityBlock(
             self.obs, self.actions, self.next_obs, self.rewards, self.terminated, self.truncated
         )
+
+
+_FIELDS = ("obs", "next_obs", "actions", "logp", "rewards", "terminated", "truncated")
 
 
 def iterate_minibatches(

@@ -37,7 +37,10 @@ def _curiosity(kind: Literal["icm", "hcm"]) -> Callable[[TrainConfig], Curiosity
 
         def factory(env):  # type: ignore[no-untyped-def]
             config = cfg.icm if kind == "icm" else cfg.hcm
-            return make_curiosity(kind, config, env.obs_dim, env.act_dim, env.num_envs, env.device, cfg.seed)
+            repeat = cfg.task_config.action_repeat
+            return make_curiosity(
+                kind, config, env.obs_dim, env.act_dim, env.num_envs, env.device, cfg.seed, repeat
+            )
 
         return factory
 

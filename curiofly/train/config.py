@@ -172,7 +172,8 @@ class TrainConfig:
     seed: int = 0
     """Seed of every random stream of the run (network init, action noise, minibatches, env)."""
     total_steps: int = 20_000_000
-    """Environment steps to train for (rounded up to whole rollouts)."""
+    """Environment steps to train for (rounded up to whole rollouts). With action_repeat R, each agent
+    step is R environment steps (SPEC §1)."""
     num_envs: int = 16
     """N: parallel environment copies."""
     steps_per_env: int = 1024
@@ -237,9 +238,14 @@ class TrainConfig:
         return self.num_envs * self.steps_per_env
 
     @property
+    def rollout_env_steps(self) -> int:
+        """Environment steps per PPO update: N * T * the task's action_repeat."""
+        return self.rollout_size * self.task_config.action_repeat
+
+    @property
     def num_iterations(self) -> int:
         """PPO updates in the run: total_steps rounded up to whole rollouts."""
-        return -(-self.total_steps // self.rollout_size)
+        return -(-self.total_steps // self.rollout_env_steps)
 
 
 # Named base configurations. "paper" is SPEC §5 as written (the L2FC defaults). "hover-demo" is the

@@ -74,8 +74,9 @@ class EpisodeStats:
             torch.stack([terms[k].to(self.terms.dtype) for k in self.term_keys], -1, out=self.terms[t])
         self.done[t].copy_(info["episode"]["done"] if "done" in info.get("episode", {}) else done)
 
-    def summarize(self) -> dict[str, float]:
-        """Means over the episodes that ended in this rollout (NaN where none did) and over all steps.
+    def summarize(self, steps: int | None = None) -> dict[str, float]:
+        """Means over the episodes that ended in the first ``steps`` recorded steps (default: all T; NaN
+        where none did) and over those steps.
 
         Keys: episode/count, the `EPISODE_METRIC_NAMES` values present in the env's info (unknown keys
         as episode/<key>), and reward/<term> for each reward term.
@@ -83,13 +84,12 @@ class EpisodeStats:
         if self.episode is None or self.done is None or self.terms is None:
             return {}
         assert self.episode_keys is not None and self.term_keys is not None
-        valid = self.done.unsqueeze(-1) & torch.isfinite(self.episode)  # (T, N, M)
-        sums = torch.where(valid, self.episode, torch.zeros((), device=self.device)).sum((0, 1))  # (M,)
+        episode, done, terms = self.episode[:steps], self.done[:steps], self.terms[:steps]
+        valid = done.unsqueeze(-1) & torch.isfinite(episode)  # (T, N, M)
+        sums = torch.where(valid, episode, torch.zeros((), device=self.device)).sum((0, 1))  # (M,)
         counts = valid.sum((0, 1))  # (M,)
-        term_means = self.terms.mean((0, 1))  # (R,)
-        packed = torch.cat(
-            (sums, counts.to(sums.dtype), term_means, self.done.sum().reshape(1).to(sums.dtype))
-        )
+        term_means = terms.mean((0, 1))  # (R,)
+        packed = torch.cat((sums, counts.to(sums.dtype), term_means, done.sum().reshape(1).to(sums.dtype)))
         values = packed.tolist()
         m = len(self.episode_keys)
         out: dict[str, float] = {"episode/count": values[-1]}

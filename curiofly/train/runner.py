@@ -149,7 +149,9 @@ def train(
     run_dir.mkdir(parents=True, exist_ok=True)
     atomic_write_text(run_dir / "config.json", json.dumps(config_to_dict(saved_cfg), indent=1) + "\n")
     logger = MetricsLogger(run_dir, cfg.output.tensorboard, resume_iteration)
-    progress = Progress(cfg.num_iterations * cfg.rollout_size, trainer.env_steps, cfg.output.progress)
+    remaining = max(0, cfg.num_iterations - trainer.iteration) * cfg.rollout_env_steps
+    first_extra = (trainer.new_steps - cfg.steps_per_env) * cfg.num_envs * cfg.task_config.action_repeat
+    progress = Progress(trainer.env_steps + remaining + first_extra, trainer.env_steps, cfg.output.progress)
     window_start = trainer.iteration + 1
     ckpt_path = latest_checkpoint(run_dir)
     stop = _StopRequest()
@@ -157,9 +159,10 @@ def train(
         while trainer.iteration < cfg.num_iterations:
             if stop.requested:
                 raise KeyboardInterrupt
+            steps_before = trainer.env_steps
             metrics = trainer.iterate()
             logger.log(trainer.iteration, trainer.env_steps, trainer.elapsed_s, metrics)
-            progress.update(cfg.rollout_size, metrics)
+            progress.update(trainer.env_steps - steps_before, metrics)
             if trainer.iteration % cfg.output.visitation_every == 0:
                 _save_visitation(run_dir, trainer.env, trainer, window_start, cfg)
                 window_start = trainer.iteration + 1

@@ -13,6 +13,13 @@ update, so the stored log-probabilities are exactly those of the policy being up
 3. values V (and V_C) of every s_t and s_{t+1} in one batched pass, per-head GAE, combined advantage;
 4. PPO update;
 5. the observation normaliser absorbs the rollout's observations.
+
+A curiosity module with a lookahead L > 0 (HCM: 2n - 2) completes a step's r_int only once it has seen
+the L steps after it. The buffer then holds T + L steps per copy: PPO trains on the first T, whose r_int
+is complete, and the last L are held over as the next update's first steps (the first rollout collects
+T + L). Held-over steps were sampled by the policy before the previous update; their stored
+log-probabilities are those of that behaviour policy, so PPO's ratio stays the right importance weight,
+and their values are recomputed with the current networks, as every step's are.
 """
 
 from __future__ import annotations
@@ -131,13 +138,22 @@ class Trainer:
             raise ValueError(
                 f"NetConfig.split must be below the observation size {obs_dim}, got {cfg.net.split}"
             )
+        self.lookahead = 0 if curiosity is None else curiosity.lookahead
+        """L: steps of each rollout held over to the next update (the curiosity module's lookahead)."""
+        t, n = cfg.steps_per_env, cfg.num_envs
+        if self.lookahead >= t:
+            raise ValueError(
+                f"TrainConfig.steps_per_env ({t}) must exceed the curiosity module's lookahead "
+                f"({self.lookahead} steps held over per update; HCM: 2 x segment_length - 2)"
+            )
         self.model = build_model(cfg, obs_dim, act_dim, heads)
         self.obs_rms = RunningMeanStd((obs_dim,), cfg.net.obs_clip, cfg.net.obs_var_floor).to(self.device)
         self.ppo = PPO(self.model, cfg.ppo)
         self.generator = torch.Generator(device=self.device).manual_seed(cfg.seed + 1)  # actions, minibatches
-        t, n = cfg.steps_per_env, cfg.num_envs
-        self.buffer = RolloutBuffer(t, n, obs_dim, act_dim, self.device, torch.float32)
-        self.stats = EpisodeStats(t, n, self.device)
+        self.buffer = RolloutBuffer(t + self.lookahead, n, obs_dim, act_dim, self.device, torch.float32)
+        self.stats = EpisodeStats(t + self.lookahead, n, self.device)
+        self._held = 0  # steps at the buffer's front held over from the previous rollout
+        self._repeat = cfg.task_config.action_repeat  # environment steps per agent step
         self.iteration = 0  # PPO updates done
         self.env_steps = 0  # environment steps taken in training
         self.episodes = 0  # training episodes finished
@@ -151,9 +167,15 @@ class Trainer:
         return self.model.num_value_heads
 
     # ------------------------------------------------------------------------------------- rollout
+    @property
+    def new_steps(self) -> int:
+        """Agent steps per copy that the next `collect` takes: T, or T + L before the first update."""
+        return self.buffer.num_steps - self._held
+
     @torch.no_grad()
     def collect(self) -> dict[str, float]:
-        """Fill the rollout buffer with T steps of every copy; returns the episode and reward means."""
+        """Fill the rollout buffer behind the held-over steps with `new_steps` steps of every copy;
+        returns the means of the episodes that ended and of the new steps' rewards."""
         if self._obs is None:
             obs, _ = self.env.reset(seed=self._reset_seed)
             self._obs = obs.to(torch.float32)
@@ -161,7 +183,8 @@ class Trainer:
         buf, model, gen = self.buffer, self.model, self.generator
         mean_obs, inv_std = (s.to(torch.float32) for s in self.obs_rms.scale())
         clip = self.obs_rms.clip
-        for t in range(buf.num_steps):
+        held = self._held
+        for t in range(held, buf.num_steps):
             obs_n = ((obs - mean_obs) * inv_std).clamp_(-clip, clip)  # (N, O)
             actions, logp = model.sample(model.action_mean(obs_n), gen)  # (N, A), (N,)
             next_obs, reward, terminated, truncated, info = self.env.step(actions)
@@ -169,19 +192,20 @@ class Trainer:
             final = info.get("final_obs")
             stored_next = next_obs if final is None else torch.where(done.unsqueeze(-1), final, next_obs)
             buf.insert(t, obs, actions, logp, reward, terminated, truncated, stored_next)
-            self.stats.record(t, info, done)
+            self.stats.record(t - held, info, done)
             obs = next_obs
         self._obs = obs
-        self.env_steps += buf.num_steps * buf.num_envs
-        out = self.stats.summarize()
+        new = buf.num_steps - held
+        self.env_steps += new * buf.num_envs * self._repeat
+        out = self.stats.summarize(new)
         self.episodes += int(out.get("episode/count", 0))
-        out["reward/ext"] = float(buf.rewards.mean())
+        out["reward/ext"] = float(buf.rewards[held:].mean())
         return out
 
     # -------------------------------------------------------------------------------------- learning
     @torch.no_grad()
-    def _advantages(self, rewards_int: Tensor | None) -> TrainBatch:
-        buf = self.buffer
+    def _advantages(self, buf: RolloutBuffer, rewards_int: Tensor | None) -> TrainBatch:
+        """The PPO batch of the steps in ``buf`` (T, N), with r_int (T, N) for the curiosity head."""
         t, n, o = buf.obs.shape
         both = torch.cat((buf.obs.reshape(t * n, o), buf.next_obs.reshape(t * n, o)))  # (2B, O)
         both_n = self.obs_rms.normalize(both)
@@ -208,22 +232,29 @@ class Trainer:
         )
 
     def learn(self) -> dict[str, float]:
-        """Curiosity, advantages, PPO update and normaliser update on the filled buffer."""
+        """Curiosity, advantages, PPO update and normaliser update on the filled buffer; then the last
+        L steps move to the front, held over for the next update."""
         out: dict[str, float] = {}
         r_int = None
+        t = self.cfg.steps_per_env
+        new = self.buffer.rows(self._held, self.buffer.num_steps)  # this rollout's steps
+        trained = self.buffer.rows(0, t)  # the steps PPO trains on (their r_int is complete)
         t0 = time.perf_counter()
         if self.curiosity is not None:
-            block = self.buffer.curiosity_block()
-            r_int = self.curiosity.intrinsic_reward(block)  # (T, N)
+            block = new.curiosity_block()
+            r_int = self.curiosity.intrinsic_reward(block)[-t:]  # (T, N) of the trained steps
             self.curiosity.observe(block)
             out.update({f"curiosity/{k}": v for k, v in self.curiosity.update(self.iteration).items()})
             out["reward/int"] = float(r_int.mean())
         t1 = time.perf_counter()
         if self.cfg.ppo.anneal_lr:
             self.ppo.set_learning_rate(1.0 - self.iteration / self.cfg.num_iterations)
-        batch = self._advantages(r_int)
+        batch = self._advantages(trained, r_int)
         out.update(self.ppo.update(batch, self.generator))
-        self.obs_rms.update(self.buffer.obs)
+        self.obs_rms.update(new.obs)
+        if self.lookahead:
+            self.buffer.move_to_front(t)
+            self._held = self.lookahead
         self.iteration += 1
         out["time/curiosity_s"] = t1 - t0
         return out
@@ -231,11 +262,11 @@ class Trainer:
     def iterate(self) -> dict[str, float]:
         """One rollout and one update; returns every metric of the iteration (dict[str, float])."""
         t0 = time.perf_counter()
+        steps = self.new_steps * self.buffer.num_envs * self._repeat
         metrics = self.collect()
         t1 = time.perf_counter()
         metrics.update(self.learn())
         t2 = time.perf_counter()
-        steps = self.buffer.num_steps * self.buffer.num_envs
         self.elapsed_s += t2 - t0
         metrics["time/rollout_s"] = t1 - t0
         metrics["time/update_s"] = t2 - t1 - metrics["time/curiosity_s"]
@@ -285,4 +316,5 @@ class Trainer:
         if self.curiosity is not None and state.get("curiosity") is not None:
             self.curiosity.load_state_dict(state["curiosity"])
         self._obs = None
+        self._held = 0
         self._reset_seed = self.cfg.seed + 1_000_003 * self.iteration

@@ -19,6 +19,7 @@ SMALL = dict(
     train_steps=5,
     compute_dtype="float32",
     background_training="off",
+    complete_bonus=False,  # block-aligned r_int; the held-over alignment is tested in test_hcm_complete.py
 )
 
 
@@ -186,7 +187,8 @@ def test_default_config_shapes_without_long_training() -> None:
     assert hcm.config.segment_length == 100 and hcm.nets.features == 400
     block = make_block(260, 2)
     r = hcm.intrinsic_reward(block)
-    assert r.shape == (260, 2) and (r[:1] == 0).all() and (r[100:160] > 0).all()
+    # r_int is returned for steps -198 ... 61 (lookahead 2n - 2); centres 100 ... 160 spread to steps 1 ...
+    assert hcm.lookahead == 198 and r.shape == (260, 2) and (r[:199] == 0).all() and (r[199:] > 0).all()
     hcm.observe(block)
     assert len(hcm.buffer) == 2 * 61  # centres 100 ... 160
     assert hcm.update(0)["trained"] == 1.0
