@@ -67,6 +67,14 @@ class VehicleConfig:
     """Gravity, m/s^2 (RotorS basic.world; empty.world uses 9.8066)."""
     collision_radius: float = 0.40
     """Horizontal collision radius of the vehicle, m (used by the task for obstacle hits)."""
+    ground_rest_height: float = 0.1
+    """Height of the body origin above the ground plane when the vehicle stands on its landing gear, m
+    (SPEC §1: part of the contact model, not of a task). The task env holds z >= this after every control
+    step with the same inelastic, sticking contact as the simulator's plane (position clamped, velocities
+    zeroed), so a ground spawn at 0.1 m stands on the ground instead of dropping towards z = 0 before its
+    thrust builds up (SPEC §3: full throttle from a ground spawn is at about 0.22 m at step 21), as the
+    RotorS model stands on its gear in Gazebo. 0: only the simulator's contact at z = 0. The bare
+    simulator (`curiofly.dynamics`) keeps the plane at z = 0."""
 
     def __post_init__(self) -> None:
         check_positive(
@@ -83,7 +91,8 @@ class VehicleConfig:
         )
         if len(self.inertia) != 3 or not all(math.isfinite(i) and i > 0 for i in self.inertia):
             raise ValueError(f"VehicleConfig.inertia must be three finite numbers > 0, got {self.inertia!r}")
-        for name in ("rotor_height", "rotor_drag_coefficient", "rolling_moment_coefficient"):
+        nonnegative = ("rotor_height", "rotor_drag_coefficient", "rolling_moment_coefficient")
+        for name in (*nonnegative, "ground_rest_height"):
             value = getattr(self, name)
             if not (math.isfinite(value) and value >= 0):
                 raise ValueError(f"VehicleConfig.{name} must be a finite number >= 0, got {value!r}")
@@ -202,12 +211,6 @@ class TaskConfig:
     """Random spawn tilt: roll and pitch uniform in [-v, v] degrees. 0 (default) spawns level [choice]."""
     obs_position_resolution: float = 0.01
     """Observed position (obs 0-2) is rounded to multiples of this, m. 0 disables the rounding."""
-    ground_rest_height: float = 0.1
-    """Height of the body origin above the ground plane when the vehicle stands on its landing gear, m.
-    The env holds z >= this with the simulator's contact model (inelastic, sticking), so a ground spawn at
-    0.1 m stands on the ground instead of dropping towards the plane z = 0 before its thrust builds up
-    (SPEC §3: full throttle from a ground spawn is at about 0.22 m at step 21). 0: only the simulator's
-    contact at z = 0."""
 
     reward_pos_scale: float = 10.0
     """Per-axis position score p = scale (1 - |error| / norm)."""
@@ -300,7 +303,6 @@ class TaskConfig:
         _check_nonnegative(
             self,
             "obs_position_resolution",
-            "ground_rest_height",
             "reward_yaw_weight",
             "tilt_check_altitude",
             "ground_altitude",

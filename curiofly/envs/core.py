@@ -205,7 +205,7 @@ def build_step_core(cfg: TaskConfig, vehicle: VehicleConfig, sim: SimConfig, geo
     mean_floor = getattr(cfg, "reward_obstacle_mean_floor", 1e-6)
     cells = cfg.visitation_cells
     half, cell = cfg.visitation_half_width, cfg.visitation_cell
-    rest_height = cfg.ground_rest_height
+    rest_height = vehicle.ground_rest_height
 
     def core(state: TaskState, action: Tensor, white: Tensor, pool: Tensor) -> StepOutput:
         n = action.shape[0]

@@ -7,7 +7,7 @@ import math
 import pytest
 import torch
 
-from curiofly.config import SimConfig
+from curiofly.config import SimConfig, VehicleConfig
 from curiofly.envs import EPISODE_KEYS, make_env
 
 from .conftest import place, quiet_hover, quiet_l2fc
@@ -226,6 +226,22 @@ def test_full_throttle_from_a_ground_spawn_reaches_about_22_cm_at_step_21(make) 
         _, _, term, _, _ = env.step(torch.ones(1, 4))
         assert not term.item(), k
     assert env.state.vehicle.pos[0, 2].item() == pytest.approx(0.22, abs=0.01)
+
+
+def test_landing_gear_holds_the_body_origin_at_the_vehicles_rest_height(make) -> None:
+    # SPEC §1: resting, the gear holds the body origin at z = 0.1 m; a vehicle constant, not a task's.
+    idle = torch.full((1, 4), -1.0)  # 150 rad/s: far below hover
+    env = make(quiet_l2fc(ground_spawn_probability=1.0, grace_steps=100), n=1)
+    for _ in range(20):
+        env.step(idle)
+    assert env.state.vehicle.pos[0, 2].item() == pytest.approx(0.1)
+    assert env.state.vehicle.vel.abs().max().item() == 0.0
+    bare = make(quiet_l2fc(ground_spawn_probability=1.0, grace_steps=100), n=1,
+                vehicle=VehicleConfig(ground_rest_height=0.0))  # fmt: skip
+    for _ in range(20):
+        bare.step(idle)
+    assert bare.state.vehicle.pos[0, 2].item() < 0.05  # drops towards the simulator's plane at z = 0
+    assert not hasattr(quiet_l2fc(), "ground_rest_height")
 
 
 def test_episode_metrics_are_means_over_the_episode(make) -> None:
