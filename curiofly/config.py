@@ -185,6 +185,13 @@ class MotorLayerConfig:
 __all__ += ["HoverConfig", "L2FCConfig", "TaskConfig"]
 
 
+def _check_choice(obj: object, name: str, allowed: tuple[str, ...]) -> None:
+    """Raise ValueError unless ``obj.name`` is one of ``allowed``."""
+    value = getattr(obj, name)
+    if value not in allowed:
+        raise ValueError(f"{type(obj).__name__}.{name} must be one of {allowed}, got {value!r}")
+
+
 def _check_nonnegative(obj: object, *names: str) -> None:
     """Raise ValueError naming the first field among ``names`` that is not a finite number >= 0."""
     for name in names:
@@ -211,6 +218,23 @@ class TaskConfig:
     """Random spawn tilt: roll and pitch uniform in [-v, v] degrees. 0 (default) spawns level [choice]."""
     obs_position_resolution: float = 0.01
     """Observed position (obs 0-2) is rounded to multiples of this, m. 0 disables the rounding."""
+    goal_distance_obs: Literal["3d", "xy"] = "3d"
+    """Observation entry 37: '3d' the Euclidean distance to the goal (the authors' code) [choice]; 'xy'
+    the distance in the XY plane, as the paper's text says."""
+    action_resolution: float = 0.0
+    """The action is rounded to multiples of this before the command layer (the authors' code rounded the
+    sampled action to 0.01). The learner's log-probability keeps the unrounded sample. 0 (default): no
+    rounding."""
+    position_truncation: float = 0.0
+    """The position that enters the reward terms, the crash rules (obstacle distances included) and the
+    success region is truncated towards zero to multiples of this, m (the authors' code truncated it to
+    cm: 0.01). The observation, the yaw target and the episode metrics keep the exact position. 0
+    (default): exact."""
+    yaw_target: Literal["atan2", "authors"] = "atan2"
+    """Desired yaw and yaw error. 'atan2' (default): psi_d = atan2(g_y - y, g_x - x), e_psi wrapped to
+    (-pi, pi]. 'authors': the authors' psi_d = arctan((g_y - y) / (g_x - x)), which is the bearing only for
+    x < g_x (for x > g_x it points away from the goal), and e_psi = psi - psi_d unwrapped (in
+    (-3 pi / 2, 3 pi / 2)); the observation's rotation matrix is the same either way for the same psi_d."""
 
     reward_pos_scale: float = 10.0
     """Per-axis position score p = scale (1 - |error| / norm)."""
@@ -233,9 +257,16 @@ class TaskConfig:
     reward_ang_vel_weight: float = 0.06
     """r_vel includes +weight ||omega||."""
     crash_reward: float = -10.0
-    """Reward of a crash step; replaces the whole step reward."""
+    """Reward of a crash step; replaces the whole step reward (see ``terminal_reward``)."""
     success_reward: float = 500.0
-    """Reward of the success step; replaces the whole step reward."""
+    """Reward of the success step; replaces the whole step reward (see ``terminal_reward``)."""
+    terminal_reward: Literal["replace", "authors"] = "replace"
+    """'replace' (default): the crash / success reward replaces the whole step reward (the paper's
+    equation). 'authors': it replaces only r_pos + r_att, and r_yaw + r_vel + r_obs are still added,
+    evaluated at the copy's next episode start (the authors' code computed them after the reset): r_vel is
+    then 0 (a start is at rest), r_yaw is that of the start's yaw, r_obs that of the start's obstacles (see
+    ``L2FCConfig.obstacle_accumulator``). ``info["reward_terms"]`` still reports the terminal state's
+    terms. Truncation (the time limit) is unaffected."""
 
     max_altitude: float = 5.0
     """Crash when z >= this, m."""
@@ -261,6 +292,14 @@ class TaskConfig:
     hold_consecutive: bool = False
     """True: the steps must be consecutive (leaving restarts the count). False (default): counted within
     the episode, restarting only at a reset [choice]."""
+    hold_across_episodes: bool = False
+    """True: the counter is not restarted at a reset either, so it runs over the copy's whole life (the
+    authors' code: once it has reached ``hold_steps``, every later step inside the region is a success).
+    Needs ``hold_consecutive`` False. The 'authors' preset pairs it with the authors' per-algorithm
+    ``hold_steps`` (100 for ppo-hcm, 200 otherwise)."""
+    success_yaw_signed: bool = False
+    """Compare the signed yaw error e_psi < ``success_max_yaw_error`` in the success region, as the
+    authors' code did (any large negative error passes). False (default): |e_psi|."""
     time_limit: int = 3000
     """Episodes are truncated (not terminated) after this many steps (30 s at 100 Hz) [choice]."""
     action_repeat: int = 1
@@ -303,6 +342,8 @@ class TaskConfig:
         _check_nonnegative(
             self,
             "obs_position_resolution",
+            "action_resolution",
+            "position_truncation",
             "reward_yaw_weight",
             "tilt_check_altitude",
             "ground_altitude",
@@ -318,10 +359,17 @@ class TaskConfig:
         check_int(self, "hold_steps", 1)
         check_int(self, "time_limit", 1)
         check_int(self, "action_repeat", 1)
-        if not isinstance(self.hold_consecutive, bool):
+        for name in ("hold_consecutive", "hold_across_episodes", "success_yaw_signed"):
+            if not isinstance(getattr(self, name), bool):
+                raise ValueError(f"{type(self).__name__}.{name} must be a bool, got {getattr(self, name)!r}")
+        if self.hold_consecutive and self.hold_across_episodes:
             raise ValueError(
-                f"{type(self).__name__}.hold_consecutive must be a bool, got {self.hold_consecutive}"
+                f"{type(self).__name__}: hold_consecutive and hold_across_episodes exclude each other "
+                "(the authors' counter restarted neither on leaving the region nor at a reset)"
             )
+        _check_choice(self, "goal_distance_obs", ("3d", "xy"))
+        _check_choice(self, "yaw_target", ("atan2", "authors"))
+        _check_choice(self, "terminal_reward", ("replace", "authors"))
         if not isinstance(self.motor, MotorLayerConfig):
             raise ValueError(f"{type(self).__name__}.motor must be a MotorLayerConfig, got {self.motor!r}")
         if self.goal[2] >= self.max_altitude:
@@ -369,15 +417,26 @@ class L2FCConfig(TaskConfig):
     obstacle_min_separation: float = 0.75
     """Minimum XY distance between obstacles, m."""
     obstacle_min_dist_spawn: float = 1.0
-    """Minimum XY distance of an obstacle from the spawn point, m (checked for the first obstacle too)."""
+    """Minimum XY distance of an obstacle from the spawn point, m (checked for the first obstacle too,
+    unless ``obstacle_check_first`` is False)."""
     obstacle_min_dist_goal: float = 1.0
     """Minimum XY distance of an obstacle from the goal (the origin by default), m."""
+    obstacle_check_first: bool = True
+    """Check the first obstacle's distances to the spawn point and the goal like the others'. False: skip
+    them, as the authors' code did (the first obstacle could then spawn inside the vehicle: an obstacle
+    hit on the first step)."""
     obstacle_max_draws: int = 1000
     """Redraws of an obstacle before placement gives up with an error (a sign of impossible constraints)."""
     reward_obstacle_weight: float = 0.01
     """r_obs = weight D / mean(D): D the sum of XY distances to the obstacles, the mean over the episode."""
     reward_obstacle_mean_floor: float = 1e-6
     """Floor of the running mean of D in r_obs."""
+    obstacle_accumulator: Literal["episode", "leaky"] = "episode"
+    """r_obs's accumulator. 'episode' (default): D is this step's sum of the three XY distances, its running
+    mean restarts with every episode. 'leaky': the authors' accumulator, never cleared: D_t = d_1 + ... +
+    d_t, the sum of every step's distance sum since the env was built (or last reset with a seed), and
+    r_obs = weight D_t / mean(D_1 .. D_t), the mean over the same steps, neither restarted at an episode
+    end (r_obs then tends to 2 x weight)."""
 
     @property
     def num_obstacles(self) -> int:
@@ -423,8 +482,10 @@ class L2FCConfig(TaskConfig):
                 f"L2FCConfig.obstacle_fraction_numerators must be ints 0 <= lo <= hi, "
                 f"got {self.obstacle_fraction_numerators!r}"
             )
-        if not isinstance(self.stagger_sectors, bool) or not isinstance(self.obstacle_first_on_line, bool):
-            raise ValueError("L2FCConfig.stagger_sectors and obstacle_first_on_line must be bools")
+        for name in ("stagger_sectors", "obstacle_first_on_line", "obstacle_check_first"):
+            if not isinstance(getattr(self, name), bool):
+                raise ValueError(f"L2FCConfig.{name} must be a bool, got {getattr(self, name)!r}")
+        _check_choice(self, "obstacle_accumulator", ("episode", "leaky"))
 
 
 @dataclass(frozen=True)

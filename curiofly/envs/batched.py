@@ -32,6 +32,7 @@ from curiofly.envs.core import (
     build_step_core,
     dense_state,
     fresh_rows,
+    grounded_rows,
     unpack_fresh,
 )
 from curiofly.envs.observation import ACT_DIM, OBS_DIM
@@ -221,6 +222,39 @@ class BatchedQuadEnv:
         self._draw_noise()
         self.state = state
         return obs.clone(), {}
+
+    def horizon_reset(self) -> Tensor:
+        """Start a new episode in every copy, on the ground, level, with yaw 0: the authors' "horizon"
+        reset, which their run loop did at the start of every rollout (SPEC §10; the trainer calls this
+        with ``TrainConfig.horizon_reset``).
+
+        Each copy takes its next start of the spawn cycle (XY and obstacles as drawn) at z =
+        ``ground_spawn_z`` (Hover: the vehicle's ``ground_rest_height``). The episodes it cuts short end
+        unreported (no done flag, no episode statistics), as in the authors' logs. A success counter
+        kept with ``hold_across_episodes`` and the 'leaky' obstacle accumulator carry over, as they do at
+        every reset; the random streams continue.
+
+        Returns:
+            obs (N, 38) of the new starts.
+
+        Raises:
+            RuntimeError: if `reset` was never called.
+        """
+        if self.state is None:
+            raise RuntimeError("call reset() before horizon_reset()")
+        old = self.state
+        self._refill_used(old.resets)
+        slot = torch.remainder(old.resets, self.pool_size)
+        rows = self._pool[torch.arange(self.num_envs, device=self.device), slot]  # (N, FRESH_DIM)
+        ground_z = getattr(self.config, "ground_spawn_z", self.vehicle.ground_rest_height)
+        state, obs = unpack_fresh(grounded_rows(rows, self.config, ground_z), old.resets + 1)
+        if self.config.hold_across_episodes:
+            state = state._replace(hold=old.hold)
+        if getattr(self.config, "obstacle_accumulator", "episode") == "leaky":
+            state = state._replace(obstacle_leak=old.obstacle_leak)
+        self._refill_used(state.resets)
+        self.state = state
+        return obs.clone()
 
     def _check(self, actions: Any) -> Tensor:
         shape = f"({self.num_envs}, {ACT_DIM})"

@@ -41,6 +41,7 @@ __all__ = [
     "build_step_core",
     "dense_state",
     "fresh_rows",
+    "grounded_rows",
     "unpack_fresh",
 ]
 
@@ -60,6 +61,7 @@ class TaskState(NamedTuple):
     step: Tensor  # (N,) int64 environment steps taken in the episode
     hold: Tensor  # (N,) int64 steps counted inside the success region
     obstacle_dist_sum: Tensor  # (N,) sum of D over the episode's steps (for r_obs's running mean)
+    obstacle_leak: Tensor  # (N, 3) the authors' leaky accumulator: D_t, sum of D_1..D_t, t; never reset
     ret: Tensor  # (N,) episode return so far
     metric_sums: Tensor  # (N, NUM_METRICS) per-step metrics summed over the episode
     resets: Tensor  # (N,) int64 episode starts consumed by this copy (its spawn-cycle position)
@@ -141,14 +143,25 @@ def fresh_rows(starts: Starts, cfg: TaskConfig) -> Tensor:
     goal = starts.pos.new_tensor(cfg.goal)
     quat = quat_from_euler(starts.roll, starts.pitch, starts.yaw)  # (M, 4)
     never_frozen = 0.0
-    heading = desired_heading(starts.pos, goal, starts.pos.new_zeros(m, 2), never_frozen)
+    heading = desired_heading(starts.pos, goal, starts.pos.new_zeros(m, 2), never_frozen, cfg.yaw_target)
     rot_rel, _, _, _ = relative_attitude(quat_to_rotmat(quat), heading)
     feats, _ = obstacle_features(starts.pos, starts.obstacles, cfg.num_obstacles)
     zeros3, zeros4 = starts.pos.new_zeros(m, 3), starts.pos.new_zeros(m, 4)
     obs = build_observation(
-        starts.pos, zeros3, zeros3, rot_rel, zeros3, zeros3, zeros4, feats, goal, cfg.obs_position_resolution
-    )
+        starts.pos, zeros3, zeros3, rot_rel, zeros3, zeros3, zeros4, feats, goal, cfg.obs_position_resolution,
+        cfg.goal_distance_obs,
+    )  # fmt: skip
     return torch.cat((starts.pos, quat, heading, starts.obstacles.reshape(m, 6), obs), dim=-1)
+
+
+def grounded_rows(rows: Tensor, cfg: TaskConfig, ground_z: float) -> Tensor:
+    """The starts of ``rows`` (M, FRESH_DIM) moved onto the ground at ``ground_z``, level, with yaw 0: the
+    start of the authors' "horizon" reset. XY and obstacles are kept; heading and observation recomputed."""
+    m = rows.shape[0]
+    pos, _, _, obstacles, _ = torch.split(rows, list(_FRESH_SPLITS), dim=-1)
+    ground = torch.cat((pos[:, :2], torch.full_like(pos[:, 2:], ground_z)), dim=-1)
+    zero = rows.new_zeros(m)
+    return fresh_rows(Starts(ground, zero, zero, zero, obstacles.reshape(m, 3, 2)), cfg)
 
 
 def unpack_fresh(rows: Tensor, resets: Tensor) -> tuple[TaskState, Tensor]:
@@ -162,10 +175,31 @@ def unpack_fresh(rows: Tensor, resets: Tensor) -> tuple[TaskState, Tensor]:
     state = TaskState(
         VehicleState(pos, quat, zeros3, zeros3, zeros4),
         MotorLayerState(zeros4, zeros4, zeros4),
-        heading, zeros3, obstacles.reshape(n, 3, 2), izeros, izeros, fzeros, fzeros,
+        heading, zeros3, obstacles.reshape(n, 3, 2), izeros, izeros, fzeros, zeros3, fzeros,
         rows.new_zeros(n, NUM_METRICS), resets,
     )  # fmt: skip
     return state, obs
+
+
+def _truncate(x: Tensor, resolution: float) -> Tensor:
+    """``x`` truncated towards zero to multiples of ``resolution`` (0: unchanged), as int(100 x) / 100."""
+    return torch.trunc(x / resolution) * resolution if resolution > 0 else x
+
+
+def _leaky_obstacle_mean(leak: Tensor, d: Tensor, floor: float) -> tuple[Tensor, Tensor, Tensor]:
+    """One step of the authors' never-cleared obstacle accumulator.
+
+    Args:
+        leak: (N, 3) [D_{t-1}, D_1 + ... + D_{t-1}, t - 1] (zeros before the first step).
+        d: (N,) this step's sum of the XY distances to the obstacles.
+
+    Returns:
+        D_t = D_{t-1} + d (N,), the floored mean of D_1 .. D_t (N,), and the updated ``leak`` (N, 3).
+    """
+    acc = leak[:, 0] + d
+    total = leak[:, 1] + acc
+    count = leak[:, 2] + 1.0
+    return acc, (total / count).clamp(min=floor), torch.stack((acc, total, count), dim=-1)
 
 
 def _stand_on_gear(v: VehicleState, rest_height: float) -> VehicleState:
@@ -195,6 +229,11 @@ def build_step_core(cfg: TaskConfig, vehicle: VehicleConfig, sim: SimConfig, geo
     A copy whose episode ended on a sub-step is frozen for the remaining sub-steps, so no terminal event
     is lost (the authors' action repeat lost those of the first sub-step). Then finished copies take
     their fresh start.
+
+    The authors' variants of SPEC §10 that ``cfg`` selects (action rounding, truncated positions for
+    reward and termination, their bearing and unwrapped yaw error, the terminal reward taken partly at
+    the next start, the leaky obstacle accumulator, the success counter kept over resets) are settled
+    here, when the core is built; with all of them off the numbers are those of the paper's variant.
     """
     physics = build_control_step(vehicle, sim, geo)
     mcfg = cfg.motor
@@ -206,37 +245,78 @@ def build_step_core(cfg: TaskConfig, vehicle: VehicleConfig, sim: SimConfig, geo
     cells = cfg.visitation_cells
     half, cell = cfg.visitation_half_width, cfg.visitation_cell
     rest_height = vehicle.ground_rest_height
+    # The authors' variants (SPEC §10), each settled here so the step has no run-time switch.
+    act_res, pos_trunc = cfg.action_resolution, cfg.position_truncation
+    wrap_yaw = cfg.yaw_target == "atan2"
+    leaky = getattr(cfg, "obstacle_accumulator", "episode") == "leaky"
+    authors_terminal = cfg.terminal_reward == "authors"
+
+    def start_terms(rows: Tensor) -> tuple[Tensor, Tensor, Tensor]:
+        """At each copy's next start: r_yaw + r_vel, r_obs with a fresh accumulator, and D, each (N,)."""
+        m = rows.shape[0]
+        pos, quat, heading, obstacles, _ = torch.split(rows, list(_FRESH_SPLITS), dim=-1)
+        _, roll, pitch, e_psi = relative_attitude(quat_to_rotmat(quat), heading, wrap_yaw)
+        pos_r = _truncate(pos, pos_trunc)
+        _, dist = obstacle_features(pos_r, obstacles.reshape(m, 3, 2), n_obs)
+        d = dist.sum(-1)
+        rest = rows.new_zeros(m, 3)  # a start is at rest: r_vel = 0
+        t = reward_terms(pos_r, roll, pitch, e_psi, rest, rest, d, d.clamp(min=mean_floor), cfg)
+        return t.r_yaw + t.r_vel, t.r_obs, d
 
     def core(state: TaskState, action: Tensor, white: Tensor, pool: Tensor) -> StepOutput:
         n = action.shape[0]
         goal = action.new_tensor(cfg.goal)
         zero = action.new_zeros(n)
         alive = torch.ones(n, dtype=torch.bool, device=action.device)
+        slot = torch.remainder(state.resets, pool.shape[1])
+        rows = torch.gather(pool, 1, slot.view(n, 1, 1).expand(n, 1, pool.shape[2])).squeeze(1)
+        applied = torch.round(action / act_res) * act_res if act_res > 0 else action
+        if authors_terminal:
+            start_kept, start_obs_reward, start_d = start_terms(rows)
         for k in range(repeat):
             v0 = state.vehicle
-            motor, omega_cmd = motor_layer_step(state.motor, action, white[k], mcfg, gain)
+            motor, omega_cmd = motor_layer_step(state.motor, applied, white[k], mcfg, gain)
             v1 = physics(v0, omega_cmd)
             if rest_height > 0:
                 v1 = _stand_on_gear(v1, rest_height)
             rot = quat_to_rotmat(v1.quat)  # (N, 3, 3)
             vel_body = _to_body(rot, v1.vel)
-            heading = desired_heading(v1.pos, goal, state.heading, cfg.yaw_freeze_half_width)
-            rot_rel, roll, pitch, e_psi = relative_attitude(rot, heading)
+            heading = desired_heading(v1.pos, goal, state.heading, cfg.yaw_freeze_half_width, cfg.yaw_target)
+            rot_rel, roll, pitch, e_psi = relative_attitude(rot, heading, wrap_yaw)
             step = state.step + 1
             feats, dist = obstacle_features(v1.pos, state.obstacles, n_obs)  # (N, 9), (N, M)
+            pos_r = _truncate(v1.pos, pos_trunc)  # the position that reward and termination see
+            if pos_trunc > 0:
+                _, dist = obstacle_features(pos_r, state.obstacles, n_obs)
             d_sum = dist.sum(-1)  # D
             dist_acc = state.obstacle_dist_sum + d_sum
             d_mean = (dist_acc / step.to(dist_acc.dtype)).clamp(min=mean_floor)
-            terms = reward_terms(v1.pos, roll, pitch, e_psi, v1.vel, v1.omega, d_sum, d_mean, cfg)
-            rules = crash_rules(v1.pos, roll, pitch, step, dist, cfg, hit_distance)
+            leak = state.obstacle_leak
+            d_num = d_sum
+            if leaky:  # r_obs = w D_t / mean(D_1..D_t) of the never-cleared accumulator
+                d_num, d_mean, leak = _leaky_obstacle_mean(state.obstacle_leak, d_sum, mean_floor)
+            terms = reward_terms(pos_r, roll, pitch, e_psi, v1.vel, v1.omega, d_num, d_mean, cfg)
+            rules = crash_rules(pos_r, roll, pitch, step, dist, cfg, hit_distance)
             crashed = rules.fired()
-            hold = update_hold(state.hold, in_goal_region(v1.pos, e_psi, cfg), cfg.hold_consecutive)
+            hold = update_hold(state.hold, in_goal_region(pos_r, e_psi, cfg), cfg.hold_consecutive)
             success = (hold >= cfg.hold_steps) & ~crashed
             term = crashed | success
             trunc = (step >= cfg.time_limit) & ~term
-            r = torch.where(
-                crashed, cfg.crash_reward, torch.where(success, cfg.success_reward, terms.total())
-            )
+            if authors_terminal:  # -10 / +500 replace r_pos + r_att; the rest is taken at the next start
+                at_start = start_kept + start_obs_reward
+                if leaky:  # the authors' accumulator took the start's D on the terminal step
+                    num_s, mean_s, leak_s = _leaky_obstacle_mean(state.obstacle_leak, start_d, mean_floor)
+                    at_start = start_kept + getattr(cfg, "reward_obstacle_weight", 0.0) * num_s / mean_s
+                    leak = _select(term, leak_s, leak)
+                r = torch.where(
+                    crashed,
+                    cfg.crash_reward + at_start,
+                    torch.where(success, cfg.success_reward + at_start, terms.total()),
+                )
+            else:
+                r = torch.where(
+                    crashed, cfg.crash_reward, torch.where(success, cfg.success_reward, terms.total())
+                )
             err = (v1.pos - goal).abs()
             obstacle_mean = d_sum / n_obs if n_obs > 0 else torch.full_like(zero, math.nan)
             metrics = torch.stack(
@@ -245,12 +325,12 @@ def build_step_core(cfg: TaskConfig, vehicle: VehicleConfig, sim: SimConfig, geo
                 dim=-1,
             )  # fmt: skip
             stepped = TaskState(
-                v1, motor, heading, vel_body, state.obstacles, step, hold, dist_acc, state.ret + r,
+                v1, motor, heading, vel_body, state.obstacles, step, hold, dist_acc, leak, state.ret + r,
                 state.metric_sums + metrics, state.resets,
             )  # fmt: skip
             obs_k = build_observation(
                 v1.pos, vel_body, state.vel_body, rot_rel, v1.omega, v0.omega, motor.command, feats, goal,
-                cfg.obs_position_resolution,
+                cfg.obs_position_resolution, cfg.goal_distance_obs,
             )  # fmt: skip
             ix = torch.floor((v1.pos[:, 0] + half) / cell).to(torch.int64)
             iy = torch.floor((v1.pos[:, 1] + half) / cell).to(torch.int64)
@@ -290,9 +370,11 @@ def build_step_core(cfg: TaskConfig, vehicle: VehicleConfig, sim: SimConfig, geo
             success=success_any,
             means=state.metric_sums / steps_f[:, None],
         )
-        slot = torch.remainder(state.resets, pool.shape[1])
-        rows = torch.gather(pool, 1, slot.view(n, 1, 1).expand(n, 1, pool.shape[2])).squeeze(1)
         fresh, fresh_obs = unpack_fresh(rows, state.resets + 1)
+        if cfg.hold_across_episodes:  # the authors' success counter was never restarted
+            fresh = fresh._replace(hold=state.hold)
+        if leaky:  # nor was their obstacle accumulator
+            fresh = fresh._replace(obstacle_leak=state.obstacle_leak)
         return StepOutput(
             state=select_state(done, fresh, state),
             obs=_select(done, fresh_obs, obs),

@@ -10,7 +10,7 @@
 | 21-23 | change of 18-20 since the previous environment step |
 | 24-27 | previous motor command u in [0, 1] |
 | 28-36 | per obstacle j: (ox_j - x, oy_j - y, XY distance); zeros for absent obstacles |
-| 37 | 3-D distance to the goal [choice: 3-D, as the authors' code] |
+| 37 | 3-D distance to the goal [choice: 3-D, as the authors' code]; XY with ``goal_distance_obs='xy'`` |
 """
 
 from __future__ import annotations
@@ -62,7 +62,9 @@ OBS_NAMES: tuple[str, ...] = (
 """Name of every observation entry, index by index."""
 
 
-def desired_heading(pos: Tensor, goal: Tensor, last: Tensor, freeze_half_width: float) -> Tensor:
+def desired_heading(
+    pos: Tensor, goal: Tensor, last: Tensor, freeze_half_width: float, formula: str = "atan2"
+) -> Tensor:
     """Unit vector (cos psi_d, sin psi_d), (N, 2), of the yaw psi_d = atan2(g_y - y, g_x - x) that points
     from the vehicle towards the goal in the XY plane.
 
@@ -75,16 +77,22 @@ def desired_heading(pos: Tensor, goal: Tensor, last: Tensor, freeze_half_width: 
         goal: (3,) goal position.
         last: (N, 2) target of the previous step.
         freeze_half_width: half-width of the square around the goal where the target is frozen, m.
+        formula: 'atan2', or 'authors': psi_d = arctan((g_y - y) / (g_x - x)) in [-pi/2, pi/2], the
+            bearing where g_x - x > 0 and its opposite where g_x - x < 0 (``TaskConfig.yaw_target``).
     """
     dx = goal[0] - pos[:, 0]  # (N,)
     dy = goal[1] - pos[:, 1]
     frozen = (dx.abs() < freeze_half_width) & (dy.abs() < freeze_half_width)
     inv = torch.rsqrt((dx * dx + dy * dy).clamp(min=1e-24))
+    if formula == "authors":  # arctan(dy / dx) has cos >= 0: the bearing's direction flips with dx < 0
+        inv = torch.where(dx < 0, -inv, inv)
     bearing = torch.stack((dx * inv, dy * inv), dim=-1)
     return torch.where(frozen[:, None], last, bearing)
 
 
-def relative_attitude(rot: Tensor, heading: Tensor) -> tuple[Tensor, Tensor, Tensor, Tensor]:
+def relative_attitude(
+    rot: Tensor, heading: Tensor, wrap: bool = True
+) -> tuple[Tensor, Tensor, Tensor, Tensor]:
     """Attitude with the yaw replaced by the yaw error e_psi = wrap(psi - psi_d).
 
     Z-Y-X Euler angles give R = Rz(psi) Ry(theta) Rx(phi), so Rz(-psi_d) R is the rotation matrix of
@@ -93,9 +101,11 @@ def relative_attitude(rot: Tensor, heading: Tensor) -> tuple[Tensor, Tensor, Ten
     Args:
         rot: (N, 3, 3) body-to-world rotation matrix.
         heading: (N, 2) (cos psi_d, sin psi_d).
+        wrap: False gives the authors' unwrapped error psi - psi_d, with psi in (-pi, pi] read off
+            ``rot`` and psi_d = atan2 of ``heading`` (rot_rel, roll and pitch are unchanged).
 
     Returns:
-        rot_rel (N, 3, 3), roll (N,), pitch (N,), yaw error (N,) in (-pi, pi].
+        rot_rel (N, 3, 3), roll (N,), pitch (N,), yaw error (N,) in (-pi, pi] (with ``wrap``).
     """
     c, s = heading[:, 0:1], heading[:, 1:2]  # (N, 1)
     row0 = c * rot[:, 0] + s * rot[:, 1]  # (N, 3)
@@ -104,6 +114,10 @@ def relative_attitude(rot: Tensor, heading: Tensor) -> tuple[Tensor, Tensor, Ten
     rot_rel = torch.stack((row0, row1, row2), dim=1)
     roll = torch.atan2(row2[:, 1], row2[:, 2])
     pitch = torch.asin((-row2[:, 0]).clamp(-1.0, 1.0))
+    if not wrap:
+        psi = torch.atan2(rot[:, 1, 0], rot[:, 0, 0])
+        psi = torch.where(psi <= -math.pi, psi + 2.0 * math.pi, psi)  # (-pi, pi]
+        return rot_rel, roll, pitch, psi - torch.atan2(heading[:, 1], heading[:, 0])
     err = torch.atan2(row1[:, 0], row0[:, 0])
     err = torch.where(err <= -math.pi, err + 2.0 * math.pi, err)  # (-pi, pi], as wrap_angle
     return rot_rel, roll, pitch, err
@@ -140,6 +154,7 @@ def build_observation(
     obstacle_feats: Tensor,
     goal: Tensor,
     resolution: float,
+    goal_distance: str = "3d",
 ) -> Tensor:
     """Assemble the (N, 38) observation in SPEC order (see the module docstring).
 
@@ -152,10 +167,14 @@ def build_observation(
         obstacle_feats: (N, 9) from `obstacle_features`.
         goal: (3,) goal position.
         resolution: rounding step of the observed position, m.
+        goal_distance: entry 37, '3d' or 'xy' (``TaskConfig.goal_distance_obs``).
     """
     n = pos.shape[0]
     shown = torch.round(pos / resolution) * resolution if resolution > 0 else pos
-    goal_dist = (pos - goal).norm(dim=-1, keepdim=True)  # (N, 1), 3-D
+    if goal_distance == "xy":
+        goal_dist = (pos[:, :2] - goal[:2]).norm(dim=-1, keepdim=True)  # (N, 1), XY
+    else:
+        goal_dist = (pos - goal).norm(dim=-1, keepdim=True)  # (N, 1), 3-D
     parts = (
         shown,
         vel_body,

@@ -84,7 +84,7 @@ def place_obstacles(spawn_xy: Tensor, cfg: L2FCConfig, gen: torch.Generator) -> 
     {lo..hi}/den, o_0 = 0 when ``obstacle_first_on_line``, else o_j ~ U([-h, h]^2). A draw is redone until
     it is at least ``obstacle_min_separation`` from every earlier obstacle and at least
     ``obstacle_min_dist_spawn`` / ``obstacle_min_dist_goal`` from the spawn point and the goal (XY) --
-    the first obstacle too (the authors skipped its check).
+    the first obstacle too (the authors skipped its check: ``obstacle_check_first`` False does too).
 
     Args:
         spawn_xy: (M, 2) spawn positions.
@@ -117,6 +117,8 @@ def place_obstacles(spawn_xy: Tensor, cfg: L2FCConfig, gen: torch.Generator) -> 
             ok = ((cand - spawn).norm(dim=-1) >= cfg.obstacle_min_dist_spawn) & (
                 (cand - goal).norm(dim=-1) >= cfg.obstacle_min_dist_goal
             )
+            if j == 0 and not cfg.obstacle_check_first:  # the authors' code skipped these checks
+                ok = torch.ones_like(ok)
             if j > 0:
                 sep = (cand[:, None, :] - out[pending, :j]).norm(dim=-1)  # (k, j)
                 ok &= (sep >= cfg.obstacle_min_separation).all(dim=-1)

@@ -99,14 +99,15 @@ def crash_rules(
 def in_goal_region(pos: Tensor, yaw_err: Tensor, cfg: TaskConfig) -> Tensor:
     """(N,) bool: inside the success region, |x|, |y| < 0.5, |z - 1.5| < 0.25 m and |e_psi| < 0.1 rad.
 
-    Uses |e_psi| (the authors compared the signed error).
+    Uses |e_psi|, or the signed e_psi as the authors did with ``cfg.success_yaw_signed``.
     """
     goal = cfg.goal
+    yaw = yaw_err if cfg.success_yaw_signed else yaw_err.abs()
     return (
         ((pos[:, 0] - goal[0]).abs() < cfg.success_half_width_xy)
         & ((pos[:, 1] - goal[1]).abs() < cfg.success_half_width_xy)
         & ((pos[:, 2] - goal[2]).abs() < cfg.success_half_height)
-        & (yaw_err.abs() < cfg.success_max_yaw_error)
+        & (yaw < cfg.success_max_yaw_error)
     )
 
 
@@ -114,7 +115,8 @@ def update_hold(hold: Tensor, inside: Tensor, consecutive: bool) -> Tensor:
     """Advance the success-hold counter (N,) int64 by one step.
 
     Counts steps inside the region within the episode; with ``consecutive``, leaving restarts it at 0.
-    (The authors' counter never restarted, not even across episodes.)
+    (The authors' counter never restarted, not even across episodes: ``hold_across_episodes`` makes the
+    env carry it over a reset.)
     """
     inc = inside.to(hold.dtype)
     if consecutive:

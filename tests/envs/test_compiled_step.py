@@ -8,11 +8,19 @@ import torch
 from curiofly.config import L2FCConfig
 from curiofly.envs import make_env
 
+AUTHORS = {
+    "action_resolution": 0.01, "position_truncation": 0.01, "goal_distance_obs": "xy",
+    "yaw_target": "authors", "success_yaw_signed": True, "terminal_reward": "authors",
+    "hold_across_episodes": True, "hold_steps": 100, "obstacle_check_first": False,
+    "obstacle_accumulator": "leaky",
+}  # fmt: skip
+"""Every task-side switch of the authors' code (SPEC §10) at once."""
+
 
 @pytest.mark.slow
-@pytest.mark.parametrize("action_repeat", [1, 2])
-def test_compiled_and_eager_rollouts_agree(action_repeat: int) -> None:
-    cfg = L2FCConfig(action_repeat=action_repeat)
+@pytest.mark.parametrize(("action_repeat", "authors"), [(1, False), (2, False), (2, True)])
+def test_compiled_and_eager_rollouts_agree(action_repeat: int, authors: bool) -> None:
+    cfg = L2FCConfig(action_repeat=action_repeat, **(AUTHORS if authors else {}))  # type: ignore[arg-type]
     eager = make_env("l2fc", 64, seed=3, config=cfg, compile=False)
     compiled = make_env("l2fc", 64, seed=3, config=cfg, compile=True)
     obs_e, _ = eager.reset(seed=3)
