@@ -6,7 +6,8 @@ Conventions, for a rollout of T steps from N copies, time-major:
   at step t (so a truncation bootstraps from V(final obs), SB3's treatment) and the rollout's next
   observation at t = T - 1 (so the last step bootstraps too).
 - ``terminated[t]`` (crash or success) cuts the bootstrap: delta_t = r_t - V(s_t). The authors' GAE used
-  delta = r alone on a success, dropping -V(s_t); that bug is not reproduced (SPEC §10).
+  delta = r alone on a success, dropping -V(s_t) (SPEC §10); not by default, but a ``reward_only`` mask
+  (``PPOConfig.success_delta='authors'``: the success steps) reproduces it.
 - ``terminated[t] | truncated[t]`` cuts the recursion: the next step belongs to a new episode.
 """
 
@@ -35,10 +36,21 @@ def _float_mask(mask: Tensor, like: Tensor) -> Tensor:
 
 
 def td_errors(
-    rewards: Tensor, values: Tensor, next_values: Tensor, terminated: Tensor, gamma: float
+    rewards: Tensor,
+    values: Tensor,
+    next_values: Tensor,
+    terminated: Tensor,
+    gamma: float,
+    reward_only: Tensor | None = None,
 ) -> Tensor:
-    """delta_t = r_t + gamma V(s_{t+1}) (1 - terminated_t) - V(s_t); every input (T, N, ...), masks (T, N)."""
-    return rewards + gamma * next_values * (1.0 - _float_mask(terminated, rewards)) - values
+    """delta_t = r_t + gamma V(s_{t+1}) (1 - terminated_t) - V(s_t); every input (T, N, ...), masks (T, N).
+
+    Where ``reward_only`` (T, N) is set, delta_t = r_t (the authors' success steps)."""
+    deltas = rewards + gamma * next_values * (1.0 - _float_mask(terminated, rewards)) - values
+    if reward_only is None:
+        return deltas
+    mask = reward_only.reshape(reward_only.shape + (1,) * (rewards.dim() - reward_only.dim()))
+    return torch.where(mask, rewards, deltas)
 
 
 def gae(
@@ -49,6 +61,7 @@ def gae(
     truncated: Tensor,
     gamma: float,
     lam: float,
+    reward_only: Tensor | None = None,
 ) -> Tensor:
     """GAE(gamma, lambda): A_t = delta_t + gamma lambda (1 - done_t) A_{t+1}, A_T = 0.
 
@@ -60,6 +73,8 @@ def gae(
         truncated: (T, N) bool, episode ended at t by the time limit (bootstrap from next_values).
         gamma: discount.
         lam: GAE lambda.
+        reward_only: (T, N) bool or None; where set, delta_t = r_t (only meaningful on terminated steps:
+            the authors' GAE on a success). None: the standard delta everywhere.
 
     Returns:
         Advantages, the shape of ``rewards``.
@@ -77,7 +92,9 @@ def gae(
         )
     if terminated.shape != rewards.shape[:2] or truncated.shape != rewards.shape[:2]:
         raise ValueError(f"gae: terminated and truncated must be (T, N) = {tuple(rewards.shape[:2])}")
-    deltas = td_errors(rewards, values, next_values, terminated, gamma)  # (T, N, ...)
+    if reward_only is not None and reward_only.shape != rewards.shape[:2]:
+        raise ValueError(f"gae: reward_only must be (T, N) = {tuple(rewards.shape[:2])}")
+    deltas = td_errors(rewards, values, next_values, terminated, gamma, reward_only)  # (T, N, ...)
     decay = (gamma * lam) * (1.0 - _float_mask(terminated | truncated, rewards))  # (T, N, 1...)
     decay = decay.expand_as(deltas)
     advantages = torch.empty_like(deltas)
@@ -97,6 +114,7 @@ def combined_advantage(
     truncated: Tensor,
     gamma: float,
     lam: float,
+    reward_only: Tensor | None = None,
 ) -> Tensor:
     """The policy's advantage from the combined TD error (SPEC §5, the paper's eq. 10 corrected).
 
@@ -113,15 +131,15 @@ def combined_advantage(
         truncated: (T, N) bool.
         gamma: discount.
         lam: GAE lambda.
+        reward_only: (T, N) bool or None: steps whose combined delta is r_ext + r_int alone (see `gae`).
 
     Returns:
         (T, N) advantage.
     """
     if values.shape[-1] != 2 or next_values.shape[-1] != 2:
         raise ValueError(f"combined_advantage: values must be (T, N, 2), got {tuple(values.shape)}")
-    return gae(
-        rewards_ext + rewards_int, values.sum(-1), next_values.sum(-1), terminated, truncated, gamma, lam
-    )
+    rewards, v, v_next = rewards_ext + rewards_int, values.sum(-1), next_values.sum(-1)
+    return gae(rewards, v, v_next, terminated, truncated, gamma, lam, reward_only)
 
 
 def compute_advantages(
@@ -132,6 +150,7 @@ def compute_advantages(
     truncated: Tensor,
     gamma: float,
     lam: float,
+    reward_only: Tensor | None = None,
 ) -> Advantages:
     """Per-head GAE, value targets and the policy advantage for one (H = 1) or two (H = 2) heads.
 
@@ -143,6 +162,8 @@ def compute_advantages(
         truncated: (T, N) bool; ends both heads' episodes with bootstrap.
         gamma: discount.
         lam: GAE lambda.
+        reward_only: (T, N) bool or None: steps whose delta is r alone, in every head and in the combined
+            advantage (the authors' success steps, ``PPOConfig.success_delta='authors'``).
 
     Returns:
         `Advantages`; with H = 1 the policy advantage is head 0's GAE, with H = 2 `combined_advantage`.
@@ -151,11 +172,12 @@ def compute_advantages(
         raise ValueError(
             f"compute_advantages: rewards must be (T, N, H) with H in (1, 2), got {rewards.shape}"
         )
-    per_head = gae(rewards, values, next_values, terminated, truncated, gamma, lam)  # (T, N, H)
+    per_head = gae(rewards, values, next_values, terminated, truncated, gamma, lam, reward_only)  # (T, N, H)
     if rewards.shape[-1] == 1:
         policy = per_head[..., 0]
     else:
         policy = combined_advantage(
-            rewards[..., 0], rewards[..., 1], values, next_values, terminated, truncated, gamma, lam
-        )
+            rewards[..., 0], rewards[..., 1], values, next_values, terminated, truncated, gamma, lam,
+            reward_only,
+        )  # fmt: skip
     return Advantages(policy=policy, per_head=per_head, returns=per_head + values)

@@ -109,6 +109,10 @@ class PPOConfig:
     """Norm bound of the gradient clip."""
     norm_adv: bool = True
     """Standardise the policy advantages over each update's batch."""
+    success_delta: Literal["standard", "authors"] = "standard"
+    """TD error of a success step in GAE (every head and the combined advantage). 'standard' (default):
+    delta = r - V(s_t), like any termination. 'authors': delta = r alone, dropping -V(s_t), as the
+    authors' GAE did (SPEC §5, §10)."""
 
     def __post_init__(self) -> None:
         for name in ("gamma", "gae_lambda"):
@@ -125,6 +129,10 @@ class PPOConfig:
         if self.grad_clip not in ("per-tensor", "global", "none"):
             raise ValueError(
                 f"PPOConfig.grad_clip must be 'per-tensor', 'global' or 'none', got {self.grad_clip!r}"
+            )
+        if self.success_delta not in ("standard", "authors"):
+            raise ValueError(
+                f"PPOConfig.success_delta must be 'standard' or 'authors', got {self.success_delta!r}"
             )
 
 
@@ -195,6 +203,11 @@ class TrainConfig:
     compile of 30-60 s on CPU), 'off', or 'auto' (the env's rule: on from 256 copies)."""
     flush_denormal: bool = True
     """Flush denormal floats to zero on CPU (saturated tanh units otherwise slow backward passes 10x+)."""
+    horizon_reset: bool = False
+    """At the start of every rollout, start a new episode in every copy on the ground with yaw 0
+    (`BatchedQuadEnv.horizon_reset`), as the authors' run loop did (their "horizon" reset, SPEC §10); the
+    episodes it cuts short are not reported. False (default): episodes end only by crash, success or
+    the time limit."""
     ppo: PPOConfig = field(default_factory=PPOConfig)
     """PPO hyperparameters."""
     icm: ICMConfig = field(default_factory=ICMConfig)
@@ -224,6 +237,13 @@ class TrainConfig:
         if self.env_compile not in ("on", "off", "auto"):
             raise ValueError(
                 f"TrainConfig.env_compile must be 'on', 'off' or 'auto', got {self.env_compile!r}"
+            )
+        hcm_crosses = self.algo == "ppo-hcm" and self.hcm.carry_over and not self.hcm.cross_episodes
+        if self.horizon_reset and hcm_crosses:
+            raise ValueError(
+                "TrainConfig.horizon_reset is not marked as an episode end, so with hcm.carry_over the "
+                "segments would cross it although hcm.cross_episodes is False: set --hcm.no-carry-over or "
+                "--hcm.cross-episodes (the 'authors' preset does both)"
             )
 
     @property

@@ -138,6 +138,8 @@ class Trainer:
         t, n = cfg.steps_per_env, cfg.num_envs
         self.buffer = RolloutBuffer(t, n, obs_dim, act_dim, self.device, torch.float32)
         self.stats = EpisodeStats(t, n, self.device)
+        authors_gae = cfg.ppo.success_delta == "authors"  # (T, N) success steps, for the authors' GAE
+        self._successes = torch.zeros(t, n, dtype=torch.bool, device=self.device) if authors_gae else None
         self.iteration = 0  # PPO updates done
         self.env_steps = 0  # environment steps taken in training
         self.episodes = 0  # training episodes finished
@@ -157,6 +159,8 @@ class Trainer:
         if self._obs is None:
             obs, _ = self.env.reset(seed=self._reset_seed)
             self._obs = obs.to(torch.float32)
+        if self.cfg.horizon_reset:  # the authors' ground start with yaw 0 at every rollout start
+            self._obs = self.env.horizon_reset().to(torch.float32)  # type: ignore[attr-defined]
         obs = self._obs
         buf, model, gen = self.buffer, self.model, self.generator
         mean_obs, inv_std = (s.to(torch.float32) for s in self.obs_rms.scale())
@@ -170,6 +174,8 @@ class Trainer:
             stored_next = next_obs if final is None else torch.where(done.unsqueeze(-1), final, next_obs)
             buf.insert(t, obs, actions, logp, reward, terminated, truncated, stored_next)
             self.stats.record(t, info, done)
+            if self._successes is not None:
+                self._successes[t] = terminated & info["episode"]["success"].to(torch.bool)
             obs = next_obs
         self._obs = obs
         self.env_steps += buf.num_steps * buf.num_envs
@@ -195,8 +201,9 @@ class Trainer:
             rewards = torch.cat((rewards, r_int.to(rewards.dtype).unsqueeze(-1)), -1)  # (T, N, 2)
         p = self.cfg.ppo
         adv = compute_advantages(
-            rewards, values, next_values, buf.terminated, buf.truncated, p.gamma, p.gae_lambda
-        )
+            rewards, values, next_values, buf.terminated, buf.truncated, p.gamma, p.gae_lambda,
+            reward_only=self._successes,
+        )  # fmt: skip
         b = t * n
         return TrainBatch(
             obs=both_n[:b],

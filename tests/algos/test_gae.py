@@ -45,6 +45,32 @@ def test_success_uses_r_minus_v_not_r_alone():
     assert adv.flatten().tolist() == pytest.approx([1.96875, 3.875, 8.5, 3.25])
 
 
+def test_authors_success_delta_is_r_alone_when_asked():
+    # the same success at t = 2 with reward_only there: d2 = 10 (the authors' GAE), A2 = 10;
+    # A1 = 1.75 + .25*10 = 4.25; A0 = 1.0 + .25*4.25 = 2.0625
+    rewards = _col([1.0, 2.0, 10.0, 4.0])
+    nv = _col([1.0, 1.5, 7.0, 2.5])
+    adv = gae(rewards, _col(V), nv, _mask(2), _mask(), G, L, reward_only=_mask(2))
+    assert adv.flatten().tolist() == pytest.approx([2.0625, 4.25, 10.0, 3.25])
+    none = gae(rewards, _col(V), nv, _mask(2), _mask(), G, L, reward_only=torch.zeros(4, 1, dtype=torch.bool))
+    assert torch.equal(none, gae(rewards, _col(V), nv, _mask(2), _mask(), G, L))
+
+
+def test_authors_success_delta_in_both_heads_and_the_combined_advantage():
+    # success at t = 2, r_ext = 10, r_int = [0, 0, 1, 0]; V_C = 1 everywhere. With reward_only at t = 2:
+    # ext: d2 = 10 -> as above [2.0625, 4.25, 10, 3.25]
+    # int: d3 = 0 + .5*1 - 1 = -.5; d2 = 1 (r alone); d1 = 0 + .5*1 - 1 = -.5 -> -.5 + .25 = -.25;
+    #      d0 = -.5 -> -.5 + .25*(-.25) = -.5625
+    # combined: d2 = 11, d1 = 2 + .5*2.5 - 2 = 1.25 -> 1.25 + 2.75 = 4; d0 = 1 + .5*2 - 1.5 = .5 -> 1.5
+    r = torch.tensor([[[1.0, 0.0]], [[2.0, 0.0]], [[10.0, 1.0]], [[4.0, 0.0]]])
+    v = torch.tensor([[[V[t], 1.0]] for t in range(4)])
+    nv = torch.tensor([[[1.0, 1.0]], [[1.5, 1.0]], [[7.0, 1.0]], [[2.5, 1.0]]])
+    out = compute_advantages(r, v, nv, _mask(2), _mask(), G, L, reward_only=_mask(2))
+    assert out.per_head[:, 0, 0].tolist() == pytest.approx([2.0625, 4.25, 10.0, 3.25])
+    assert out.per_head[:, 0, 1].tolist() == pytest.approx([-0.5625, -0.25, 1.0, -0.5])
+    assert out.policy[:, 0].tolist() == pytest.approx([1.5, 4.0, 11.0, 3.25 - 0.5])
+
+
 def test_curiosity_head_and_combined_advantage():
     # curiosity head with the crash at t = 1: r_int = [2, 0, 0, 4], V_C = 1 everywhere,
     # next V_C = [1, 3 (final obs, ignored), 1, 2]

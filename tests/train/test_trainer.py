@@ -117,3 +117,39 @@ def test_same_seed_same_numbers(fake_env_cls):
 def test_num_envs_mismatch_is_a_value_error(fake_env_cls):
     with pytest.raises(ValueError, match="num_envs"):
         Trainer(tiny_config(num_envs=8), env=fake_env_cls(4))
+
+
+@pytest.mark.parametrize("mode", ["standard", "authors"])
+def test_success_delta_of_the_value_target_on_success_steps(fake_env_cls, mode):
+    # Success ends the episode: standard delta = r - V(s_t) gives the value target r; the authors' GAE
+    # (delta = r) gives r + V(s_t). Crashes keep r - V(s_t) either way.
+    cfg = tiny_config(ppo=PPOConfig(epochs=1, minibatch_size=64, success_delta=mode), steps_per_env=64)
+    trainer = Trainer(cfg, env=fake_env_cls(4, hold=1))
+    trainer.collect()
+    batch = trainer._advantages(None)
+    buf = trainer.buffer
+    success = buf.terminated & (buf.rewards == 50.0)  # the fake env's success reward
+    crash = buf.terminated & ~success
+    assert success.any() and crash.any()
+    r, v, ret = buf.rewards.reshape(-1), batch.values_old[:, 0], batch.returns[:, 0]
+    s, c = success.reshape(-1), crash.reshape(-1)
+    expected = r[s] + v[s] if mode == "authors" else r[s]
+    assert torch.allclose(ret[s], expected, atol=1e-5)
+    assert torch.allclose(ret[c], r[c], atol=1e-5)
+    if mode == "authors":
+        assert torch.equal(trainer._successes, success)
+
+
+def test_horizon_reset_starts_every_rollout_on_the_ground_with_yaw_zero():
+    cfg = tiny_config(task="l2fc", num_envs=3, steps_per_env=8, horizon_reset=True)
+    trainer = Trainer(cfg)
+    for _ in range(2):
+        trainer.collect()
+        first = trainer.buffer.obs[0]  # (N, O) the rollout's first observation
+        assert torch.allclose(first[:, 2], torch.full((3,), 0.1)) and first[:, 3:9].abs().max() == 0
+        psi_d = torch.atan2(-first[:, 1], -first[:, 0])  # yaw 0: the yaw error is -psi_d
+        assert torch.allclose(first[:, 9], torch.cos(psi_d), atol=1e-2)
+        assert torch.allclose(first[:, 12], torch.sin(-psi_d), atol=1e-2)
+    plain = Trainer(tiny_config(task="l2fc", num_envs=3, steps_per_env=8))
+    plain.collect()
+    assert not torch.allclose(plain.buffer.obs[0, :, 2], torch.full((3,), 0.1))  # half spawn in the air
