@@ -413,7 +413,7 @@ def parse_sac_config(argv: list[str]) -> SACTrainConfig:
             raise ValueError(f"--resume {resume}: a {data.get('algo')!r} run, not a SAC run")
         base = dataclasses.replace(config_from_dict(SACTrainConfig, data), resume=resume)
     else:
-        base = task_base(flag_value(argv, "--task") or "l2fc")
+        base = task_base(flag_value(argv, "--task") or "l2fc", flag_value(argv, "--preset"))
     description = (
         "Train Stable-Baselines3's SAC (default hyperparameters, SPEC §8) on a curiofly task and write a run "
         "folder like PPO's (config.json, metrics.csv/jsonl, tb/, visitation/, checkpoints/, eval/)."

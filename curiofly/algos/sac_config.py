@@ -22,7 +22,7 @@ from curiofly.config import (
     check_positive,
 )
 from curiofly.train.cli import TASK_PRESETS
-from curiofly.train.config import PRESETS, OutputConfig, TrainConfig
+from curiofly.train.config import OutputConfig, TrainConfig, preset_config
 
 __all__ = ["SACConfig", "SACTrainConfig", "task_base"]
 
@@ -116,6 +116,13 @@ class SACTrainConfig:
 
     algo: Literal["sac"] = "sac"
     """Algorithm: Stable-Baselines3's SAC (SPEC §8)."""
+    preset: str = ""
+    """PPO's preset whose environment (task config, sim, vehicle) and metrics window SAC takes, applied
+    before the other flags (see `task_base`). Empty: the task's own ('hover' -> 'hover-demo', 'l2fc' ->
+    'paper'). 'authors': every task-side switch of the authors' code (docs/paper-vs-code.md) with the
+    success hold of 200 steps their SAC runs used, one env and a 512-step window; the learner-side switches
+    (rollout size, horizon reset, GAE on success, HCM / ICM) do not apply to SAC, whose hyperparameters
+    stay SB3's. Recorded in config.json."""
     task: Literal["l2fc", "hover"] = "l2fc"
     """Task: 'l2fc' (reach the goal past three obstacles) or 'hover' (no obstacles, spawn near goal)."""
     seed: int = 0
@@ -190,17 +197,19 @@ class SACTrainConfig:
         return -(-self.total_steps // self.window_steps)
 
 
-def task_base(task: str) -> SACTrainConfig:
+def task_base(task: str, preset: str | None = None) -> SACTrainConfig:
     """The base configuration of ``--task``: the environment and metrics window of PPO's preset for it.
 
     ``curiofly train --algo sac --task hover`` then trains on exactly the env that ``--algo ppo --task
     hover`` does (the 'hover-demo' preset's Hover reward, 4096-step rollouts) and logs on the same step
-    grid; for 'l2fc' that is the paper's env and 16384 steps. The SAC hyperparameters stay SB3's.
+    grid; for 'l2fc' that is the paper's env and 16384 steps. ``preset`` names another of PPO's presets
+    (``--preset authors``: the authors' env, 512-step windows). The SAC hyperparameters stay SB3's.
     """
-
-    ppo = PRESETS[TASK_PRESETS.get(task, "paper")]
+    name = preset or TASK_PRESETS.get(task, "paper")
+    ppo = preset_config(name, "sac")
     return SACTrainConfig(
         task=task,  # type: ignore[arg-type]  # validated by SACTrainConfig
+        preset=name,
         window_steps=ppo.rollout_size,
         l2fc=ppo.l2fc,
         hover=ppo.hover,

@@ -20,7 +20,7 @@ from typing import Any, Literal
 import tyro
 
 from curiofly.train.checkpoint import read_json
-from curiofly.train.config import PRESETS, TrainConfig, config_from_dict
+from curiofly.train.config import PRESETS, TrainConfig, config_from_dict, preset_config
 from curiofly.train.trainer import CuriosityFactory
 
 __all__ = ["CURIOSITY", "TASK_PRESETS", "flag_value", "main", "parse_config", "resume_config"]
@@ -89,7 +89,9 @@ def _description() -> str:
     return (
         "Train an agent on a curiofly task and write a run folder (config.json, metrics.csv/jsonl, tb/, "
         "visitation/, checkpoints/, eval/). Base configuration: --resume RUN's config.json, else --preset "
-        f"({names}), else the task's preset (hover: 'hover-demo', l2fc: 'paper'); flags override it."
+        f"({names}), else the task's preset (hover: 'hover-demo', l2fc: 'paper'); flags override it. "
+        "--preset authors runs the paper's comparison as the authors' code ran it (every switch of "
+        "docs/paper-vs-code.md at once; success hold 100 steps for ppo-hcm, 200 otherwise)."
     )
 
 
@@ -102,9 +104,7 @@ def parse_config(argv: list[str]) -> TrainConfig:
         base = dataclasses.replace(config_from_dict(TrainConfig, resume_config(resume)), resume=resume)
     else:
         name = preset or TASK_PRESETS.get(task or "", "paper")
-        if name not in PRESETS:
-            raise ValueError(f"--preset must be one of {sorted(PRESETS)}, got {name!r}")
-        base = dataclasses.replace(PRESETS[name], preset=name)
+        base = dataclasses.replace(preset_config(name, flag_value(argv, "--algo")), preset=name)
     return tyro.cli(TrainConfig, default=base, args=argv, prog="curiofly train", description=_description())
 
 

@@ -25,6 +25,7 @@ from curiofly.config import (
 from curiofly.curiosity.config import HCMConfig, ICMConfig
 
 __all__ = [
+    "AUTHORS",
     "PRESETS",
     "NetConfig",
     "OutputConfig",
@@ -32,6 +33,7 @@ __all__ = [
     "TrainConfig",
     "config_from_dict",
     "config_to_dict",
+    "preset_config",
 ]
 
 
@@ -168,7 +170,9 @@ class TrainConfig:
     """One training run: ``curiofly train --algo ppo --task {l2fc,hover} ...``."""
 
     preset: str = ""
-    """Named base configuration, applied before the other flags: 'paper' (the paper's PPO on L2FC) or
+    """Named base configuration, applied before the other flags: 'paper' (the paper's PPO on L2FC),
+    'authors' (the paper's comparison as the authors' code ran it: every switch of SPEC §10 at once, see
+    docs/paper-vs-code.md; its success hold follows --algo, 100 steps for ppo-hcm and 200 otherwise) or
     'hover-demo' (the README's Hover run). Empty: the task's own ('hover' -> 'hover-demo', 'l2fc' ->
     'paper'). Recorded in config.json."""
     algo: Literal["ppo", "ppo-icm", "ppo-hcm"] = "ppo"
@@ -282,10 +286,81 @@ HOVER_DEMO = TrainConfig(
     output=OutputConfig(checkpoint_every=50, visitation_every=50, eval_episodes=50),
 )
 
+# "authors": the paper's comparison as the authors' code ran it (SPEC §10, docs/paper-vs-code.md), every
+# switch at once. Task side (also SAC's): action repeat 2, actions rounded to 0.01, positions truncated to
+# cm for reward and termination, their bearing and unwrapped yaw error, the signed yaw check, -10/+500
+# replacing only r_pos + r_att (the rest taken at the next start), the never-restarted success counter,
+# the unchecked first obstacle, the leaky obstacle accumulator; and the vehicle Gazebo flew (0.731 kg with
+# RotorS's IMU link, basic.world's 10 ms physics step, so the 10 ms motor lag). Learner side: ONE env and
+# 512 agent steps per update (the authors' last setting; 1024 env steps with the repeat, still > 2n = 200
+# for HCM), the horizon reset at every rollout start (so no episode reaches the 3000-step time limit:
+# their episodes ended only with the rollout), delta = r on success; HCM with segments crossing resets and
+# no carry-over (their segments lived inside one rollout), the first network of each kind setting the
+# bonus, the unweighted L_I + L_F bonus, their Gamma, float32, trained in line ('exact'); the authors'
+# ICM. Already the defaults: sigma fixed at 1, the per-tensor gradient clip 0.05, training every 2 updates,
+# inputs rounded to 2 decimals, the 1/n spread, alpha 2.4 (= their 12 / 5 on the first networks).
+_AUTHORS_TASK: dict[str, Any] = {
+    "action_repeat": 2,
+    "action_resolution": 0.01,
+    "position_truncation": 0.01,
+    "yaw_target": "authors",
+    "success_yaw_signed": True,
+    "terminal_reward": "authors",
+    "hold_across_episodes": True,
+}
+AUTHORS = TrainConfig(
+    preset="authors",
+    num_envs=1,
+    steps_per_env=512,
+    horizon_reset=True,
+    ppo=PPOConfig(success_delta="authors"),
+    hcm=HCMConfig(
+        cross_episodes=True,
+        carry_over=False,
+        ensemble_average="first",
+        bonus_form="code",
+        reward_segment="code",
+        compute_dtype="float32",
+        background_training="exact",
+    ),
+    icm=ICMConfig(variant="authors"),
+    l2fc=L2FCConfig(**_AUTHORS_TASK, obstacle_check_first=False, obstacle_accumulator="leaky"),
+    hover=HoverConfig(**_AUTHORS_TASK),
+    sim=SimConfig(motor_substeps=1),
+    vehicle=VehicleConfig(mass=0.731),
+)
+"""The 'authors' preset (for --algo ppo, ppo-icm and sac; `preset_config` gives ppo-hcm's)."""
+
+AUTHORS_HOLD_STEPS = {"ppo-hcm": 100}
+"""The authors' success hold per algorithm where it is not 200 (their PPO+HCM runs used 100)."""
+
 PRESETS: dict[str, TrainConfig] = {
     "paper": TrainConfig(preset="paper"),
+    "authors": AUTHORS,
     "hover-demo": HOVER_DEMO,
 }
+
+
+def preset_config(name: str, algo: str | None = None) -> TrainConfig:
+    """The preset ``name`` for ``algo`` (None: as stored in `PRESETS`).
+
+    Only 'authors' depends on the algorithm: the authors' success hold was 100 steps for PPO+HCM and 200
+    for PPO, PPO+ICM and SAC, so the comparison as they ran it gives HCM that advantage.
+
+    >>> preset_config("authors", "ppo-hcm").l2fc.hold_steps, preset_config("authors", "sac").l2fc.hold_steps
+    (100, 200)
+    """
+    if name not in PRESETS:
+        raise ValueError(f"--preset must be one of {sorted(PRESETS)}, got {name!r}")
+    base = PRESETS[name]
+    hold = AUTHORS_HOLD_STEPS.get(algo or "") if name == "authors" else None
+    if hold is None:
+        return base
+    return dataclasses.replace(
+        base,
+        l2fc=dataclasses.replace(base.l2fc, hold_steps=hold),
+        hover=dataclasses.replace(base.hover, hold_steps=hold),
+    )
 
 
 # ------------------------------------------------------------------------------------- serialisation
