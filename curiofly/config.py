@@ -394,7 +394,8 @@ class L2FCConfig(TaskConfig):
     """Outer half-width of the square spawn ring, m."""
     stagger_sectors: bool = True
     """True: copy i starts its cycle at cell (i mod 12) + 1, so a batch covers all cells from the first
-    reset; False: every copy starts at cell 1. Each copy then cycles 1..12, one cell per reset."""
+    reset; False: every copy starts at cell 1. Each copy then cycles 1..12, one cell per reset. (Ours:
+    the authors ran one env, whose cycle started at cell 1; declared in docs/paper-vs-code.md.)"""
     ground_spawn_probability: float = 0.5
     """Probability of a spawn on the ground (at ``ground_spawn_z``)."""
     ground_spawn_z: float = 0.1
@@ -495,7 +496,8 @@ class HoverConfig(TaskConfig):
     spawn_radius: float = 2.0
     """Spawn uniformly in the ball of this radius around the goal, m."""
     spawn_min_z: float = 0.5
-    """Spawn points below this altitude are redrawn, m (keeps spawns clear of the ground and tilt rules)."""
+    """Spawn points below this altitude are redrawn, m (keeps spawns clear of the ground and tilt rules;
+    Hover is this project's task, declared in docs/paper-vs-code.md)."""
 
     def __post_init__(self) -> None:
         super().__post_init__()

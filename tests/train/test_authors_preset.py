@@ -105,3 +105,26 @@ def test_short_sac_run_with_the_authors_preset(tmp_path):
     assert saved["l2fc"]["obstacle_accumulator"] == "leaky" and saved["vehicle"]["mass"] == 0.731
     rows = list(csv.DictReader(open(tmp_path / "run" / "metrics.csv")))
     assert [int(r["iteration"]) for r in rows] == [1, 2]
+
+
+SWITCHES = [
+    "--l2fc.action-resolution", "--l2fc.position-truncation", "--l2fc.goal-distance-obs",
+    "--l2fc.yaw-target", "--l2fc.success-yaw-signed", "--l2fc.terminal-reward",
+    "--l2fc.hold-across-episodes", "--l2fc.obstacle-check-first", "--l2fc.obstacle-accumulator",
+    "--ppo.success-delta", "--horizon-reset", "--hcm.ensemble-average", "--hcm.reward-segment",
+    "--hcm.bonus-form", "--hcm.cross-episodes", "--icm.variant", "--vehicle.ground-rest-height",
+    "--l2fc.stagger-sectors", "--hover.spawn-min-z", "--hcm.compute-dtype",
+]  # fmt: skip
+
+
+def test_every_switch_is_named_in_help_and_in_the_paper_vs_code_doc(capsys):
+    from pathlib import Path
+
+    doc = (Path(__file__).parents[2] / "docs" / "paper-vs-code.md").read_text()
+    with pytest.raises(SystemExit):
+        parse_config(["--help"])
+    help_text = capsys.readouterr().out
+    for flag in SWITCHES:
+        assert flag in help_text, flag
+        no = flag.replace(".", ".no-", 1) if "." in flag else flag
+        assert flag in doc or no in doc, flag
