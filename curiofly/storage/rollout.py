@@ -73,6 +73,7 @@ class RolloutBuffer:
         self.rewards = torch.zeros(t, n, **kw)  # (T, N) r_ext,t
         self.terminated = torch.zeros(t, n, dtype=torch.bool, device=device)  # (T, N)
         self.truncated = torch.zeros(t, n, dtype=torch.bool, device=device)  # (T, N)
+        self.success = torch.zeros(t, n, dtype=torch.bool, device=device)  # (T, N) ended by success at t
 
     def insert(
         self,
@@ -121,7 +122,7 @@ class RolloutBuffer:
         )
 
 
-_FIELDS = ("obs", "next_obs", "actions", "logp", "rewards", "terminated", "truncated")
+_FIELDS = ("obs", "next_obs", "actions", "logp", "rewards", "terminated", "truncated", "success")
 
 
 def iterate_minibatches(

@@ -154,6 +154,7 @@ class Trainer:
         self.stats = EpisodeStats(t + self.lookahead, n, self.device)
         self._held = 0  # steps at the buffer's front held over from the previous rollout
         self._repeat = cfg.task_config.action_repeat  # environment steps per agent step
+        self._authors_gae = cfg.ppo.success_delta == "authors"  # record success steps for their GAE
         self.iteration = 0  # PPO updates done
         self.env_steps = 0  # environment steps taken in training
         self.episodes = 0  # training episodes finished
@@ -179,6 +180,8 @@ class Trainer:
         if self._obs is None:
             obs, _ = self.env.reset(seed=self._reset_seed)
             self._obs = obs.to(torch.float32)
+        if self.cfg.horizon_reset:  # the authors' ground start with yaw 0 at every rollout start
+            self._obs = self.env.horizon_reset().to(torch.float32)  # type: ignore[attr-defined]
         obs = self._obs
         buf, model, gen = self.buffer, self.model, self.generator
         mean_obs, inv_std = (s.to(torch.float32) for s in self.obs_rms.scale())
@@ -193,6 +196,8 @@ class Trainer:
             stored_next = next_obs if final is None else torch.where(done.unsqueeze(-1), final, next_obs)
             buf.insert(t, obs, actions, logp, reward, terminated, truncated, stored_next)
             self.stats.record(t - held, info, done)
+            if self._authors_gae:
+                buf.success[t] = terminated & info["episode"]["success"].to(torch.bool)
             obs = next_obs
         self._obs = obs
         new = buf.num_steps - held
@@ -219,8 +224,9 @@ class Trainer:
             rewards = torch.cat((rewards, r_int.to(rewards.dtype).unsqueeze(-1)), -1)  # (T, N, 2)
         p = self.cfg.ppo
         adv = compute_advantages(
-            rewards, values, next_values, buf.terminated, buf.truncated, p.gamma, p.gae_lambda
-        )
+            rewards, values, next_values, buf.terminated, buf.truncated, p.gamma, p.gae_lambda,
+            reward_only=buf.success if self._authors_gae else None,
+        )  # fmt: skip
         b = t * n
         return TrainBatch(
             obs=both_n[:b],
