@@ -238,6 +238,22 @@ def _replace(cfg: TrainConfig, **changes: Any) -> TrainConfig:
     return dataclasses.replace(cfg, **changes)
 
 
+SUCCESS_RULE_FIELDS = ("hold_steps", "hold_consecutive", "hold_across_episodes")
+"""Task fields of the success rule that evaluation always takes at SPEC's values (200 steps in the goal
+region within the episode), whatever the learner trained with (e.g. the authors' 100-step hold for
+PPO+HCM, or their counter that carried over episodes and would inflate an evaluation)."""
+
+
+def scoring_config(cfg: Any) -> Any:
+    """The run's config with the task's own success rule (`SUCCESS_RULE_FIELDS` at their defaults)."""
+    import dataclasses
+
+    task = cfg.task_config
+    default = type(task)()
+    rule = {name: getattr(default, name) for name in SUCCESS_RULE_FIELDS}
+    return dataclasses.replace(cfg, **{cfg.task: dataclasses.replace(task, **rule)})
+
+
 def evaluate_run(
     run: str | Path,
     episodes: int = 100,
@@ -251,6 +267,7 @@ def evaluate_run(
     """Evaluate a run folder's policy (PPO, PPO+curiosity or SAC) and write eval_<iteration>.json and
     trajectories_<iteration>.npz.
 
+    Episodes are scored by the task's own success rule (`scoring_config`), whatever the run trained with.
     The names are those of the evaluation at the end of training when the episodes and the seed are
     the run's own; any other evaluation gets ``-<episodes>ep-seed<seed>`` added, so it never replaces
     the end-of-training one.
@@ -265,7 +282,8 @@ def evaluate_run(
     seed = cfg.seed + 1_000_003 if seed < 0 else seed
     if env is None:
         # eager: an evaluation is a few thousand steps, shorter than a compile of the step core
-        env = build_env(cfg, num_envs=num_envs or min(episodes, 256), seed=seed, compile=False)
+        scoring = scoring_config(cfg)
+        env = build_env(scoring, num_envs=num_envs or min(episodes, 256), seed=seed, compile=False)
     task = cfg.task_config
     result = evaluate_policy(policy, env, episodes, trajectories, seed, task.goal, task.yaw_freeze_half_width)
     iteration = int(state["counters"]["iteration"])

@@ -130,3 +130,14 @@ def test_every_switch_is_named_in_help_and_in_the_paper_vs_code_doc(capsys):
         assert flag in help_text, flag
         no = flag.replace(".", ".no-", 1) if "." in flag else flag
         assert flag in doc or no in doc, flag
+
+
+def test_evaluation_scores_the_tasks_own_success_rule():
+    """The authors' 100-step, never-restarted counter of PPO+HCM is a training setting: eval uses SPEC's."""
+    from curiofly.train.evaluate import scoring_config
+
+    trained = preset_config("authors", "ppo-hcm")
+    scored = scoring_config(trained).l2fc
+    assert (scored.hold_steps, scored.hold_across_episodes, scored.hold_consecutive) == (200, False, False)
+    assert scored.terminal_reward == "authors" and scored.action_repeat == 2  # the rest of the task stays
+    assert scoring_config(TrainConfig()) == TrainConfig()
