@@ -68,6 +68,9 @@ class QuadEnv(gym.Env[np.ndarray, np.ndarray]):
 
     ``step`` returns the last observation of an episode that ended (call `reset` next); ``info`` has
     ``reward_terms`` every step and ``episode`` (scalars, see `curiofly.envs.EPISODE_KEYS`) at the end.
+    An unseeded `reset` after an episode end starts the episode the batched env has already drawn, so
+    successive episodes are those of `BatchedQuadEnv` with N = 1 (spawn cells 1, 2, ..., 12, 1, ...);
+    ``reset(seed=S)`` restarts the streams and the cell cycle.
     """
 
     metadata: dict[str, Any] = {"render_modes": ["rgb_array"], "render_fps": 100}
@@ -95,6 +98,9 @@ class QuadEnv(gym.Env[np.ndarray, np.ndarray]):
         self.metadata = {**self.metadata, "render_fps": max(1, round(1.0 / step_s))}
         self._trail: list[np.ndarray] = []
         self._view: tuple[np.ndarray, float, torch.Tensor] | None = None  # an ended episode's last frame
+        # After an episode ended, the batched env has already started the next one (its auto-reset):
+        # that start's observation, handed out by the next unseeded `reset` instead of drawing another.
+        self._next_obs: np.ndarray | None = None
 
     def reset(
         self, *, seed: int | None = None, options: dict[str, Any] | None = None
@@ -102,11 +108,17 @@ class QuadEnv(gym.Env[np.ndarray, np.ndarray]):
         super().reset(seed=seed)
         if seed is None and self.env.state is None:
             seed = int(self.np_random.integers(2**31))  # gymnasium's convention: unseeded is random
-        obs, _ = self.env.reset(seed=seed)
+        if seed is None and self._next_obs is not None:
+            # Take the episode the batched env auto-reset to: drawing another start here would skip one
+            # spawn cell per episode (the cycle 1, 3, 5, ... of issue 10).
+            obs = self._next_obs
+        else:
+            obs = self.env.reset(seed=seed)[0][0].cpu().numpy()
+        self._next_obs = None
         assert self.env.state is not None
         self._trail = [self.env.state.vehicle.pos[0].cpu().numpy().copy()]
         self._view = None
-        return obs[0].cpu().numpy().astype(np.float32), {}
+        return obs.astype(np.float32), {}
 
     def step(self, action: Any) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
         a = np.asarray(action)
@@ -128,9 +140,11 @@ class QuadEnv(gym.Env[np.ndarray, np.ndarray]):
             yaw_err = float(np.arctan2(out_obs[12], out_obs[9]))  # rotation entries r10, r00
             psi_d = float(torch.atan2(before.heading[0, 1], before.heading[0, 0]))
             self._view = (out_obs[0:3].copy(), yaw_err + psi_d, before.obstacles[0])
+            self._next_obs = obs[0].cpu().numpy()
         else:
             out_obs = obs[0].cpu().numpy()
             self._view = None
+            self._next_obs = None  # stepped on past an episode end: that start is in use now
         self._trail = (self._trail + [out_obs[0:3].copy()])[-300:]
         return out_obs.astype(np.float32), float(reward[0]), term, trunc, out_info
 

@@ -135,3 +135,46 @@ def test_vector_env_same_step_autoreset_and_keywords() -> None:
     assert (info["episode"]["crash_reason"] == 4).all() and (info["episode"]["length"] == 21).all()
     assert np.abs(obs[:, 3:9]).max() == 0  # new episodes, at rest
     envs.close()
+
+
+def test_successive_episodes_visit_every_spawn_cell_in_order() -> None:
+    """Issue 10: an unseeded reset after an episode end takes the batched env's auto-reset start instead of
+    drawing another (which skipped every other cell: 1, 3, 5, ...)."""
+    from curiofly.envs.spawn import sector_bounds
+
+    bounds = sector_bounds(5.0, 10.0).numpy()  # (12, 2, 2)
+
+    def cell(xy: np.ndarray) -> int:
+        inside = (bounds[:, :, 0] <= xy) & (xy <= bounds[:, :, 1])
+        return int(np.flatnonzero(inside.all(axis=1))[0]) + 1
+
+    env = gym.make("curiofly/L2FC-v0", time_limit=4)
+    env.action_space.seed(0)
+    obs, _ = env.reset(seed=0)
+    cells = []
+    for episode in range(24):
+        if episode:
+            obs, _ = env.reset()
+        cells.append(cell(obs[:2]))
+        done = False
+        while not done:
+            obs, _, term, trunc, _ = env.step(env.action_space.sample())
+            done = term or trunc
+    assert cells == list(range(1, 13)) * 2
+
+
+def test_single_env_episodes_are_the_batched_env_episodes() -> None:
+    """The single env's successive episode starts are those of `BatchedQuadEnv` N = 1 with the same seed."""
+    import torch
+
+    single = gym.make("curiofly/L2FC-v0", time_limit=3)
+    batched = BatchedQuadEnv(single.unwrapped.config, 1, compile=False)
+    obs_s, _ = single.reset(seed=5)
+    obs_b, _ = batched.reset(seed=5)
+    action = np.zeros(4, dtype=np.float32)
+    for _ in range(4):
+        np.testing.assert_array_equal(obs_s, obs_b[0].numpy())
+        for _ in range(3):
+            single.step(action)
+            obs_b, *_ = batched.step(torch.from_numpy(action[None]))
+        obs_s, _ = single.reset()
