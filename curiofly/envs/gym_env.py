@@ -1,13 +1,19 @@
 """Single-copy Gymnasium environments ``curiofly/L2FC-v0`` and ``curiofly/Hover-v0`` (numpy float32).
 
-A thin adapter over `BatchedQuadEnv` with N = 1 (eager unless ``compile=True``). Every constant of the
-task is a constructor keyword: ``gymnasium.make("curiofly/L2FC-v0", hold_steps=100)`` sets
-`L2FCConfig.hold_steps` (the config's field docstrings give each default).
+An adapter over `BatchedQuadEnv` with N = 1, which seeds, draws the episode starts and the motor noise,
+and resets. The step takes the fast path (`curiofly.envs.single_core`: the same step compiled on scalars
+with numba, tens of times faster at N = 1) on CPU where the config is one it implements, else the batched
+env's own step. Every constant of the task is a constructor keyword:
+``gymnasium.make("curiofly/L2FC-v0", hold_steps=100)`` sets `L2FCConfig.hold_steps` (the config's field
+docstrings give each default).
 """
 
 from __future__ import annotations
 
 import dataclasses
+import math
+import warnings
+from collections import deque
 from typing import Any
 
 import gymnasium as gym
@@ -18,6 +24,7 @@ from gymnasium import spaces
 from curiofly.config import HoverConfig, L2FCConfig, SimConfig, TaskConfig, VehicleConfig
 from curiofly.dynamics.rotations import euler_from_quat
 from curiofly.envs.batched import BatchedQuadEnv
+from curiofly.envs.core import TaskState
 from curiofly.envs.observation import ACT_DIM, OBS_DIM
 
 __all__ = ["HoverEnv", "L2FCEnv", "QuadEnv", "task_config"]
@@ -63,8 +70,12 @@ class QuadEnv(gym.Env[np.ndarray, np.ndarray]):
         config: the task's config; ``**overrides`` then replace single fields of it.
         sim: time stepping; vehicle: vehicle constants.
         device: torch device of the underlying batched env.
-        compile: torch.compile its step (off by default: compiling takes tens of seconds; on, a step
-            costs ~0.3 ms instead of ~3 ms on CPU).
+        compile: torch.compile the batched env's step (off by default: compiling takes tens of seconds);
+            True implies the batched path.
+        fast: step with the fast path (`curiofly.envs.single_core`). None (default): where it can (CPU,
+            ``compile`` off, numba importable, every setting implemented), else the batched path, with
+            a warning when a config setting is the reason. True: raise ValueError where it cannot.
+            False: always the batched path.
 
     ``step`` returns the last observation of an episode that ended (call `reset` next); ``info`` has
     ``reward_terms`` every step and ``episode`` (scalars, see `curiofly.envs.EPISODE_KEYS`) at the end.
@@ -84,6 +95,7 @@ class QuadEnv(gym.Env[np.ndarray, np.ndarray]):
         vehicle: VehicleConfig | None = None,
         device: str = "cpu",
         compile: bool = False,
+        fast: bool | None = None,
         **overrides: Any,
     ) -> None:
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
@@ -96,8 +108,14 @@ class QuadEnv(gym.Env[np.ndarray, np.ndarray]):
         self.action_space = action_space()
         step_s = self.env.sim.dt * cfg.action_repeat
         self.metadata = {**self.metadata, "render_fps": max(1, round(1.0 / step_s))}
-        self._trail: list[np.ndarray] = []
-        self._view: tuple[np.ndarray, float, torch.Tensor] | None = None  # an ended episode's last frame
+        self._trail: deque[np.ndarray] = deque(maxlen=300)  # recent positions (rendering only)
+        self._view: tuple[np.ndarray, float, np.ndarray] | None = None  # an ended episode's last frame
+        self._core = self._fast_core(fast, device, compile)  # None: the batched env steps
+        if self._core is not None:
+            # numpy views of the batched env's buffers (shared memory): its pool refills write in place
+            self._pool = self.env._pool.numpy()[0]  # (K, FRESH_DIM)
+            self._visit = self.env._visitation.view(-1).numpy()  # (C * C,)
+            self._white = self.env._noise.numpy()[:, :, 0]  # (K, R, 4), replaced at every draw
         # After an episode ended, the batched env has already started the next one (its auto-reset):
         # that start's observation, handed out by the next unseeded `reset` instead of drawing another.
         self._next_obs: np.ndarray | None = None
@@ -113,19 +131,76 @@ class QuadEnv(gym.Env[np.ndarray, np.ndarray]):
             # spawn cell per episode (the cycle 1, 3, 5, ... of issue 10).
             obs = self._next_obs
         else:
+            if self._core is not None and seed is None:  # the batched reset continues from our state
+                self.env.state = self._core.task_state(self.env.device, self.env.dtype)
             obs = self.env.reset(seed=seed)[0][0].cpu().numpy()
+            if self._core is not None:
+                assert self.env.state is not None
+                self._core.load(self.env.state)
+                self._white = self.env._noise.numpy()[:, :, 0]
         self._next_obs = None
-        assert self.env.state is not None
-        self._trail = [self.env.state.vehicle.pos[0].cpu().numpy().copy()]
+        if self.render_mode is not None:
+            self._trail.clear()
+            self._trail.append(self._position().copy())
         self._view = None
         return obs.astype(np.float32), {}
+
+    @property
+    def state(self) -> TaskState:
+        """The task state (a batched `TaskState` with N = 1; a copy on the fast path)."""
+        if self._core is not None:
+            return self._core.task_state(self.env.device, self.env.dtype)
+        if self.env.state is None:
+            raise RuntimeError("call reset() first")
+        return self.env.state
+
+    @property
+    def fast(self) -> bool:
+        """True where the fast path steps this env."""
+        return self._core is not None
+
+    def _fast_core(self, fast: bool | None, device: str, compile: bool) -> Any:
+        """The fast path's `SingleCore`, or None for the batched path (see ``fast`` in the class doc)."""
+        if fast is False:
+            return None
+        from curiofly.envs.single_core import SingleCore, unsupported_fields
+
+        why = []
+        if torch.device(device).type != "cpu":
+            why.append(f"device={device!r} (it runs on CPU)")
+        if compile:
+            why.append("compile=True (that compiles the batched step)")
+        bad = unsupported_fields(self.config, self.env.sim, self.env.vehicle)
+        if bad:
+            why.append(f"settings it does not implement: {', '.join(bad)}")
+        if not why:
+            try:
+                return SingleCore(self.config, self.env.sim, self.env.vehicle)
+            except ImportError as exc:
+                why.append(f"numba is not importable ({exc})")
+        if fast:
+            raise ValueError(f"fast=True but the single env's fast path cannot run: {'; '.join(why)}")
+        if bad or any(w.startswith("numba") for w in why):  # not the caller's explicit choice: say so
+            warnings.warn(
+                f"the single env takes the batched path (~50x slower at N = 1): {'; '.join(why)}",
+                stacklevel=4,
+            )
+        return None
+
+    def _position(self) -> np.ndarray:
+        if self._core is not None:
+            return self._core.pos
+        assert self.env.state is not None
+        return self.env.state.vehicle.pos[0].cpu().numpy()
 
     def step(self, action: Any) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
         a = np.asarray(action)
         if a.shape != (ACT_DIM,):
             raise ValueError(f"action must have shape ({ACT_DIM},), got {a.shape}")
-        if not np.issubdtype(a.dtype, np.floating):
+        if a.dtype.kind != "f":
             raise ValueError(f"action of shape ({ACT_DIM},) must be floating-point, got dtype {a.dtype}")
+        if self._core is not None:
+            return self._step_fast(a)
         if not np.all(np.isfinite(a)):
             raise ValueError(f"action of shape ({ACT_DIM},) must be finite, got {a.tolist()}")
         before = self.env.state
@@ -137,16 +212,55 @@ class QuadEnv(gym.Env[np.ndarray, np.ndarray]):
             out_obs = info["final_obs"][0].cpu().numpy()
             out_info["episode"] = {k: v[0].item() for k, v in info["episode"].items()}
             assert before is not None
-            yaw_err = float(np.arctan2(out_obs[12], out_obs[9]))  # rotation entries r10, r00
-            psi_d = float(torch.atan2(before.heading[0, 1], before.heading[0, 0]))
-            self._view = (out_obs[0:3].copy(), yaw_err + psi_d, before.obstacles[0])
+            if self.render_mode is not None:
+                heading = before.heading[0].cpu().numpy()
+                self._view = self._end_view(out_obs, heading, before.obstacles[0].cpu().numpy())
             self._next_obs = obs[0].cpu().numpy()
         else:
             out_obs = obs[0].cpu().numpy()
             self._view = None
             self._next_obs = None  # stepped on past an episode end: that start is in use now
-        self._trail = (self._trail + [out_obs[0:3].copy()])[-300:]
+        if self.render_mode is not None:
+            self._trail.append(out_obs[0:3].copy())
         return out_obs.astype(np.float32), float(reward[0]), term, trunc, out_info
+
+    def _step_fast(self, a: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
+        """`step` on the fast path, with the batched env's bookkeeping of `BatchedQuadEnv.step`: the pool
+        refill and a new motor-noise block every K steps."""
+        core, env = self._core, self.env
+        if env._block_pos == env.pool_size:
+            env._refill_used(torch.tensor([core.resets], device=env.device))
+            env._draw_noise()
+            self._white = env._noise.numpy()[:, :, 0]
+        if self.render_mode is not None:
+            heading, obstacles = core.heading.copy(), core.obstacles.copy()
+        out = core.step(
+            np.ascontiguousarray(a, dtype=core.dtype), self._white[env._block_pos], self._pool, self._visit
+        )
+        env._block_pos += 1
+        info: dict[str, Any] = {"reward_terms": out.terms}
+        if out.terminated or out.truncated:
+            info["episode"] = out.episode
+            obs = out.final_obs  # the last observation of the episode; the next start waits for `reset`
+            self._next_obs = out.obs
+            if self.render_mode is not None:
+                self._view = self._end_view(obs, heading, obstacles)
+        else:
+            obs = out.obs
+            self._view = None
+            self._next_obs = None
+        if self.render_mode is not None:
+            self._trail.append(obs[0:3].copy())
+        return obs.astype(np.float32, copy=False), out.reward, out.terminated, out.truncated, info
+
+    @staticmethod
+    def _end_view(
+        obs: np.ndarray, heading: np.ndarray, obstacles: np.ndarray
+    ) -> tuple[np.ndarray, float, np.ndarray]:
+        """What `render` shows after an episode ended: its last position, yaw and obstacles."""
+        yaw_err = float(np.arctan2(obs[12], obs[9]))  # rotation entries r10, r00
+        psi_d = math.atan2(float(heading[1]), float(heading[0]))
+        return obs[0:3].copy(), yaw_err + psi_d, obstacles
 
     def render(self) -> np.ndarray | None:
         """An RGB frame (height, width, 3) uint8 in ``rgb_array`` mode, else None."""
@@ -156,20 +270,19 @@ class QuadEnv(gym.Env[np.ndarray, np.ndarray]):
 
         if self.env.state is None:
             self.reset()
-        state = self.env.state
-        assert state is not None
         if self._view is not None:
             pos, yaw, obstacles = self._view
         else:
+            state = self.state
             pos = state.vehicle.pos[0].cpu().numpy()
             yaw = float(euler_from_quat(state.vehicle.quat[:1])[2][0])
-            obstacles = state.obstacles[0]
+            obstacles = state.obstacles[0].cpu().numpy()
         cfg = self.config
         trail = np.stack(self._trail) if self._trail else None
         return render_frame(
             pos=pos,
             yaw=yaw,
-            obstacles=obstacles[: cfg.num_obstacles].cpu().numpy(),
+            obstacles=obstacles[: cfg.num_obstacles],
             goal=cfg.goal,
             arena_half_width=cfg.arena_half_width,
             max_altitude=cfg.max_altitude,
@@ -180,7 +293,7 @@ class QuadEnv(gym.Env[np.ndarray, np.ndarray]):
         )
 
     def close(self) -> None:
-        self._trail = []
+        self._trail.clear()
 
 
 class L2FCEnv(QuadEnv):
