@@ -27,7 +27,11 @@ from curiofly.envs.batched import BatchedQuadEnv
 from curiofly.envs.core import TaskState
 from curiofly.envs.observation import ACT_DIM, OBS_DIM
 
-__all__ = ["HoverEnv", "L2FCEnv", "QuadEnv", "task_config"]
+__all__ = ["SINGLE_POOL_SIZE", "HoverEnv", "L2FCEnv", "QuadEnv", "task_config"]
+
+SINGLE_POOL_SIZE = 1024
+"""Default pool of pre-drawn episode starts of the single env (the batched env's default is 16): a refill
+of the pool costs ~1 ms at N = 1, about 40 fast steps, so it is done once every 1024 steps."""
 
 _TASKS: dict[str, type[TaskConfig]] = {"l2fc": L2FCConfig, "hover": HoverConfig}
 
@@ -76,6 +80,10 @@ class QuadEnv(gym.Env[np.ndarray, np.ndarray]):
             ``compile`` off, numba importable, every setting implemented), else the batched path, with
             a warning when a config setting is the reason. True: raise ValueError where it cannot.
             False: always the batched path.
+        pool_size: pre-drawn episode starts of the batched env (`BatchedQuadEnv`'s ``pool_size``). The
+            pool is refilled every ``pool_size`` steps, and a refill costs about as much as a few hundred
+            fast steps whatever its size, hence the large default. A seed gives the episodes of
+            ``BatchedQuadEnv(config, 1, pool_size=pool_size)`` with that seed, on either path.
 
     ``step`` returns the last observation of an episode that ended (call `reset` next); ``info`` has
     ``reward_terms`` every step and ``episode`` (scalars, see `curiofly.envs.EPISODE_KEYS`) at the end.
@@ -96,12 +104,15 @@ class QuadEnv(gym.Env[np.ndarray, np.ndarray]):
         device: str = "cpu",
         compile: bool = False,
         fast: bool | None = None,
+        pool_size: int = SINGLE_POOL_SIZE,
         **overrides: Any,
     ) -> None:
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"render_mode must be None or 'rgb_array', got {render_mode!r}")
         cfg = task_config(task, config, overrides)
-        self.env = BatchedQuadEnv(cfg, 1, device=device, sim=sim, vehicle=vehicle, compile=compile)
+        self.env = BatchedQuadEnv(
+            cfg, 1, device=device, sim=sim, vehicle=vehicle, compile=compile, pool_size=pool_size
+        )
         self.config = cfg
         self.render_mode = render_mode
         self.observation_space = observation_space()

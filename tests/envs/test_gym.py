@@ -168,7 +168,9 @@ def test_single_env_episodes_are_the_batched_env_episodes() -> None:
     import torch
 
     single = gym.make("curiofly/L2FC-v0", time_limit=3)
-    batched = BatchedQuadEnv(single.unwrapped.config, 1, compile=False)
+    batched = BatchedQuadEnv(
+        single.unwrapped.config, 1, compile=False, pool_size=single.unwrapped.env.pool_size
+    )
     obs_s, _ = single.reset(seed=5)
     obs_b, _ = batched.reset(seed=5)
     action = np.zeros(4, dtype=np.float32)

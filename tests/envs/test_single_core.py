@@ -91,7 +91,7 @@ def _pair(cfg: Any, sim: SimConfig) -> tuple[QuadEnv, BatchedQuadEnv]:
     task = "l2fc" if isinstance(cfg, L2FCConfig) else "hover"
     fast = QuadEnv(task, config=cfg, sim=sim, fast=True)
     assert fast.fast
-    return fast, BatchedQuadEnv(cfg, 1, sim=sim, compile=False)
+    return fast, BatchedQuadEnv(cfg, 1, sim=sim, compile=False, pool_size=fast.env.pool_size)
 
 
 @pytest.mark.parametrize("dtype", ["float32", "float64"])
@@ -146,7 +146,7 @@ CRASH_CASES = {
 def test_crash_rules_fire_alike(case: str) -> None:
     overrides, low, reasons = CRASH_CASES[case]
     fast, batched = _pair(L2FCConfig(**overrides), SimConfig(dtype="float64"))
-    rows = _drive(fast, batched, steps=300, seed=1, low=low)
+    rows = _drive(fast, batched, steps=300, seed=0, low=low)
     assert reasons <= {b["crash_reason"] for _, b in rows["episodes"]}
     _check(rows, F64_TOL, 0.0)
 
@@ -202,3 +202,16 @@ def test_unimplemented_settings_fall_back_or_raise(monkeypatch: pytest.MonkeyPat
     with pytest.raises(ValueError, match="hold_consecutive"):
         QuadEnv("l2fc", config=cfg, fast=True)
     assert QuadEnv("l2fc", compile=False, fast=False).fast is False
+
+
+def test_render_on_the_fast_path_shows_the_episode_end() -> None:
+    env = QuadEnv("l2fc", render_mode="rgb_array", ground_spawn_probability=1.0, fast=True)
+    env.reset(seed=0)
+    for _ in range(21):  # idle on the ground: the ground rule ends the episode at step 21
+        obs, _, term, _, _ = env.step(np.full(4, -1.0, dtype=np.float32))
+    assert term
+    end_frame = env.render()
+    env.reset()
+    start_frame = env.render()
+    assert end_frame.shape == start_frame.shape and end_frame.dtype == np.uint8
+    assert not np.array_equal(end_frame, start_frame)  # a new spawn, new obstacles
