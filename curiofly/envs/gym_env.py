@@ -85,6 +85,9 @@ class QuadEnv(gym.Env[np.ndarray, np.ndarray]):
             fast steps whatever its size, hence the large default. A seed gives the episodes of
             ``BatchedQuadEnv(config, 1, pool_size=pool_size)`` with that seed, on either path.
 
+    On the fast path, ``self.env`` (the batched env) holds the pool of starts, the motor noise and the
+    visitation grid, and its ``state`` is brought up to date only at `reset`: read `state` here instead.
+
     ``step`` returns the last observation of an episode that ended (call `reset` next); ``info`` has
     ``reward_terms`` every step and ``episode`` (scalars, see `curiofly.envs.EPISODE_KEYS`) at the end.
     An unseeded `reset` after an episode end starts the episode the batched env has already drawn, so
@@ -187,13 +190,14 @@ class QuadEnv(gym.Env[np.ndarray, np.ndarray]):
         if not why:
             try:
                 return SingleCore(self.config, self.env.sim, self.env.vehicle)
-            except ImportError as exc:
-                why.append(f"numba is not importable ({exc})")
+            except (ImportError, RuntimeError) as exc:  # no numba, or numba cannot compile/cache here
+                why.append(f"numba is not usable ({exc!r:.200})")
         if fast:
             raise ValueError(f"fast=True but the single env's fast path cannot run: {'; '.join(why)}")
         if bad or any(w.startswith("numba") for w in why):  # not the caller's explicit choice: say so
             warnings.warn(
-                f"the single env takes the batched path (~50x slower at N = 1): {'; '.join(why)}",
+                "the single env takes the batched path (far slower at N = 1, see docs/simulator.md): "
+                + "; ".join(why),
                 stacklevel=4,
             )
         return None
