@@ -4,7 +4,7 @@ Tolerances. float64 state: the two paths do the same IEEE float64 arithmetic up 
 sums, so observations agree to 1e-6 (the float32 cast at the Gymnasium edge dominates) and every event is
 identical. float32 state (the default): the batched env computes in float32, the fast path in float64
 and stores float32 after each step, so each step differs by float32 rounding (~1e-7 relative) and the
-difference grows along the flight; measured worst over 2000 random-action steps: 2.3e-5 (body velocity).
+difference grows along the flight (docs/simulator.md gives the measured size, well inside the bound).
 The bound is 1e-3, with one rounding quantum (0.01 m) more on the rounded position, which a difference of
 1e-6 can flip; events (terminated, truncated, crash reason, success) must still be identical.
 """
