@@ -118,7 +118,7 @@ def bench_single(
         "num_envs": 1,
         "task": task,
         "env_id": env_id,
-        "path": "fast" if env.unwrapped.fast else "batched",
+        "path": "fast" if getattr(env.unwrapped, "fast", False) else "batched",
         "steps": steps,
         "repeats": repeats,
         "episodes": episodes,

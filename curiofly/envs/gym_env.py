@@ -14,7 +14,7 @@ import dataclasses
 import math
 import warnings
 from collections import deque
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import gymnasium as gym
 import numpy as np
@@ -27,11 +27,14 @@ from curiofly.envs.batched import BatchedQuadEnv
 from curiofly.envs.core import TaskState
 from curiofly.envs.observation import ACT_DIM, OBS_DIM
 
+if TYPE_CHECKING:
+    from curiofly.envs.single_core import SingleCore
+
 __all__ = ["SINGLE_POOL_SIZE", "HoverEnv", "L2FCEnv", "QuadEnv", "task_config"]
 
 SINGLE_POOL_SIZE = 1024
 """Default pool of pre-drawn episode starts of the single env (the batched env's default is 16): a refill
-of the pool costs ~1 ms at N = 1, about 40 fast steps, so it is done once every 1024 steps."""
+costs about as much as a hundred fast steps at N = 1, so it is done once every 1024 steps."""
 
 _TASKS: dict[str, type[TaskConfig]] = {"l2fc": L2FCConfig, "hover": HoverConfig}
 
@@ -81,8 +84,8 @@ class QuadEnv(gym.Env[np.ndarray, np.ndarray]):
             a warning when a config setting is the reason. True: raise ValueError where it cannot.
             False: always the batched path.
         pool_size: pre-drawn episode starts of the batched env (`BatchedQuadEnv`'s ``pool_size``). The
-            pool is refilled every ``pool_size`` steps, and a refill costs about as much as a few hundred
-            fast steps whatever its size, hence the large default. A seed gives the episodes of
+            pool is refilled every ``pool_size`` steps, and a refill costs about as much as a hundred fast
+            steps whatever its size, hence the large default. A seed gives the episodes of
             ``BatchedQuadEnv(config, 1, pool_size=pool_size)`` with that seed, on either path.
 
     On the fast path, ``self.env`` (the batched env) holds the pool of starts, the motor noise and the
@@ -162,10 +165,10 @@ class QuadEnv(gym.Env[np.ndarray, np.ndarray]):
     @property
     def state(self) -> TaskState:
         """The task state (a batched `TaskState` with N = 1; a copy on the fast path)."""
-        if self._core is not None:
-            return self._core.task_state(self.env.device, self.env.dtype)
         if self.env.state is None:
             raise RuntimeError("call reset() first")
+        if self._core is not None:
+            return self._core.task_state(self.env.device, self.env.dtype)
         return self.env.state
 
     @property
@@ -173,7 +176,7 @@ class QuadEnv(gym.Env[np.ndarray, np.ndarray]):
         """True where the fast path steps this env."""
         return self._core is not None
 
-    def _fast_core(self, fast: bool | None, device: str, compile: bool) -> Any:
+    def _fast_core(self, fast: bool | None, device: str, compile: bool) -> SingleCore | None:
         """The fast path's `SingleCore`, or None for the batched path (see ``fast`` in the class doc)."""
         if fast is False:
             return None
@@ -243,6 +246,7 @@ class QuadEnv(gym.Env[np.ndarray, np.ndarray]):
         """`step` on the fast path, with the batched env's bookkeeping of `BatchedQuadEnv.step`: the pool
         refill and a new motor-noise block every K steps."""
         core, env = self._core, self.env
+        assert core is not None
         if env._block_pos == env.pool_size:
             env._refill_used(torch.tensor([core.resets], device=env.device))
             env._draw_noise()
