@@ -130,6 +130,13 @@ def unsupported_fields(cfg: TaskConfig, sim: SimConfig, vehicle: VehicleConfig) 
 # --------------------------------------------------------------------------------------------- API
 
 
+_CARRIED = frozenset(
+    {"vehicle", "motor", "heading", "vel_body", "obstacles", "step", "hold", "obstacle_dist_sum", "ret",
+     "metric_sums", "resets"}
+)  # fmt: skip
+"""`TaskState` fields the kernel carries (see the layout in `curiofly.envs.single_kernel`)."""
+
+
 class SingleStep(NamedTuple):
     """What `SingleCore.step` returns: numpy arrays in the state's dtype and Python scalars."""
 
@@ -170,11 +177,16 @@ class SingleCore:
         self.istate = np.zeros(3, dtype=np.int64)  # episode step, success hold, resets
         self._out = np.zeros(sk.OUT_DIM, dtype=self.dtype)
         self._fparams, self._iparams, self._means = sk.params(cfg, sim, vehicle)
+        self._extra: dict[str, torch.Tensor] = {}  # TaskState fields the kernel does not carry
 
     # ------------------------------------------------------------------------------- state exchange
 
     def load(self, state: TaskState) -> None:
-        """Take copy 0 of a batched `TaskState`."""
+        """Take copy 0 of a batched `TaskState`.
+
+        Fields the kernel does not carry (added to `TaskState` for a switch it refuses, so constant
+        while it runs) are kept as loaded and handed back by `task_state`.
+        """
         v, m = state.vehicle, state.motor
         parts = (v.pos, v.quat, v.vel, v.omega, v.rotor_speed, m.filtered, m.noise, m.command,
                  state.heading, state.vel_body, state.obstacles, state.obstacle_dist_sum, state.ret,
@@ -182,9 +194,10 @@ class SingleCore:
         flat = torch.cat([t[:1].reshape(-1).to(torch.float64) for t in parts]).cpu().numpy()
         self.fstate[:] = flat
         self.istate[:] = [int(state.step[0]), int(state.hold[0]), int(state.resets[0])]
+        self._extra = {k: t[:1].clone() for k, t in state._asdict().items() if k not in _CARRIED}
 
     def task_state(self, device: torch.device, dtype: torch.dtype) -> TaskState:
-        """The state as a batched `TaskState` with N = 1."""
+        """The state as a batched `TaskState` with N = 1 (after a `load`)."""
         sk = self._sk
         f = torch.from_numpy(self.fstate.copy()).to(device=device, dtype=dtype)[None]  # (1, F)
         i = torch.from_numpy(self.istate.copy()).to(device=device)
@@ -193,8 +206,10 @@ class SingleCore:
             return f[:, start : start + size]
 
         return TaskState(
-            VehicleState(cut(sk.POS, 3), cut(sk.QUAT, 4), cut(sk.VEL, 3), cut(sk.OMEGA, 3), cut(sk.ROTOR, 4)),
-            MotorLayerState(cut(sk.FILT, 4), cut(sk.NOISE, 4), cut(sk.CMD, 4)),
+            vehicle=VehicleState(
+                cut(sk.POS, 3), cut(sk.QUAT, 4), cut(sk.VEL, 3), cut(sk.OMEGA, 3), cut(sk.ROTOR, 4)
+            ),
+            motor=MotorLayerState(cut(sk.FILT, 4), cut(sk.NOISE, 4), cut(sk.CMD, 4)),
             heading=cut(sk.HEAD, 2),
             vel_body=cut(sk.VBODY, 3),
             obstacles=cut(sk.OBST, 6).reshape(1, 3, 2),
@@ -204,6 +219,7 @@ class SingleCore:
             ret=f[:, sk.RET],
             metric_sums=cut(sk.METRICS, NUM_METRICS),
             resets=i[sk.RESETS : sk.RESETS + 1],
+            **{k: t.to(device) for k, t in self._extra.items()},
         )
 
     @property
