@@ -74,6 +74,13 @@ _TASK = frozenset(
         "reward_obstacle_mean_floor",
     }
 )  # fmt: skip
+_VEHICLE = frozenset(
+    {
+        "mass", "inertia", "arm_length", "rotor_height", "motor_constant", "moment_constant",
+        "rotor_drag_coefficient", "rolling_moment_coefficient", "time_constant_up", "time_constant_down",
+        "max_rotor_speed", "gravity", "collision_radius", "ground_rest_height",
+    }
+)  # fmt: skip
 IMPLEMENTED: dict[type, frozenset[str]] = {
     L2FCConfig: _TASK | _SPAWN_ONLY,
     HoverConfig: _TASK | _SPAWN_ONLY,
@@ -81,24 +88,7 @@ IMPLEMENTED: dict[type, frozenset[str]] = {
         {"damping_time", "noise_theta", "noise_sigma", "speed_scale", "min_speed", "max_speed"}
     ),
     SimConfig: frozenset({"dt", "substeps", "motor_substeps", "integrator", "dtype", "compile"}),
-    VehicleConfig: frozenset(
-        {
-            "mass",
-            "inertia",
-            "arm_length",
-            "rotor_height",
-            "motor_constant",
-            "moment_constant",
-            "rotor_drag_coefficient",
-            "rolling_moment_coefficient",
-            "time_constant_up",
-            "time_constant_down",
-            "max_rotor_speed",
-            "gravity",
-            "collision_radius",
-            "ground_rest_height",
-        }
-    ),  # fmt: skip
+    VehicleConfig: _VEHICLE,
 }
 """Config fields the fast path implements, per config class. Any other field must keep its default."""
 
