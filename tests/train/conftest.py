@@ -113,15 +113,6 @@ class FakeEnv:
         return self._obs(), reward, terminated, truncated, info
 
 
-@pytest.fixture(autouse=True)
-def _one_thread():
-    """One torch thread per test (two OpenMP threads spin against other processes on a shared machine)."""
-    before = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(before)
-
-
 @pytest.fixture
 def fake_env_cls():
     """The FakeEnv class (tests build it with their own N)."""
