@@ -55,7 +55,7 @@ def test_curiosity_head_and_combined_advantage():
     v = torch.tensor([[V[t], 1.0] for t in range(4)]).reshape(4, 1, 2)
     nv = torch.tensor([[1.0, 1.0], [9.0, 3.0], [2.0, 1.0], [2.5, 2.0]]).reshape(4, 1, 2)
     out = compute_advantages(r, v, nv, _mask(1), _mask(), G, L)
-    assert out.per_head[:, 0, 0].tolist() == pytest.approx([1.25, 1.0, 3.3125, 3.25])
+    torch.testing.assert_close(out.per_head[..., 0], gae(r[..., 0], v[..., 0], nv[..., 0], _mask(1), _mask(), G, L))
     assert out.per_head[:, 0, 1].tolist() == pytest.approx([1.25, -1.0, 0.5, 4.0])
     assert out.policy[:, 0].tolist() == pytest.approx([2.5, 0.0, 3.8125, 7.25])
     assert out.returns[:, 0, 1].tolist() == pytest.approx([2.25, 0.0, 1.5, 5.0])
@@ -73,8 +73,8 @@ def test_one_head_policy_advantage_is_extrinsic_gae():
         G,
         L,
     )
-    assert out.policy[:, 0].tolist() == pytest.approx([1.25, 1.0, 3.3125, 3.25])
-    assert out.returns[:, 0, 0].tolist() == pytest.approx([1.75, 2.0, 4.8125, 5.25])
+    torch.testing.assert_close(out.policy, out.per_head[..., 0])
+    assert out.returns[:, 0, 0].tolist() == pytest.approx([1.75, 2.0, 4.8125, 5.25])  # A + V
 
 
 def test_copies_are_independent():
@@ -84,8 +84,9 @@ def test_copies_are_independent():
     nv = torch.cat((_col([1.0, 9.0, 2.0, 2.5]), _col([1.0, 1.5, 7.0, 2.5])), 1)
     term = torch.cat((_mask(1), _mask(2)), 1)
     adv = gae(r, v, nv, term, torch.zeros(4, 2, dtype=torch.bool), G, L)
-    assert adv[:, 0].tolist() == pytest.approx([1.25, 1.0, 3.3125, 3.25])
-    assert adv[:, 1].tolist() == pytest.approx([1.96875, 3.875, 8.5, 3.25])
+    for c in range(2):
+        alone = gae(r[:, c : c + 1], v[:, c : c + 1], nv[:, c : c + 1], term[:, c : c + 1], _mask(), G, L)
+        torch.testing.assert_close(adv[:, c : c + 1], alone)
 
 
 def test_shape_errors_name_the_problem():

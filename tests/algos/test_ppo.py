@@ -5,9 +5,9 @@ import math
 import pytest
 import torch
 
-from curiofly.algos.ppo import PPO, clip_grad_per_tensor_, clipped_surrogate, explained_variance
+from curiofly.algos.ppo import PPO, clip_grad_per_tensor_, clipped_surrogate, explained_variance, ppo_loss
 from curiofly.nets.actor_critic import ActorCritic
-from curiofly.storage.rollout import TrainBatch
+from curiofly.storage.rollout import Minibatch, TrainBatch
 from curiofly.train.config import PPOConfig
 
 
@@ -96,3 +96,86 @@ def test_config_errors_name_the_field():
         PPOConfig(gamma=1.5)
     with pytest.raises(ValueError, match="PPOConfig.grad_clip"):
         PPOConfig(grad_clip="norm")
+
+
+def _minibatch(model: ActorCritic, ratios: torch.Tensor, seed: int = 0) -> Minibatch:
+    """A minibatch whose old log-probabilities give the probability ratios ``ratios`` (B,)."""
+    g = torch.Generator().manual_seed(seed)
+    b = ratios.shape[0]
+    obs = torch.randn(b, 38, generator=g)
+    with torch.no_grad():
+        mean = model.action_mean(obs)
+        actions = mean + torch.randn(b, 4, generator=g) * model.log_std.exp()
+        logp = torch.distributions.Normal(mean, model.log_std.exp()).log_prob(actions).sum(-1)
+    return Minibatch(
+        obs=obs,
+        actions=actions,
+        logp_old=logp - ratios.log(),
+        advantages=torch.randn(b, generator=g),
+        returns=torch.randn(b, model.num_value_heads, generator=g),
+    )
+
+
+def test_ppo_loss_matches_an_independent_computation() -> None:
+    """loss = -mean(min(r A, clip(r, 1 - eps, 1 + eps) A)) - c_ent H + c_vf sum_h mean((V_h - G_h)^2),
+    with H the Gaussian's entropy (torch.distributions), on non-default coefficients and a learned
+    log-std."""
+    model = ActorCritic(num_value_heads=2, learn_log_std=True, log_std_init=-0.3,
+                        generator=torch.Generator().manual_seed(0))  # fmt: skip
+    cfg = PPOConfig(clip_eps=0.1, ent_coef=0.05, vf_coef=0.7)
+    ratios = torch.linspace(0.75, 1.25, 64)
+    mb = _minibatch(model, ratios)
+    loss, stats = ppo_loss(model, mb, cfg)
+    with torch.no_grad():
+        mean, values = model(mb.obs)
+        dist = torch.distributions.Normal(mean, model.log_std.exp())
+        r = torch.exp(dist.log_prob(mb.actions).sum(-1) - mb.logp_old)
+        torch.testing.assert_close(r, ratios)
+        surrogate = -torch.minimum(r * mb.advantages, r.clamp(0.9, 1.1) * mb.advantages).mean()
+        entropy = dist.entropy().sum(-1)[0]
+        value_losses = ((values - mb.returns) ** 2).mean(0)
+        expected = surrogate - 0.05 * entropy + 0.7 * value_losses.sum()
+    torch.testing.assert_close(loss.detach(), expected)
+    torch.testing.assert_close(stats[0], surrogate)
+    torch.testing.assert_close(stats[1], entropy)
+    assert stats[3].item() == pytest.approx(float(((ratios - 1).abs() > 0.1).float().mean()))  # clip fraction
+    torch.testing.assert_close(stats[5:], value_losses)
+
+
+def test_entropy_bonus_raises_a_learned_log_std() -> None:
+    """With zero advantages only the entropy bonus moves the log-std: it must grow (a bonus, not a cost)."""
+    model = ActorCritic(num_value_heads=1, learn_log_std=True, generator=torch.Generator().manual_seed(0))
+    ppo = PPO(model, PPOConfig(epochs=3, minibatch_size=64, ent_coef=0.01, grad_clip="none", lr=1e-2))
+    batch = _batch(heads=1)._replace(advantages=torch.zeros(256))
+    before = model.log_std.detach().clone()
+    ppo.update(batch, torch.Generator().manual_seed(1))
+    assert (model.log_std.detach() > before + 0.05).all()
+
+
+@pytest.mark.parametrize("norm_adv", [True, False])
+def test_advantages_are_standardised_over_the_update_batch(monkeypatch, norm_adv: bool) -> None:
+    """norm_adv: the minibatches see (A - mean A) / std A of the whole batch; without it, A itself."""
+    import curiofly.algos.ppo as ppo_module
+
+    seen: list[torch.Tensor] = []
+    original = ppo_module.ppo_loss
+
+    def spy(model, mb, cfg):
+        seen.append(mb.advantages.detach().clone())
+        return original(model, mb, cfg)
+
+    monkeypatch.setattr(ppo_module, "ppo_loss", spy)
+    model = ActorCritic(num_value_heads=1, generator=torch.Generator().manual_seed(0))
+    batch = _batch(heads=1)
+    batch = batch._replace(advantages=3.0 + 2.0 * batch.advantages)
+    PPO(model, PPOConfig(epochs=1, minibatch_size=64, norm_adv=norm_adv)).update(batch)
+    got = torch.cat(seen).sort().values
+    a = batch.advantages
+    expected = ((a - a.mean()) / a.std() if norm_adv else a).sort().values
+    torch.testing.assert_close(got, expected, rtol=1e-5, atol=1e-5)
+
+
+def test_set_learning_rate_scales_each_optimiser_from_its_own_rate() -> None:
+    ppo = PPO(ActorCritic(num_value_heads=2), PPOConfig(lr=4e-3, lr_int=1e-3))
+    ppo.set_learning_rate(0.25)
+    assert [opt.param_groups[0]["lr"] for opt in ppo.optimizers] == pytest.approx([1e-3, 2.5e-4])

@@ -5,7 +5,8 @@ import json
 from curiofly.bench.sim import main
 
 
-def test_bench_sim_json_last_line(capsys) -> None:
+def test_smoke_bench_sim_json_last_line(capsys) -> None:
+    """Smoke test: the verb runs and its JSON has the fields asked for (the timing is not checked)."""
     assert main(["--num-envs", "8", "--steps", "5", "--no-compile", "--json"]) == 0
     last = capsys.readouterr().out.strip().splitlines()[-1]
     result = json.loads(last)

@@ -28,18 +28,32 @@ def high_start(sim: Simulator, n: int, seed: int = 0):
 def test_hover_speed_golden_values() -> None:
     assert VehicleConfig().hover_rotor_speed == pytest.approx(453.0, abs=0.05)
     assert VehicleConfig(mass=0.731).hover_rotor_speed == pytest.approx(457.7, abs=0.05)
-    thrust = 4 * VehicleConfig().motor_constant * 800.0**2
-    assert thrust == pytest.approx(21.88, abs=0.01)
-    assert 4 * VehicleConfig().motor_constant * 150.0**2 == pytest.approx(0.77, abs=0.01)
-    assert math.exp(-0.01 / 0.0125) == pytest.approx(0.449, abs=1e-3)
-    assert math.exp(-0.01 / 0.025) == pytest.approx(0.670, abs=1e-3)
+
+
+@pytest.mark.parametrize(("speed", "acceleration"), [(800.0, 20.8), (150.0, -8.7)])
+def test_four_rotors_at_a_steady_speed_accelerate_as_spec_says(speed: float, acceleration: float) -> None:
+    """SPEC §1: 4 x 800 rad/s give 21.88 N, +20.8 m/s^2 at 0.716 kg; 4 x 150 rad/s give 0.77 N, -8.7."""
+    sim = Simulator(sim=SimConfig(dtype="float64"))
+    state = sim.initial_state(1, pos=torch.tensor([[0.0, 0.0, 50.0]]), rotor_speed=torch.full((1, 4), speed))
+    state = sim.step(state, torch.full((1, 4), speed, dtype=torch.float64))
+    assert float(state.vel[0, 2]) / 0.01 == pytest.approx(acceleration, abs=0.05)
+
+
+def test_motor_filter_alpha_at_10_ms_is_0_449_up_and_0_670_down() -> None:
+    """SPEC §1's derived check, read off the simulator with the motor stepped once per 10 ms."""
+    sim = Simulator(sim=SimConfig(motor_substeps=1, dtype="float64"))
+    up = sim.step(sim.initial_state(1, pos=torch.tensor([[0.0, 0.0, 50.0]])), torch.full((1, 4), 800.0))
+    assert 1 - float(up.rotor_speed[0, 0]) / 800.0 == pytest.approx(0.449, abs=1e-3)  # w = (1 - a) 800
+    start = sim.initial_state(1, pos=torch.tensor([[0.0, 0.0, 50.0]]), rotor_speed=torch.full((1, 4), 800.0))
+    down = sim.step(start, torch.full((1, 4), 200.0))
+    assert (float(down.rotor_speed[0, 0]) - 200.0) / 600.0 == pytest.approx(0.670, abs=1e-3)
 
 
 def test_motor_filter_down_uses_slow_time_constant() -> None:
     sim = Simulator(sim=SimConfig(dtype="float64"))
     state = sim.initial_state(1, pos=torch.tensor([[0.0, 0.0, 5.0]]), rotor_speed=torch.full((1, 4), 800.0))
     state = sim.step(state, torch.full((1, 4), 200.0, dtype=torch.float64))
-    alpha = math.exp(-0.01 / 0.025)
+    alpha = math.exp(-0.01 / 0.025)  # the exact discretisation: a 1 ms motor step ten times is the same
     assert float(state.rotor_speed[0, 0]) == pytest.approx(alpha * 800 + (1 - alpha) * 200, rel=1e-9)
 
 

@@ -169,7 +169,21 @@ def test_action_repeat_counts_environment_steps(make) -> None:
         _, reward, term, trunc, info = env.step(hover_action(env))
         assert trunc.item() == (k == 3)
     assert int(info["episode"]["length"]) == 3
-    assert reward.item() == pytest.approx(2 * sum(v.item() for v in info["reward_terms"].values()) / 2)
+
+
+def test_action_repeat_reward_is_the_sum_of_the_sub_steps(make) -> None:
+    """One step with repeat 2 = two steps with repeat 1 from the same state: rewards and terms add."""
+    env = make(quiet_hover(action_repeat=2), n=1)
+    place_hovering(env, pos=(1.0, -0.5, 1.2), vel=(0.3, 0.0, 0.2))
+    single = make(quiet_hover(), n=1)
+    single.state = env.state
+    a = hover_action(env) + 0.2
+    _, reward, _, _, info = env.step(a)
+    steps = [single.step(a) for _ in range(2)]
+    assert reward.item() == pytest.approx(sum(s[1].item() for s in steps), rel=1e-5)
+    for name, value in info["reward_terms"].items():
+        assert value.item() == pytest.approx(sum(s[4]["reward_terms"][name].item() for s in steps), abs=1e-5)
+    assert torch.equal(env.state.vehicle.pos, single.state.vehicle.pos)
 
 
 def test_same_seed_gives_identical_rollouts() -> None:

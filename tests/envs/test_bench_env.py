@@ -7,7 +7,8 @@ import json
 from curiofly.bench.env import main
 
 
-def test_bench_env_prints_json_last(capsys) -> None:
+def test_smoke_bench_env_prints_json_last(capsys) -> None:
+    """Smoke test: the verb runs and its JSON has the fields asked for (the timing is not checked)."""
     rc = main(
         [
             "--task",

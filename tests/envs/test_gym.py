@@ -95,13 +95,14 @@ def test_single_env_episode_end_returns_the_last_observation() -> None:
 
 
 @pytest.mark.parametrize("env_id", IDS)
-def test_rgb_array_render(env_id: str) -> None:
+def test_smoke_rgb_array_render(env_id: str) -> None:
+    """Smoke test: render returns an RGB frame with something drawn on it (its content is not checked)."""
     env = gym.make(env_id, render_mode="rgb_array")
     env.reset(seed=1)
     env.step(env.action_space.sample())
     frame = env.render()
     assert frame.dtype == np.uint8 and frame.ndim == 3 and frame.shape[2] == 3
-    assert frame.shape[0] >= 200 and frame.std() > 5  # something is drawn
+    assert frame.shape[0] >= 200 and frame.std() > 5  # not blank
     env.close()
 
 

@@ -81,3 +81,24 @@ def test_reset_where_zeroes_only_finished_copies() -> None:
 def test_bad_config_names_field(field: str, value: float) -> None:
     with pytest.raises(ValueError, match=field):
         MotorLayerConfig(**{field: value})
+
+
+def test_motor_noise_is_multiplied_by_u() -> None:
+    """SPEC §2 step 3 by hand: t = s^2 + u n, n the OU state after its update (theta, sigma, one
+    standard-normal draw), clipped to [0, 1]; then omega_cmd = 1000 t."""
+    from curiofly.envs.motor_layer import MotorLayerState, motor_layer_step
+
+    cfg = MotorLayerConfig(noise_sigma=0.1, noise_theta=0.15)
+    state = MotorLayerState(
+        filtered=torch.full((2, 4), 0.6, dtype=torch.float64),
+        noise=torch.full((2, 4), 0.2, dtype=torch.float64),
+        command=torch.zeros(2, 4, dtype=torch.float64),
+    )
+    action = torch.tensor([[-0.5] * 4, [0.5] * 4], dtype=torch.float64)  # u = 0.25 and 0.75
+    white = torch.ones(2, 4, dtype=torch.float64)
+    new, omega = motor_layer_step(state, action, white, cfg, 0.16)
+    for row, u in enumerate((0.25, 0.75)):
+        s = 0.6 + 0.16 * (math.sqrt(u) - 0.6)
+        noise = 0.2 + 0.15 * (0.0 - 0.2) + 0.1 * 1.0  # 0.27
+        assert float(new.noise[row, 0]) == pytest.approx(noise)
+        assert float(omega[row, 0]) == pytest.approx(1000 * (s * s + u * noise))

@@ -84,7 +84,6 @@ def test_lowest_code_wins_when_rules_fire_together() -> None:
         ("altitude", dict(pos=(0.0, 0.0, 5.2))),
         ("out_of_bounds", dict(pos=(0.0, 10.2, 2.0))),
         ("tilt", dict(pos=(0.0, 0.0, 0.3), rpy_deg=(85.0, 0.0, 0.0))),
-        ("ground", dict(pos=(3.0, 0.0, 0.15), step=20)),
         ("obstacle", dict(pos=(3.0, 0.0, 1.5), obstacles=[(3.5, 0.3), (-5.0, -5.0), (-6.0, 5.0)])),
     ],
 )
@@ -99,21 +98,14 @@ def test_env_ends_the_episode_with_the_rule_and_minus_10(make, rule, state) -> N
     assert ep["obstacle_hit"].item() == (rule == "obstacle")
 
 
-def test_grace_period_counts_steps_of_the_episode(make) -> None:
-    env = make(quiet_l2fc())
-    place(env, pos=(3.0, 0.0, 0.15), step=19)  # the next step is the 20th: still in the grace period
-    _, _, term, _, _ = env.step(torch.full((1, 4), -1.0))
-    assert not term.item()
-    _, _, term, _, info = env.step(torch.full((1, 4), -1.0))  # the 21st
-    assert term.item() and CRASH_REASONS[int(info["episode"]["crash_reason"])] == "ground"
-
-
 def test_minimum_throttle_from_a_ground_spawn_crashes_at_step_21(make) -> None:
+    """The ground rule through the env: the grace period's 20 steps survive, the 21st crashes (-10)."""
     env = make(quiet_l2fc(ground_spawn_probability=1.0))
     for k in range(1, 22):
-        _, _, term, _, info = env.step(torch.full((1, 4), -1.0))
-        assert term.item() == (k == 21)
-    assert int(info["episode"]["length"]) == 21 and int(info["episode"]["crash_reason"]) == 4
+        _, reward, term, trunc, info = env.step(torch.full((1, 4), -1.0))
+        assert term.item() == (k == 21) and not trunc.item()
+    assert reward.item() == -10.0 and info["episode"]["crashed"].item()
+    assert int(info["episode"]["length"]) == 21 and CRASH_REASONS[int(info["episode"]["crash_reason"])] == "ground"
 
 
 def test_goal_region_uses_abs_yaw_error_and_strict_bounds() -> None:
@@ -133,3 +125,14 @@ def test_hold_counts_within_the_episode_or_consecutively() -> None:
         seen.append(int(hold))
         seen_cons.append(int(cons))
     assert seen == [1, 2, 2, 3] and seen_cons == [1, 2, 0, 1]
+
+
+@pytest.mark.parametrize("repeat", [1, 2])
+def test_a_crash_on_the_time_limit_step_is_terminated_not_truncated(make, repeat: int) -> None:
+    """terminated and truncated are never true together: the crash wins (no bootstrap)."""
+    env = make(quiet_l2fc(time_limit=50, action_repeat=repeat))
+    place(env, pos=(0.0, 0.0, 5.5), rpy_deg=(0.0, 0.0, 0.0), step=49,
+          obstacles=[(-5, -5), (-6, 5), (6, -6)])  # fmt: skip
+    _, reward, term, trunc, info = env.step(torch.zeros(1, 4))
+    assert term.item() and not trunc.item() and reward.item() == -10.0
+    assert int(info["episode"]["crash_reason"]) == 1

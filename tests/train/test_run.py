@@ -169,8 +169,9 @@ def test_interrupt_writes_a_checkpoint_to_resume_from(tmp_path, patch_build_env,
     assert done.trainer.iteration == 6 and [r["iteration"] for r in read_metrics(run)] == [1, 2, 3, 4, 5, 6]
 
 
-def test_overview_figure_of_a_run_folder(tmp_path) -> None:
-    """The end-of-run figure draws from metrics.csv and the last visitation grid."""
+def test_smoke_overview_figure_of_a_run_folder(tmp_path) -> None:
+    """Smoke test: the end-of-run figure draws from metrics.csv and the last visitation grid without
+    error, into figures/overview.png (its content is not checked)."""
     import csv
 
     import numpy as np

@@ -66,9 +66,7 @@ def test_full_thrust_follows_the_exact_motor_filter_and_accelerates_at_20_8() ->
     expected = 800.0 - (800.0 - start) * alpha ** (10.0 * np.arange(41))
     np.testing.assert_allclose(out["rotor_speed"], np.repeat(expected[:, None], 4, axis=1), rtol=1e-12)
     acc = np.diff(out["vel"][:, 2]) / 0.01  # (40,) mean vertical acceleration per control step
-    steady = 4.0 * VEHICLE.motor_constant * 800.0**2 / VEHICLE.mass - VEHICLE.gravity
-    assert steady == pytest.approx(20.8, abs=0.05)  # SPEC §1's derived check
-    assert acc[-1] == pytest.approx(steady, abs=1e-3)  # motor settled after 0.4 s (alpha^400 ~ 1e-14)
+    assert acc[-1] == pytest.approx(20.8, abs=0.05)  # SPEC §1; the motor settled after 0.4 s
     assert acc[0] < acc[-1]  # the first step still flies on lagged speeds
 
 

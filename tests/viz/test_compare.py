@@ -46,6 +46,7 @@ def test_final_window_means_average_the_last_tenth(tmp_path) -> None:
 
 
 def test_plot_groups_seeds_and_writes_figure_and_summary(tmp_path) -> None:
+    """The summary's grouping is checked; the figure only as a smoke test (a non-trivial PNG exists)."""
     runs = [
         write_run(tmp_path / "ppo0", "ppo", 0, [1.0] * 10),
         write_run(tmp_path / "ppo1", "ppo", 1, [3.0] * 12),  # longer: cut to the shorter seed in the band

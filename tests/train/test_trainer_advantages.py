@@ -1,0 +1,205 @@
+"""What the trainer hands GAE and PPO, against an independent computation from what the env returned.
+
+A scripted env ends episodes at known steps, by crash/success (terminated) and by the time limit
+(truncated), and records every observation, final observation and reward it gave out. A stub curiosity
+module returns a known r_int. The value targets and advantages of the trainer's batch must then equal a
+plain loop over SPEC §5: per-head GAE with the bootstrap from V(final obs) at a truncation, no
+bootstrap at a termination, r_int in head 1, and the policy advantage from the combined TD error.
+
+Private names used: ``Trainer._advantages`` (the batch of a collected rollout, before the update).
+"""
+
+from __future__ import annotations
+
+import pytest
+import torch
+
+from curiofly.curiosity.base import CuriosityBlock, CuriosityModule
+from curiofly.train.config import OutputConfig, PPOConfig, TrainConfig
+from curiofly.train.trainer import Trainer
+
+T, N = 12, 2
+GAMMA, LAM = 0.9, 0.8
+ENDS = {  # (step, copy) -> how the episode ends there
+    (3, 0): "truncated",
+    (7, 0): "terminated",
+    (11, 0): "truncated",  # the rollout's last step
+    (2, 1): "terminated",
+    (8, 1): "truncated",
+}
+
+
+class ScriptedEnv:
+    """N copies with random observations and rewards; episodes end as ``ENDS`` says (step t of the
+    first rollout; the schedule repeats every T steps). Records what it returned."""
+
+    obs_dim, act_dim = 38, 4
+
+    def __init__(self) -> None:
+        self.num_envs = N
+        self.device = torch.device("cpu")
+        self.dtype = torch.float32
+        self.gen = torch.Generator().manual_seed(5)
+        self.t = 0
+        self.obs_seen: list[torch.Tensor] = []  # obs_seen[t]: the observation the action at t saw
+        self.next_seen: list[torch.Tensor] = []  # s_{t+1}: the final observation where an episode ended
+        self.rewards: list[torch.Tensor] = []
+        self.terminated: list[torch.Tensor] = []
+        self.truncated: list[torch.Tensor] = []
+        self._obs = torch.zeros(N, 38)
+
+    def _draw(self) -> torch.Tensor:
+        return torch.rand(N, 38, generator=self.gen) * 2 - 1
+
+    def reset(self, seed: int | None = None):
+        self._obs = self._draw()
+        return self._obs.clone(), {}
+
+    def step(self, actions: torch.Tensor):
+        step = self.t % T
+        kinds = [ENDS.get((step, c)) for c in range(N)]
+        terminated = torch.tensor([k == "terminated" for k in kinds])
+        truncated = torch.tensor([k == "truncated" for k in kinds])
+        done = terminated | truncated
+        reward = torch.rand(N, generator=self.gen) * 4 - 2
+        final = self._draw()  # the state the step led to
+        fresh = self._draw()  # the next episode's first observation
+        obs = torch.where(done[:, None], fresh, final)
+        self.obs_seen.append(self._obs.clone())
+        self.next_seen.append(final.clone())
+        self.rewards.append(reward.clone())
+        self.terminated.append(terminated.clone())
+        self.truncated.append(truncated.clone())
+        self._obs = obs
+        self.t += 1
+        return obs.clone(), reward, terminated, truncated, {"final_obs": final, "episode": {"done": done}}
+
+
+class KnownCuriosity(CuriosityModule):
+    """r_int = a fixed random (T, N) tensor, whatever the block."""
+
+    def __init__(self) -> None:
+        self.r_int = torch.rand(T, N, generator=torch.Generator().manual_seed(9)) * 3
+
+    def intrinsic_reward(self, block: CuriosityBlock) -> torch.Tensor:
+        return self.r_int.clone()
+
+    def observe(self, block: CuriosityBlock) -> None:
+        pass
+
+    def update(self, ppo_update: int) -> dict[str, float]:
+        return {}
+
+    def state_dict(self):
+        return {}
+
+    def load_state_dict(self, state) -> None:
+        pass
+
+
+def config(**kw) -> TrainConfig:
+    base = dict(
+        num_envs=N,
+        steps_per_env=T,
+        total_steps=N * T * 2,
+        ppo=PPOConfig(epochs=1, minibatch_size=8, gamma=GAMMA, gae_lambda=LAM),
+        env_compile="off",
+        output=OutputConfig(tensorboard=False, progress=False, eval_episodes=0),
+    )
+    base.update(kw)
+    return TrainConfig(**base)
+
+
+def reference(trainer: Trainer, env: ScriptedEnv, r_int: torch.Tensor | None, first: int = 0):
+    """Per-head returns (T, N, H) and the policy advantage (T, N), by a plain loop over SPEC §5."""
+    steps = range(first, first + T)
+    obs = torch.stack([env.obs_seen[t] for t in steps])
+    nxt = torch.stack([env.next_seen[t] for t in steps])
+    with torch.no_grad():
+        v = trainer.model.values(trainer.obs_rms.normalize(obs.reshape(T * N, 38))).reshape(T, N, -1)
+        v_next = trainer.model.values(trainer.obs_rms.normalize(nxt.reshape(T * N, 38))).reshape(T, N, -1)
+    heads = v.shape[-1]
+    rewards = [torch.stack([env.rewards[t] for t in steps])]
+    if heads == 2:
+        rewards.append(r_int)
+    term = torch.stack([env.terminated[t] for t in steps])
+    trunc = torch.stack([env.truncated[t] for t in steps])
+    returns = torch.zeros(T, N, heads)
+    policy = torch.zeros(T, N)
+    for c in range(N):
+        a_head = [0.0] * heads
+        a_sum = 0.0
+        for t in reversed(range(T)):
+            boot = 0.0 if term[t, c] else 1.0
+            carry = 0.0 if (term[t, c] or trunc[t, c]) else 1.0
+            delta_sum = 0.0
+            for h in range(heads):
+                delta = float(rewards[h][t, c]) + GAMMA * boot * float(v_next[t, c, h]) - float(v[t, c, h])
+                a_head[h] = delta + GAMMA * LAM * carry * a_head[h]
+                returns[t, c, h] = a_head[h] + float(v[t, c, h])
+                delta_sum += delta
+            a_sum = delta_sum + GAMMA * LAM * carry * a_sum  # the combined TD error, accumulated
+            policy[t, c] = a_sum
+    return returns, policy, v
+
+
+def test_batch_bootstraps_truncations_cuts_terminations_and_carries_r_int() -> None:
+    env, curiosity = ScriptedEnv(), KnownCuriosity()
+    trainer = Trainer(config(), env=env, curiosity=curiosity)
+    trainer.collect()
+    r_int = curiosity.intrinsic_reward(trainer.buffer.curiosity_block())
+    batch = trainer._advantages(r_int)
+    returns, policy, values = reference(trainer, env, r_int)
+    torch.testing.assert_close(batch.returns.reshape(T, N, 2), returns)
+    torch.testing.assert_close(batch.advantages.reshape(T, N), policy)
+    torch.testing.assert_close(batch.values_old.reshape(T, N, 2), values)
+    obs = torch.stack(env.obs_seen[:T]).reshape(T * N, 38)
+    torch.testing.assert_close(batch.obs, trainer.obs_rms.normalize(obs))
+
+
+def test_one_head_batch_is_extrinsic_gae() -> None:
+    env = ScriptedEnv()
+    trainer = Trainer(config(), env=env)
+    trainer.collect()
+    batch = trainer._advantages(None)
+    returns, policy, _ = reference(trainer, env, None)
+    torch.testing.assert_close(batch.returns.reshape(T, N, 1), returns)
+    torch.testing.assert_close(batch.advantages.reshape(T, N), policy)
+
+
+def test_a_real_iteration_hands_ppo_the_reference_batch() -> None:
+    """Through `Trainer.iterate`: the batch PPO's update receives, in the second iteration too (the
+    normaliser has moved by then). Today the batch holds the whole rollout, T x N rows in order."""
+    env, curiosity = ScriptedEnv(), KnownCuriosity()
+    trainer = Trainer(config(), env=env, curiosity=curiosity)
+    update = trainer.ppo.update
+    checked: list[int] = []
+
+    def check_then_update(batch, generator=None):
+        first = T * len(checked)
+        returns, policy, _ = reference(trainer, env, curiosity.r_int, first=first)
+        torch.testing.assert_close(batch.returns.reshape(T, N, 2), returns)
+        torch.testing.assert_close(batch.advantages.reshape(T, N), policy)
+        checked.append(first)
+        return update(batch, generator)
+
+    trainer.ppo.update = check_then_update  # type: ignore[method-assign]
+    trainer.iterate()
+    trainer.iterate()
+    assert checked == [0, T]
+
+
+@pytest.mark.parametrize("heads", [1, 2])
+def test_learning_rates_anneal_linearly_per_iteration(heads: int) -> None:
+    """With anneal_lr, iteration k (0-based) of K updates with lr x (1 - k / K), each optimiser from
+    its own configured rate."""
+    ppo = PPOConfig(epochs=1, minibatch_size=8, lr=4e-3, lr_int=2e-3, anneal_lr=True)
+    trainer = Trainer(
+        config(ppo=ppo, total_steps=N * T * 4), env=ScriptedEnv(), curiosity=KnownCuriosity() if heads == 2 else None
+    )
+    seen = []
+    for _ in range(4):
+        trainer.iterate()
+        seen.append([opt.param_groups[0]["lr"] for opt in trainer.ppo.optimizers])
+    expected = [[lr * (1 - k / 4) for lr in (4e-3, 2e-3)[:heads]] for k in range(4)]
+    assert seen == [pytest.approx(e) for e in expected]
