@@ -55,7 +55,9 @@ def test_curiosity_head_and_combined_advantage():
     v = torch.tensor([[V[t], 1.0] for t in range(4)]).reshape(4, 1, 2)
     nv = torch.tensor([[1.0, 1.0], [9.0, 3.0], [2.0, 1.0], [2.5, 2.0]]).reshape(4, 1, 2)
     out = compute_advantages(r, v, nv, _mask(1), _mask(), G, L)
-    torch.testing.assert_close(out.per_head[..., 0], gae(r[..., 0], v[..., 0], nv[..., 0], _mask(1), _mask(), G, L))
+    torch.testing.assert_close(
+        out.per_head[..., 0], gae(r[..., 0], v[..., 0], nv[..., 0], _mask(1), _mask(), G, L)
+    )
     assert out.per_head[:, 0, 1].tolist() == pytest.approx([1.25, -1.0, 0.5, 4.0])
     assert out.policy[:, 0].tolist() == pytest.approx([2.5, 0.0, 3.8125, 7.25])
     assert out.returns[:, 0, 1].tolist() == pytest.approx([2.25, 0.0, 1.5, 5.0])

@@ -112,7 +112,18 @@ def test_curiofly_eval_json_of_the_run(sac_run, capsys):
     assert evaluate.main([str(sac_run), "--episodes", "4", "--json"]) == 0
     summary = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
     assert summary["episodes"] == 4 and summary["iteration"] == 4
-    assert 0.0 <= summary["success_rate"] <= 1.0 and 0.0 <= summary["crash_rate"] <= 1.0
+    # every episode ends one way; a crash has one reason (Hover: no obstacles)
+    assert summary["success_rate"] + summary["crash_rate"] + summary["timeout_rate"] == pytest.approx(1.0)
+    reasons = sum(
+        v for k, v in summary.items() if k.startswith("crash_") and k.endswith("_rate") and k != "crash_rate"
+    )
+    assert reasons == pytest.approx(summary["crash_rate"]) and summary["obstacle_hit_rate"] == 0.0
+    # the same numbers as evaluating the loaded policy directly on the same episodes
+    cfg, policy, _ = evaluate.load_run_policy(sac_run)
+    env = make_env("hover", 4, seed=cfg.seed + 1_000_003, config=cfg.task_config, compile=False)
+    direct = evaluate.evaluate_policy(policy, env, 4, seed=cfg.seed + 1_000_003).summary
+    for key in ("success_rate", "crash_rate", "timeout_rate", "mean_return", "mean_length"):
+        assert summary[key] == pytest.approx(direct[key]), key
 
 
 def test_numpy_policy_is_deterministic_and_matches_the_eval_policy(sac_run):

@@ -105,7 +105,10 @@ def test_minimum_throttle_from_a_ground_spawn_crashes_at_step_21(make) -> None:
         _, reward, term, trunc, info = env.step(torch.full((1, 4), -1.0))
         assert term.item() == (k == 21) and not trunc.item()
     assert reward.item() == -10.0 and info["episode"]["crashed"].item()
-    assert int(info["episode"]["length"]) == 21 and CRASH_REASONS[int(info["episode"]["crash_reason"])] == "ground"
+    assert (
+        int(info["episode"]["length"]) == 21
+        and CRASH_REASONS[int(info["episode"]["crash_reason"])] == "ground"
+    )
 
 
 def test_goal_region_uses_abs_yaw_error_and_strict_bounds() -> None:

@@ -129,3 +129,51 @@ def patch_build_env(monkeypatch):
 
     monkeypatch.setattr(trainer, "build_env", build)
     return build
+
+
+class OutcomeEnv(FakeEnv):
+    """FakeEnv whose episodes end the same way every time, by copy: copy c % 4 = 0 succeeds (+50) at
+    its 3rd step, 1 crashes (altitude, -10) at its 2nd, 2 hits an obstacle (-10) at its 2nd, 3 is
+    truncated at its 4th. Evaluation rates over whole rounds of the four are exact."""
+
+    LENGTH = (3, 2, 2, 4)
+
+    def reset(self, seed: int | None = None):
+        self.k = torch.zeros(self.num_envs, dtype=torch.long)
+        self.ret2 = torch.zeros(self.num_envs)
+        return super().reset(seed)
+
+    def step(self, actions: torch.Tensor):
+        obs, _, _, _, info = super().step(actions)  # moves, counts, auto-resets on its own ends
+        n = self.num_envs
+        kind = torch.arange(n) % 4
+        self.k = self.k + 1
+        ends = self.k >= torch.tensor(self.LENGTH)[kind]
+        success = ends & (kind == 0)
+        crashed = ends & ((kind == 1) | (kind == 2))
+        hit = ends & (kind == 2)
+        terminated = success | crashed
+        truncated = ends & (kind == 3)
+        reward = torch.where(success, 50.0, torch.where(crashed, -10.0, 0.1))
+        self.ret2 = self.ret2 + reward
+        ep = dict(info["episode"])
+        ep.update(
+            done=ends, success=success.float(), crashed=crashed.float(), obstacle_hit=hit.float(),
+            crash_reason=torch.where(hit, 5, torch.where(crashed, 1, 0)), length=self.k.float(),
+            **{"return": self.ret2.clone()},
+        )  # fmt: skip
+        self.k = torch.where(ends, 0, self.k)
+        self.ret2 = torch.where(ends, 0.0, self.ret2)
+        return obs, reward, terminated, truncated, {**info, "episode": ep}
+
+
+@pytest.fixture
+def patch_outcome_env(monkeypatch):
+    """Make `curiofly.train.trainer.build_env` (train and eval) build OutcomeEnvs."""
+    import curiofly.train.trainer as trainer
+
+    def build(cfg, num_envs=None, seed=None, compile=None):
+        return OutcomeEnv(cfg.num_envs if num_envs is None else num_envs, cfg.seed if seed is None else seed)
+
+    monkeypatch.setattr(trainer, "build_env", build)
+    return build

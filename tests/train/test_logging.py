@@ -4,6 +4,7 @@ import csv
 import math
 
 import numpy as np
+import pytest
 import torch
 
 from curiofly.train.episode_stats import EpisodeStats
@@ -52,3 +53,18 @@ def test_evaluate_policy_counts_first_episodes_and_records_trajectories(fake_env
         np.isfinite(tr["positions"][0, :first_len]).all() and np.isnan(tr["positions"][0, first_len:]).all()
     )
     assert tr["obstacles"].shape == (2, 3, 2) and np.allclose(tr["obstacles"][0, 0], [3.0, 3.0], atol=1e-5)
+
+
+def test_evaluate_policy_rates_count_each_outcome_where_it_happened():
+    """Per copy kind: success, altitude crash, obstacle hit, time limit; 8 episodes = 2 rounds of 4."""
+    from .conftest import OutcomeEnv
+
+    s = evaluate_policy(lambda obs: torch.zeros(obs.shape[0], 4), OutcomeEnv(4), episodes=8).summary
+    assert s["episodes"] == 8
+    assert s["success_rate"] == 0.25
+    assert s["crash_rate"] == 0.5  # the obstacle hit is a crash too
+    assert s["obstacle_hit_rate"] == 0.25
+    assert s["timeout_rate"] == 0.25
+    assert s["crash_altitude_rate"] == 0.25 and s["crash_obstacle_rate"] == 0.25
+    assert s["mean_length"] == (3 + 2 + 2 + 4) / 4
+    assert s["mean_return"] == pytest.approx((50.2 - 9.9 - 9.9 + 0.4) / 4)

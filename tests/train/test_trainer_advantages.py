@@ -195,7 +195,9 @@ def test_learning_rates_anneal_linearly_per_iteration(heads: int) -> None:
     its own configured rate."""
     ppo = PPOConfig(epochs=1, minibatch_size=8, lr=4e-3, lr_int=2e-3, anneal_lr=True)
     trainer = Trainer(
-        config(ppo=ppo, total_steps=N * T * 4), env=ScriptedEnv(), curiosity=KnownCuriosity() if heads == 2 else None
+        config(ppo=ppo, total_steps=N * T * 4),
+        env=ScriptedEnv(),
+        curiosity=KnownCuriosity() if heads == 2 else None,
     )
     seen = []
     for _ in range(4):

@@ -1,0 +1,463 @@
+#!/usr/bin/env python3
+"""Mutation check: apply deliberate one-line bugs to a copy of the repository and run the tests.
+
+Every mutation in `MUTATIONS` names a file, an exact fragment of its source, the fragment's
+replacement and the tests that should notice. For each one the script copies the repository (the
+files git knows, tracked or untracked-but-not-ignored) to a temporary folder once, writes the mutated
+file, runs ``pytest -x -q`` there on the mutation's tests (or with ``--full`` on the whole default
+suite), restores the file and records whether the tests failed and which test failed first.
+
+A fragment that no longer occurs in its file is reported as ``stale`` (and one that occurs more than
+once as ``ambiguous``): the table must follow the code, so both count as failures, like a survivor.
+
+    python tools/mutation_check.py --list
+    python tools/mutation_check.py                      # every mutation, on its mapped tests
+    python tools/mutation_check.py --full               # every mutation, on the default suite
+    python tools/mutation_check.py --only ppo-entropy-sign --only hcm-kappa-squared
+
+Exit status: 0 when every mutation was caught; 1 when one survived or is stale/ambiguous; 2 when the
+unmutated tests already fail (the baseline) or the arguments are wrong.
+
+Run it before calling a change to the algorithms done, and add a mutation for each new behaviour
+that a one-line slip could break silently.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import re
+import shutil
+import subprocess
+import sys
+import tempfile
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+INNER_ENV = "CURIOFLY_MUTATION_RUN"
+"""Set in the environment of the test runs, so the suite's own smoke test of this script skips itself."""
+
+
+@dataclass(frozen=True)
+class Mutation:
+    name: str
+    path: str  # relative to the repository root
+    original: str  # exact fragment, must occur exactly once in the file
+    replacement: str
+    description: str
+    tests: tuple[str, ...]  # pytest node ids / paths for the quick run
+
+
+TRAINER = "curiofly/train/trainer.py"
+GAE = "curiofly/algos/gae.py"
+PPO = "curiofly/algos/ppo.py"
+HCM = "curiofly/curiosity/hcm.py"
+SEGMENTS = "curiofly/curiosity/segments.py"
+T_ADV = "tests/train/test_trainer_advantages.py"
+T_PPO = "tests/algos/test_ppo.py"
+T_GAE = "tests/algos/test_gae.py"
+T_HCM_REF = "tests/curiosity/test_hcm_reference.py"
+T_HCM = "tests/curiosity/test_hcm.py"
+T_CLI = "tests/train/test_cli_errors.py"
+
+MUTATIONS: tuple[Mutation, ...] = (
+    # ---- the run loop's call into GAE
+    Mutation(
+        "trainer-no-termination-cut",
+        TRAINER,
+        "rewards, values, next_values, buf.terminated, buf.truncated, p.gamma, p.gae_lambda",
+        "rewards, values, next_values, buf.terminated & False, buf.truncated, p.gamma, p.gae_lambda",
+        "the trainer drops (1 - terminated): crashes and successes bootstrap",
+        (T_ADV,),
+    ),
+    Mutation(
+        "trainer-truncated-as-terminated",
+        TRAINER,
+        "rewards, values, next_values, buf.terminated, buf.truncated, p.gamma, p.gae_lambda",
+        "rewards, values, next_values, buf.terminated | buf.truncated, buf.truncated, p.gamma, p.gae_lambda",
+        "the trainer passes time limits as terminations: no bootstrap at truncation",
+        (T_ADV,),
+    ),
+    Mutation(
+        "trainer-gamma-lambda-swapped",
+        TRAINER,
+        "buf.terminated, buf.truncated, p.gamma, p.gae_lambda",
+        "buf.terminated, buf.truncated, p.gae_lambda, p.gamma",
+        "gamma and lambda swapped in the call into GAE",
+        (T_ADV,),
+    ),
+    Mutation(
+        "trainer-drops-r-int",
+        TRAINER,
+        "r_int = rewards_int if rewards_int is not None else torch.zeros_like(buf.rewards)",
+        "r_int = torch.zeros_like(buf.rewards)",
+        "the curiosity head learns from zeros, r_int never reaches the advantages",
+        (T_ADV,),
+    ),
+    Mutation(
+        "learn-ignores-r-int",
+        TRAINER,
+        "batch = self._advantages(r_int)",
+        "batch = self._advantages(None)",
+        "learn() computes r_int but does not pass it on",
+        (T_ADV,),
+    ),
+    Mutation(
+        "trainer-bootstraps-from-the-reset-obs",
+        TRAINER,
+        "stored_next = next_obs if final is None else torch.where(done.unsqueeze(-1), final, next_obs)",
+        "stored_next = next_obs",
+        "a truncation bootstraps from V(next episode's first obs), not V(final obs)",
+        (T_ADV,),
+    ),
+    Mutation(
+        "gae-no-terminal-cut",
+        GAE,
+        "return rewards + gamma * next_values * (1.0 - _float_mask(terminated, rewards)) - values",
+        "return rewards + gamma * next_values - values",
+        "GAE bootstraps through terminations",
+        (T_GAE,),
+    ),
+    Mutation(
+        "gae-recursion-crosses-truncation",
+        GAE,
+        "decay = (gamma * lam) * (1.0 - _float_mask(terminated | truncated, rewards))",
+        "decay = (gamma * lam) * (1.0 - _float_mask(terminated, rewards))",
+        "GAE's recursion runs from a truncated episode into the next one",
+        (T_GAE,),
+    ),
+    # ---- the PPO update's settings
+    Mutation(
+        "ppo-entropy-sign",
+        PPO,
+        "loss = policy_loss - cfg.ent_coef * entropy + cfg.vf_coef * value_losses.sum()",
+        "loss = policy_loss + cfg.ent_coef * entropy + cfg.vf_coef * value_losses.sum()",
+        "the entropy bonus becomes a cost",
+        (T_PPO,),
+    ),
+    Mutation(
+        "ppo-vf-coef-ignored",
+        PPO,
+        "loss = policy_loss - cfg.ent_coef * entropy + cfg.vf_coef * value_losses.sum()",
+        "loss = policy_loss - cfg.ent_coef * entropy + value_losses.sum()",
+        "the value-loss coefficient is not used",
+        (T_PPO,),
+    ),
+    Mutation(
+        "ppo-ignores-clip-eps",
+        PPO,
+        "policy_loss = clipped_surrogate(logp, mb.logp_old, mb.advantages, cfg.clip_eps)",
+        "policy_loss = clipped_surrogate(logp, mb.logp_old, mb.advantages, 0.2)",
+        "the surrogate clips at 0.2 whatever clip_eps says",
+        (T_PPO,),
+    ),
+    Mutation(
+        "ppo-no-advantage-centring",
+        PPO,
+        "adv = (adv - adv.mean()) / (adv.std() + 1e-8)",
+        "adv = adv / (adv.std() + 1e-8)",
+        "advantages scaled but not centred",
+        (T_PPO,),
+    ),
+    Mutation(
+        "ppo-lr-anneal-off-by-one",
+        TRAINER,
+        "self.ppo.set_learning_rate(1.0 - self.iteration / self.cfg.num_iterations)",
+        "self.ppo.set_learning_rate(1.0 - (self.iteration + 1) / self.cfg.num_iterations)",
+        "learning-rate annealing one iteration ahead (the first update already decayed)",
+        (T_ADV,),
+    ),
+    Mutation(
+        "ppo-lr-anneal-one-base-rate",
+        PPO,
+        "zip(self.optimizers, (self.cfg.lr, self.cfg.lr_int), strict=False)",
+        "zip(self.optimizers, (self.cfg.lr, self.cfg.lr), strict=False)",
+        "annealing sets the curiosity head's Adam from the policy's rate",
+        (T_PPO, T_ADV),
+    ),
+    # ---- HCM's configuration reaching its computation
+    Mutation(
+        "hcm-kappa-squared",
+        HCM,
+        "spread_kernel(cfg.segment_length, cfg.kappa, cfg.spread_divide_by_n)",
+        "spread_kernel(cfg.segment_length, cfg.kappa**2, cfg.spread_divide_by_n)",
+        "the spread decays with kappa^2",
+        (T_HCM_REF,),
+    ),
+    Mutation(
+        "hcm-drops-1-over-n",
+        HCM,
+        "spread_kernel(cfg.segment_length, cfg.kappa, cfg.spread_divide_by_n)",
+        "spread_kernel(cfg.segment_length, cfg.kappa, False)",
+        "the spread's 1/n is dropped whatever the flag says",
+        (T_HCM_REF,),
+    ),
+    Mutation(
+        "hcm-beta-swapped-in-training",
+        HCM,
+        "loss_a = ((1.0 - cfg.beta) * la.inverse + cfg.beta * la.forward).mean(1).sum()",
+        "loss_a = (cfg.beta * la.inverse + (1.0 - cfg.beta) * la.forward).mean(1).sum()",
+        "sub-module A trains on beta L_I + (1 - beta) L_F",
+        (T_HCM_REF,),
+    ),
+    Mutation(
+        "hcm-beta-swapped-in-bonus",
+        HCM,
+        "return (1.0 - beta) * losses.inverse + beta * losses.forward",
+        "return beta * losses.inverse + (1.0 - beta) * losses.forward",
+        "the paper's bonus weights L_I by beta",
+        (T_HCM,),
+    ),
+    Mutation(
+        "hcm-truncation-not-an-end",
+        HCM,
+        "ends = block.terminated | block.truncated",
+        "ends = block.terminated",
+        "segments run across time-limit resets",
+        (T_HCM_REF,),
+    ),
+    Mutation(
+        "hcm-centre-off-by-one",
+        HCM,
+        "centre[start[lo:hi] + n, copies[lo:hi]] = bonus.total",
+        "centre[start[lo:hi] + n - 1, copies[lo:hi]] = bonus.total",
+        "a window's bonus lands one step before its centre",
+        (T_HCM_REF,),
+    ),
+    Mutation(
+        "segments-end-on-second-last-row",
+        SEGMENTS,
+        "ok &= (ends[2 * n - 1 : 2 * n - 1 + count] - ends[:count]) == 0",
+        "ok &= (ends[2 * n - 2 : 2 * n - 2 + count] - ends[:count]) == 0",
+        "a window with an episode end on its second-last row counts as valid",
+        (T_HCM_REF,),
+    ),
+    # ---- the env contract and the motor layer
+    Mutation(
+        "motor-noise-without-u",
+        "curiofly/envs/motor_layer.py",
+        "thrust = (filtered * filtered + u * noise).clamp(0.0, 1.0)",
+        "thrust = (filtered * filtered + noise).clamp(0.0, 1.0)",
+        "SPEC §2's motor noise is not multiplied by u",
+        ("tests/envs/test_motor_layer.py",),
+    ),
+    Mutation(
+        "env-truncated-with-terminated",
+        "curiofly/envs/core.py",
+        "trunc = (step >= cfg.time_limit) & ~term",
+        "trunc = step >= cfg.time_limit",
+        "a crash on the time-limit step is terminated and truncated together",
+        ("tests/envs/test_termination.py",),
+    ),
+    Mutation(
+        "env-repeat-keeps-last-reward",
+        "curiofly/envs/core.py",
+        "reward = reward + torch.where(alive, r, zero)",
+        "reward = torch.where(alive, r, reward)",
+        "with action_repeat only the last sub-step's reward is returned",
+        ("tests/envs/test_batched_env.py::test_action_repeat_reward_is_the_sum_of_the_sub_steps",),
+    ),
+    # ---- evaluation
+    Mutation(
+        "eval-swaps-success-crash",
+        "curiofly/train/evaluate.py",
+        '_RATES = {"success": "success_rate", "crashed": "crash_rate",',
+        '_RATES = {"success": "crash_rate", "crashed": "success_rate",',
+        "success_rate and crash_rate swapped in the evaluation summary",
+        ("tests/train/test_logging.py::test_evaluate_policy_rates_count_each_outcome_where_it_happened",),
+    ),
+    Mutation(
+        "eval-timeout-from-terminated",
+        "curiofly/train/evaluate.py",
+        "trunc = truncated[idx].tolist()",
+        "trunc = terminated[idx].tolist()",
+        "the timeout rate counts terminations",
+        ("tests/train/test_logging.py",),
+    ),
+    # ---- error paths
+    Mutation(
+        "resume-without-checkpoint-unchecked",
+        "curiofly/train/runner.py",
+        "        if ckpt is None:\n",
+        "        if False:\n",
+        "resume without a checkpoint is not reported as such",
+        (f"{T_CLI}::test_resume_without_a_checkpoint",),
+    ),
+    Mutation(
+        "resume-head-mismatch-unchecked",
+        TRAINER,
+        'if state["num_value_heads"] != self.num_value_heads:',
+        "if False:",
+        "resume with another --algo is not named as a value-head mismatch",
+        (f"{T_CLI}::test_resume_with_another_algo_names_the_value_head_mismatch",),
+    ),
+    Mutation(
+        "checkpoint-format-unchecked",
+        "curiofly/train/checkpoint.py",
+        'if state.get("format") != FORMAT_VERSION:',
+        "if False:",
+        "a checkpoint of another format is loaded as if it were this one",
+        (f"{T_CLI}::test_resume_from_a_checkpoint_of_another_format",),
+    ),
+    Mutation(
+        "validate-physics-always-0",
+        "curiofly/validate/physics.py",
+        "return 0 if passed else 1",
+        "return 0",
+        "`curiofly validate physics` exits 0 when a check fails",
+        (f"{T_CLI}::test_validate_physics_exit_status_follows_the_checks",),
+    ),
+)
+
+
+@dataclass
+class Outcome:
+    mutation: Mutation
+    status: str  # caught | survived | stale | ambiguous | timeout | error
+    by: str  # the first failing test, or a note
+    seconds: float
+
+
+def repository_files(root: Path) -> list[str]:
+    """Files git knows (tracked, or untracked and not ignored), relative to ``root``."""
+    out = subprocess.run(
+        ["git", "ls-files", "-z", "--cached", "--others", "--exclude-standard"],
+        cwd=root, check=True, capture_output=True,
+    )  # fmt: skip
+    return [f for f in out.stdout.decode().split("\0") if f and (root / f).is_file()]
+
+
+def copy_repository(root: Path, target: Path) -> None:
+    for rel in repository_files(root):
+        dest = target / rel
+        dest.parent.mkdir(parents=True, exist_ok=True)
+        shutil.copy2(root / rel, dest)
+
+
+def fragment_count(root: Path, m: Mutation) -> int:
+    path = root / m.path
+    return path.read_text().count(m.original) if path.exists() else 0
+
+
+_FAILED = re.compile(r"^(?:FAILED|ERROR) (\S+)", re.MULTILINE)
+
+
+def run_pytest(copy: Path, tests: tuple[str, ...], timeout: float) -> tuple[int | None, str]:
+    env = {**os.environ, INNER_ENV: "1", "PYTHONDONTWRITEBYTECODE": "1"}
+    env.pop("PYTHONPATH", None)
+    cmd = [sys.executable, "-m", "pytest", "-x", "-q", "-rfE", "-p", "no:cacheprovider", *tests]
+    try:
+        proc = subprocess.run(cmd, cwd=copy, env=env, capture_output=True, text=True, timeout=timeout)
+    except subprocess.TimeoutExpired:
+        return None, ""
+    return proc.returncode, proc.stdout + proc.stderr
+
+
+def check_import_location(copy: Path) -> None:
+    """The tests in the copy must import the copy's package, not an installed one."""
+    out = subprocess.run(
+        [sys.executable, "-c", "import curiofly; print(curiofly.__file__)"],
+        cwd=copy, capture_output=True, text=True, check=True,
+        env={**os.environ, "PYTHONDONTWRITEBYTECODE": "1"},
+    )  # fmt: skip
+    where = Path(out.stdout.strip()).resolve()
+    if copy.resolve() not in where.parents:
+        raise SystemExit(f"mutation_check: the copy imports curiofly from {where}, not from {copy}")
+
+
+def evaluate(m: Mutation, copy: Path, full: bool, timeout: float) -> Outcome:
+    count = fragment_count(copy, m)
+    if count != 1:
+        status = "stale" if count == 0 else "ambiguous"
+        return Outcome(m, status, f"fragment found {count} times in {m.path}", 0.0)
+    path = copy / m.path
+    source = path.read_text()
+    start = time.perf_counter()
+    try:
+        path.write_text(source.replace(m.original, m.replacement))
+        rc, output = run_pytest(copy, () if full else m.tests, timeout)
+    finally:
+        path.write_text(source)
+    seconds = time.perf_counter() - start
+    if rc is None:
+        return Outcome(m, "timeout", f"no result within {timeout:.0f} s", seconds)
+    if rc == 0:
+        return Outcome(m, "survived", "-", seconds)
+    failed = _FAILED.findall(output)
+    if rc == 1 and failed:
+        return Outcome(m, "caught", failed[0], seconds)
+    tail = output.strip().splitlines()[-1] if output.strip() else f"exit {rc}"
+    return Outcome(m, "caught", f"(pytest exit {rc}: {tail[:80]})", seconds)
+
+
+def table(outcomes: list[Outcome]) -> str:
+    width = max(len(o.mutation.name) for o in outcomes)
+    lines = [f"{'mutation':<{width}}  {'result':<9}  {'time':>6}  by"]
+    for o in outcomes:
+        lines.append(f"{o.mutation.name:<{width}}  {o.status:<9}  {o.seconds:5.1f}s  {o.by}")
+    return "\n".join(lines)
+
+
+def parse_args(argv: list[str] | None) -> argparse.Namespace:
+    parser = argparse.ArgumentParser(
+        prog="tools/mutation_check.py",
+        description="Apply one-line bugs to a copy of the repository and check that the tests fail on each.",
+    )
+    parser.add_argument("--list", action="store_true", help="list the mutations and exit")
+    parser.add_argument(
+        "--only", action="append", metavar="NAME", default=[], help="run only this mutation (repeatable)"
+    )
+    parser.add_argument(
+        "--full", action="store_true", help="run the default suite for each mutation, not its mapped tests"
+    )
+    parser.add_argument(
+        "--no-baseline", action="store_true", help="skip the run of the unmutated tests first"
+    )
+    parser.add_argument("--timeout", type=float, default=1200.0, help="seconds per pytest run (default 1200)")
+    parser.add_argument("--root", type=Path, default=ROOT, help="the repository to copy (default: this one)")
+    return parser.parse_args(argv)
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = parse_args(argv)
+    if args.list:
+        width = max(len(m.name) for m in MUTATIONS)
+        for m in MUTATIONS:
+            print(f"{m.name:<{width}}  {m.path}: {m.description}")
+        return 0
+    names = {m.name for m in MUTATIONS}
+    unknown = [n for n in args.only if n not in names]
+    if unknown:
+        print(f"mutation_check: unknown mutation(s) {unknown}; see --list", file=sys.stderr)
+        return 2
+    chosen = [m for m in MUTATIONS if not args.only or m.name in args.only]
+    with tempfile.TemporaryDirectory(prefix="curiofly-mutants-") as tmp:
+        copy = Path(tmp) / "repo"
+        copy_repository(args.root.resolve(), copy)
+        check_import_location(copy)
+        if not args.no_baseline:
+            tests = () if args.full else tuple(dict.fromkeys(t for m in chosen for t in m.tests))
+            rc, output = run_pytest(copy, tests, args.timeout)
+            if rc != 0:
+                print(output[-4000:], file=sys.stderr)
+                print("mutation_check: the unmutated tests fail; fix that first", file=sys.stderr)
+                return 2
+        outcomes = []
+        for m in chosen:
+            outcome = evaluate(m, copy, args.full, args.timeout)
+            print(f"{m.name}: {outcome.status} {outcome.by}", file=sys.stderr, flush=True)
+            outcomes.append(outcome)
+    print(table(outcomes))
+    bad = [o for o in outcomes if o.status not in ("caught", "timeout")]
+    caught = sum(o.status in ("caught", "timeout") for o in outcomes)
+    print(
+        f"\n{caught}/{len(outcomes)} mutations caught"
+        + (f"; not caught: {[o.mutation.name for o in bad]}" if bad else "")
+    )
+    return 1 if bad else 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
