@@ -28,6 +28,7 @@ import argparse
 import os
 import re
 import shutil
+import signal
 import subprocess
 import sys
 import tempfile
@@ -433,6 +434,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"mutation_check: unknown mutation(s) {unknown}; see --list", file=sys.stderr)
         return 2
     chosen = [m for m in MUTATIONS if not args.only or m.name in args.only]
+    signal.signal(signal.SIGTERM, lambda *_: sys.exit(143))  # a kill still removes the copy
     with tempfile.TemporaryDirectory(prefix="curiofly-mutants-") as tmp:
         copy = Path(tmp) / "repo"
         copy_repository(args.root.resolve(), copy)

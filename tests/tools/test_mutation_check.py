@@ -23,6 +23,12 @@ def load_tool():
     return module
 
 
+INSIDE = pytest.mark.skipif(
+    os.environ.get("CURIOFLY_MUTATION_RUN") == "1", reason="inside a mutation run: the source is mutated"
+)
+
+
+@INSIDE
 def test_every_fragment_occurs_exactly_once() -> None:
     """A mutation whose fragment no longer matches the source is stale: update the table with the code."""
     tool = load_tool()
@@ -39,7 +45,7 @@ def test_a_missing_fragment_is_reported_stale(tmp_path) -> None:
     assert outcome.status == "stale" and (tmp_path / "a.py").read_text() == "x = 1\n"
 
 
-@pytest.mark.skipif(os.environ.get("CURIOFLY_MUTATION_RUN") == "1", reason="inside a mutation run")
+@INSIDE
 def test_smoke_one_cheap_mutation_is_caught() -> None:
     """Copies the repository, applies one mutation, runs its one mapped test: caught, exit 0."""
     proc = subprocess.run(
