@@ -129,6 +129,22 @@ MUTATIONS: tuple[Mutation, ...] = (
         "GAE's recursion runs from a truncated episode into the next one",
         (T_GAE,),
     ),
+    Mutation(
+        "normaliser-updated-before-the-batch",
+        TRAINER,
+        "batch = self._advantages(r_int)",
+        "self.obs_rms.update(self.buffer.obs); batch = self._advantages(r_int)",
+        "the batch is normalised with statistics that already include the rollout",
+        (T_ADV,),
+    ),
+    Mutation(
+        "normaliser-never-updated",
+        TRAINER,
+        "self.obs_rms.update(self.buffer.obs)",
+        "pass",
+        "the observation normaliser never absorbs a rollout",
+        (T_ADV,),
+    ),
     # ---- the PPO update's settings
     Mutation(
         "ppo-entropy-sign",
@@ -177,6 +193,14 @@ MUTATIONS: tuple[Mutation, ...] = (
         "zip(self.optimizers, (self.cfg.lr, self.cfg.lr), strict=False)",
         "annealing sets the curiosity head's Adam from the policy's rate",
         (T_PPO, T_ADV),
+    ),
+    Mutation(
+        "ppo-anneal-ignores-the-flag",
+        TRAINER,
+        "if self.cfg.ppo.anneal_lr:",
+        "if True:",
+        "the learning rates decay even with anneal_lr off (the paper: constant)",
+        (T_ADV,),
     ),
     # ---- HCM's configuration reaching its computation
     Mutation(
@@ -233,6 +257,22 @@ MUTATIONS: tuple[Mutation, ...] = (
         "ok &= (ends[2 * n - 1 : 2 * n - 1 + count] - ends[:count]) == 0",
         "ok &= (ends[2 * n - 2 : 2 * n - 2 + count] - ends[:count]) == 0",
         "a window with an episode end on its second-last row counts as valid",
+        (T_HCM_REF,),
+    ),
+    Mutation(
+        "hcm-clips-only-sub-module-a",
+        HCM,
+        "clip_grad_norm_per_member(params[name], cfg.grad_clip)",
+        'clip_grad_norm_per_member(params["a"], cfg.grad_clip)',
+        "sub-module B's gradients are never clipped",
+        (T_HCM_REF,),
+    ),
+    Mutation(
+        "hcm-fixed-batch-size",
+        HCM,
+        "slots = self.buffer.sample_slots((k, cfg.batch_size), self.generator)",
+        "slots = self.buffer.sample_slots((k, 512), self.generator)",
+        "HCM's minibatches ignore batch_size",
         (T_HCM_REF,),
     ),
     # ---- the env contract and the motor layer

@@ -170,3 +170,33 @@ def test_training_loss_weights_inverse_by_one_minus_beta_and_forward_by_beta(mon
     monkeypatch.setattr(hcm.optimiser, "step", check_then_step)
     assert hcm.update(0)["trained"] == 1.0
     assert len(reference) == 1 and checked == [len(params)] and len(params) > 0
+
+
+def test_training_uses_the_configured_batch_size_learning_rate_and_per_network_clip(monkeypatch) -> None:
+    """Minibatches of batch_size segments per member, Adam at learning_rate, and each network's
+    gradient clipped to global norm grad_clip on its own (member k of A apart from member k of B)."""
+    cfg = HCMConfig(**{**SMALL, "batch_size": 12, "train_steps": 2}, learning_rate=3e-3, grad_clip=1e-3)
+    hcm = HCM(cfg, 38, 4, N, "cpu", seed=0)
+    hcm.observe(block(seed=3))
+    shapes: list[tuple[int, ...]] = []
+    original = hcm.nets.losses
+
+    def losses(back, fwd, offset):
+        shapes.append(tuple(back.shape))
+        return original(back, fwd, offset)
+
+    norms: list[torch.Tensor] = []
+    step = hcm.optimiser.step
+
+    def check_then_step(*args, **kwargs):
+        for params in hcm.nets.kind_parameters().values():
+            squares = sum(p.grad.pow(2).flatten(1).sum(1) for p in params if p.grad is not None)
+            norms.append(squares.sqrt())  # (K,) one norm per network of the kind
+        return step(*args, **kwargs)
+
+    monkeypatch.setattr(hcm.nets, "losses", losses)
+    monkeypatch.setattr(hcm.optimiser, "step", check_then_step)
+    hcm.update(0)
+    assert shapes == [(2, 12, n, 14)] * 2  # (K, batch_size, n, D + 2), train_steps times
+    assert all(g["lr"] == 3e-3 for g in hcm.optimiser.param_groups)
+    assert len(norms) == 4 and all(((x > 0) & (x <= 1e-3 * (1 + 1e-4))).all() for x in norms)

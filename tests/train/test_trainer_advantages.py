@@ -11,6 +11,8 @@ Private names used: ``Trainer._advantages`` (the batch of a collected rollout, b
 
 from __future__ import annotations
 
+import copy
+
 import pytest
 import torch
 
@@ -110,14 +112,18 @@ def config(**kw) -> TrainConfig:
     return TrainConfig(**base)
 
 
-def reference(trainer: Trainer, env: ScriptedEnv, r_int: torch.Tensor | None, first: int = 0):
-    """Per-head returns (T, N, H) and the policy advantage (T, N), by a plain loop over SPEC §5."""
+def reference(trainer: Trainer, env: ScriptedEnv, r_int: torch.Tensor | None, first: int = 0, rms=None):
+    """Per-head returns (T, N, H) and the policy advantage (T, N), by a plain loop over SPEC §5.
+
+    Values come from the trainer's networks on observations normalised by ``rms`` (default: the
+    trainer's normaliser as it is now)."""
+    rms = trainer.obs_rms if rms is None else rms
     steps = range(first, first + T)
     obs = torch.stack([env.obs_seen[t] for t in steps])
     nxt = torch.stack([env.next_seen[t] for t in steps])
     with torch.no_grad():
-        v = trainer.model.values(trainer.obs_rms.normalize(obs.reshape(T * N, 38))).reshape(T, N, -1)
-        v_next = trainer.model.values(trainer.obs_rms.normalize(nxt.reshape(T * N, 38))).reshape(T, N, -1)
+        v = trainer.model.values(rms.normalize(obs.reshape(T * N, 38))).reshape(T, N, -1)
+        v_next = trainer.model.values(rms.normalize(nxt.reshape(T * N, 38))).reshape(T, N, -1)
     heads = v.shape[-1]
     rewards = [torch.stack([env.rewards[t] for t in steps])]
     if heads == 2:
@@ -168,32 +174,40 @@ def test_one_head_batch_is_extrinsic_gae() -> None:
 
 
 def test_a_real_iteration_hands_ppo_the_reference_batch() -> None:
-    """Through `Trainer.iterate`: the batch PPO's update receives, in the second iteration too (the
-    normaliser has moved by then). Today the batch holds the whole rollout, T x N rows in order."""
+    """Through `Trainer.iterate`: the batch PPO's update receives, in the second iteration too. The
+    observations are normalised with the statistics from before the rollout (frozen until the update
+    is done), and the normaliser then absorbs the rollout. Today the batch holds the whole rollout,
+    T x N rows in order."""
     env, curiosity = ScriptedEnv(), KnownCuriosity()
     trainer = Trainer(config(), env=env, curiosity=curiosity)
     update = trainer.ppo.update
     checked: list[int] = []
+    frozen: list = []
 
     def check_then_update(batch, generator=None):
         first = T * len(checked)
-        returns, policy, _ = reference(trainer, env, curiosity.r_int, first=first)
+        returns, policy, _ = reference(trainer, env, curiosity.r_int, first=first, rms=frozen[-1])
         torch.testing.assert_close(batch.returns.reshape(T, N, 2), returns)
         torch.testing.assert_close(batch.advantages.reshape(T, N), policy)
+        obs = torch.stack(env.obs_seen[first : first + T]).reshape(T * N, 38)
+        torch.testing.assert_close(batch.obs, frozen[-1].normalize(obs))
         checked.append(first)
         return update(batch, generator)
 
     trainer.ppo.update = check_then_update  # type: ignore[method-assign]
-    trainer.iterate()
-    trainer.iterate()
+    for k in range(2):
+        frozen.append(copy.deepcopy(trainer.obs_rms))
+        trainer.iterate()
+        seen = torch.stack(env.obs_seen[: T * (k + 1)]).reshape(-1, 38)
+        torch.testing.assert_close(trainer.obs_rms.mean.float(), seen.mean(0), rtol=1e-3, atol=1e-5)
     assert checked == [0, T]
 
 
-@pytest.mark.parametrize("heads", [1, 2])
-def test_learning_rates_anneal_linearly_per_iteration(heads: int) -> None:
+@pytest.mark.parametrize(("heads", "anneal"), [(1, True), (2, True), (2, False)])
+def test_learning_rates_anneal_linearly_per_iteration(heads: int, anneal: bool) -> None:
     """With anneal_lr, iteration k (0-based) of K updates with lr x (1 - k / K), each optimiser from
-    its own configured rate."""
-    ppo = PPOConfig(epochs=1, minibatch_size=8, lr=4e-3, lr_int=2e-3, anneal_lr=True)
+    its own configured rate; without it the rates stay put."""
+    ppo = PPOConfig(epochs=1, minibatch_size=8, lr=4e-3, lr_int=2e-3, anneal_lr=anneal)
     trainer = Trainer(
         config(ppo=ppo, total_steps=N * T * 4),
         env=ScriptedEnv(),
@@ -203,5 +217,5 @@ def test_learning_rates_anneal_linearly_per_iteration(heads: int) -> None:
     for _ in range(4):
         trainer.iterate()
         seen.append([opt.param_groups[0]["lr"] for opt in trainer.ppo.optimizers])
-    expected = [[lr * (1 - k / 4) for lr in (4e-3, 2e-3)[:heads]] for k in range(4)]
+    expected = [[lr * (1 - k / 4 if anneal else 1) for lr in (4e-3, 2e-3)[:heads]] for k in range(4)]
     assert seen == [pytest.approx(e) for e in expected]
