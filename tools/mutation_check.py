@@ -195,6 +195,14 @@ MUTATIONS: tuple[Mutation, ...] = (
         (T_PPO, T_ADV),
     ),
     Mutation(
+        "ppo-global-clip-is-per-tensor",
+        PPO,
+        'if cfg.grad_clip == "per-tensor":',
+        'if cfg.grad_clip != "none":',
+        "grad_clip='global' clips each tensor instead",
+        (T_PPO,),
+    ),
+    Mutation(
         "ppo-anneal-ignores-the-flag",
         TRAINER,
         "if self.cfg.ppo.anneal_lr:",

@@ -179,3 +179,31 @@ def test_set_learning_rate_scales_each_optimiser_from_its_own_rate() -> None:
     ppo = PPO(ActorCritic(num_value_heads=2), PPOConfig(lr=4e-3, lr_int=1e-3))
     ppo.set_learning_rate(0.25)
     assert [opt.param_groups[0]["lr"] for opt in ppo.optimizers] == pytest.approx([1e-3, 2.5e-4])
+
+
+@pytest.mark.parametrize("mode", ["per-tensor", "global", "none"])
+def test_gradient_clip_follows_the_configured_mode(monkeypatch, mode: str) -> None:
+    """What the optimisers step with: each tensor's norm <= max ('per-tensor', the authors'), each
+    optimiser's global norm <= max ('global'), or the raw gradient ('none'); ppo/grad_norm is the norm
+    before clipping."""
+    model = ActorCritic(num_value_heads=2, generator=torch.Generator().manual_seed(0))
+    ppo = PPO(model, PPOConfig(epochs=1, minibatch_size=256, grad_clip=mode, max_grad_norm=1e-3))
+    norms: list[list[float]] = []
+    for opt in ppo.optimizers:
+        step = opt.step
+
+        def check_then_step(*args, _opt=opt, _step=step, **kwargs):
+            norms.append([float(p.grad.norm()) for g in _opt.param_groups for p in g["params"]])
+            return _step(*args, **kwargs)
+
+        monkeypatch.setattr(opt, "step", check_then_step)
+    out = ppo.update(_batch(), torch.Generator().manual_seed(1))
+    assert len(norms) == 2
+    total = math.sqrt(sum(x * x for group in norms for x in group))
+    if mode == "per-tensor":
+        assert max(max(group) for group in norms) <= 1e-3 * (1 + 1e-4) < total
+    elif mode == "global":
+        assert all(math.sqrt(sum(x * x for x in group)) == pytest.approx(1e-3, rel=1e-3) for group in norms)
+    else:
+        assert total == pytest.approx(out["ppo/grad_norm"], rel=1e-4) and total > 1.0
+    assert out["ppo/grad_norm"] > 1.0  # before clipping
