@@ -5,7 +5,8 @@ Every mutation in `MUTATIONS` names a file, an exact fragment of its source, the
 replacement and the tests that should notice. For each one the script copies the repository (the
 files git knows, tracked or untracked-but-not-ignored) to a temporary folder once, writes the mutated
 file, runs ``pytest -x -q`` there on the mutation's tests (or with ``--full`` on the whole default
-suite), restores the file and records whether the tests failed and which test failed first.
+suite, reordered so that the mapped tests run first: the same tests, a faster stop), restores the file
+and records whether the tests failed and which test failed first.
 
 A fragment that no longer occurs in its file is reported as ``stale`` (and one that occurs more than
 once as ``ambiguous``): the table must follow the code, so both count as failures, like a survivor.
@@ -393,10 +394,32 @@ def fragment_count(root: Path, m: Mutation) -> int:
 _FAILED = re.compile(r"^(?:FAILED|ERROR) (\S+)", re.MULTILINE)
 
 
-def run_pytest(copy: Path, tests: tuple[str, ...], timeout: float) -> tuple[int | None, str]:
-    env = {**os.environ, INNER_ENV: "1", "PYTHONDONTWRITEBYTECODE": "1"}
+FIRST_ENV = "CURIOFLY_MUTATION_FIRST"
+PLUGIN = "_mutation_first"
+PLUGIN_SOURCE = f'''"""Written by tools/mutation_check.py: the tests named in ${FIRST_ENV} run first."""
+import os
+
+
+def pytest_collection_modifyitems(session, config, items):
+    first = [p for p in os.environ.get("{FIRST_ENV}", "").split("\\n") if p]
+
+    def named(nodeid):
+        return any(nodeid == p or nodeid.startswith((p + "::", p + "[", p + "/")) for p in first)
+
+    items.sort(key=lambda item: not named(item.nodeid))  # stable: otherwise the suite's own order
+'''
+
+
+def run_pytest(
+    copy: Path, tests: tuple[str, ...], timeout: float, first: tuple[str, ...] = ()
+) -> tuple[int | None, str]:
+    """``pytest -x`` in the copy on ``tests`` (empty: the default suite, with ``first`` run first)."""
+    env = {**os.environ, INNER_ENV: "1", "PYTHONDONTWRITEBYTECODE": "1", FIRST_ENV: "\n".join(first)}
     env.pop("PYTHONPATH", None)
     cmd = [sys.executable, "-m", "pytest", "-x", "-q", "-rfE", "-p", "no:cacheprovider", *tests]
+    if first:
+        (copy / f"{PLUGIN}.py").write_text(PLUGIN_SOURCE)
+        cmd += ["-p", PLUGIN]
     try:
         proc = subprocess.run(cmd, cwd=copy, env=env, capture_output=True, text=True, timeout=timeout)
     except subprocess.TimeoutExpired:
@@ -426,7 +449,9 @@ def evaluate(m: Mutation, copy: Path, full: bool, timeout: float) -> Outcome:
     start = time.perf_counter()
     try:
         path.write_text(source.replace(m.original, m.replacement))
-        rc, output = run_pytest(copy, () if full else m.tests, timeout)
+        rc, output = (
+            run_pytest(copy, (), timeout, first=m.tests) if full else run_pytest(copy, m.tests, timeout)
+        )
     finally:
         path.write_text(source)
     seconds = time.perf_counter() - start
@@ -459,7 +484,9 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
         "--only", action="append", metavar="NAME", default=[], help="run only this mutation (repeatable)"
     )
     parser.add_argument(
-        "--full", action="store_true", help="run the default suite for each mutation, not its mapped tests"
+        "--full",
+        action="store_true",
+        help="run the whole default suite for each mutation (its mapped tests first, for speed)",
     )
     parser.add_argument(
         "--no-baseline", action="store_true", help="skip the run of the unmutated tests first"
