@@ -63,6 +63,8 @@ T_GAE = "tests/algos/test_gae.py"
 T_HCM_REF = "tests/curiosity/test_hcm_reference.py"
 T_HCM = "tests/curiosity/test_hcm.py"
 T_CLI = "tests/train/test_cli_errors.py"
+T_HOLD = "tests/train/test_hold_over.py"
+T_HCM_COMPLETE = "tests/curiosity/test_hcm_complete.py"
 
 MUTATIONS: tuple[Mutation, ...] = (
     # ---- the run loop's call into GAE
@@ -101,8 +103,8 @@ MUTATIONS: tuple[Mutation, ...] = (
     Mutation(
         "learn-ignores-r-int",
         TRAINER,
-        "batch = self._advantages(r_int)",
-        "batch = self._advantages(None)",
+        "batch = self._advantages(r_int, trained)",
+        "batch = self._advantages(None, trained)",
         "learn() computes r_int but does not pass it on",
         (T_ADV,),
     ),
@@ -117,8 +119,8 @@ MUTATIONS: tuple[Mutation, ...] = (
     Mutation(
         "gae-no-terminal-cut",
         GAE,
-        "return rewards + gamma * next_values * (1.0 - _float_mask(terminated, rewards)) - values",
-        "return rewards + gamma * next_values - values",
+        "deltas = rewards + gamma * next_values * (1.0 - _float_mask(terminated, rewards)) - values",
+        "deltas = rewards + gamma * next_values - values",
         "GAE bootstraps through terminations",
         (T_GAE,),
     ),
@@ -133,15 +135,15 @@ MUTATIONS: tuple[Mutation, ...] = (
     Mutation(
         "normaliser-updated-before-the-batch",
         TRAINER,
-        "batch = self._advantages(r_int)",
-        "self.obs_rms.update(self.buffer.obs); batch = self._advantages(r_int)",
+        "batch = self._advantages(r_int, trained)",
+        "self.obs_rms.update(new.obs); batch = self._advantages(r_int, trained)",
         "the batch is normalised with statistics that already include the rollout",
         (T_ADV,),
     ),
     Mutation(
         "normaliser-never-updated",
         TRAINER,
-        "self.obs_rms.update(self.buffer.obs)",
+        "self.obs_rms.update(new.obs)",
         "pass",
         "the observation normaliser never absorbs a rollout",
         (T_ADV,),
@@ -358,6 +360,39 @@ MUTATIONS: tuple[Mutation, ...] = (
         "return 0",
         "`curiofly validate physics` exits 0 when a check fails",
         (f"{T_CLI}::test_validate_physics_exit_status_follows_the_checks",),
+    ),
+    # ---- HCM's complete bonus and the run loop's hold-over
+    Mutation(
+        "hold-over-trains-on-the-early-answer",
+        TRAINER,
+        "r_int = self.curiosity.intrinsic_reward(block)[-t:]",
+        "r_int = self.curiosity.intrinsic_reward(block)[:t]",
+        "PPO's steps get the r_int of steps L earlier",
+        (T_HOLD,),
+    ),
+    Mutation(
+        "hold-over-never-holds",
+        TRAINER,
+        "self._held = self.lookahead",
+        "self._held = 0",
+        "the held-over steps are overwritten: the trained windows skip L steps per update",
+        (T_HOLD,),
+    ),
+    Mutation(
+        "hcm-complete-bonus-one-step-late",
+        HCM,
+        "first = cfg.carry_length - self.lookahead",
+        "first = cfg.carry_length - self.lookahead + 1",
+        "HCM returns r_int one step off the steps the run loop trains on",
+        (T_HCM_COMPLETE,),
+    ),
+    Mutation(
+        "hcm-rescores-carried-centres",
+        HCM,
+        "            valid[:scored] = False",
+        "            valid[:0] = False",
+        "centres of the carry are scored again: their bonus counts twice and the buffer stores them twice",
+        (T_HCM_COMPLETE,),
     ),
 )
 

@@ -209,8 +209,10 @@ class Trainer:
 
     # -------------------------------------------------------------------------------------- learning
     @torch.no_grad()
-    def _advantages(self, buf: RolloutBuffer, rewards_int: Tensor | None) -> TrainBatch:
-        """The PPO batch of the steps in ``buf`` (T, N), with r_int (T, N) for the curiosity head."""
+    def _advantages(self, rewards_int: Tensor | None, buf: RolloutBuffer | None = None) -> TrainBatch:
+        """The PPO batch of the steps in ``buf`` (T, N; default: the buffer's first T, those PPO trains
+        on), with r_int (T, N) for the curiosity head."""
+        buf = self.buffer.rows(0, self.cfg.steps_per_env) if buf is None else buf
         t, n, o = buf.obs.shape
         both = torch.cat((buf.obs.reshape(t * n, o), buf.next_obs.reshape(t * n, o)))  # (2B, O)
         both_n = self.obs_rms.normalize(both)
@@ -255,7 +257,7 @@ class Trainer:
         t1 = time.perf_counter()
         if self.cfg.ppo.anneal_lr:
             self.ppo.set_learning_rate(1.0 - self.iteration / self.cfg.num_iterations)
-        batch = self._advantages(trained, r_int)
+        batch = self._advantages(r_int, trained)
         out.update(self.ppo.update(batch, self.generator))
         self.obs_rms.update(new.obs)
         if self.lookahead:

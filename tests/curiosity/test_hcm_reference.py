@@ -38,6 +38,8 @@ SMALL = dict(
     train_steps=1,
     compute_dtype="float32",
     background_training="off",
+    complete_bonus=False,  # the block's own steps (TAIL: short of the next block's centres); the held-over
+    # alignment is checked against one pass over the whole stream in test_hcm_complete.py
 )
 
 

@@ -34,7 +34,8 @@ def test_resume_without_a_checkpoint(ppo_run, capsys) -> None:
 
 
 def test_resume_with_another_algo_names_the_value_head_mismatch(ppo_run, capsys) -> None:
-    assert curiofly(["train", "--resume", str(ppo_run), "--algo", "ppo-hcm"]) == 2
+    resume = ["train", "--resume", str(ppo_run), "--algo", "ppo-hcm", "--hcm.segment-length", "4"]
+    assert curiofly(resume) == 2
     err = capsys.readouterr().err
     assert "value heads" in err and "--algo" in err
 

@@ -60,9 +60,9 @@ def test_held_over_steps_train_with_their_late_r_int(fake_env_cls, monkeypatch) 
     seen: list[tuple[torch.Tensor, torch.Tensor]] = []
     original = trainer._advantages
 
-    def spy(buf, r_int):
+    def spy(r_int, buf):
         seen.append((buf.obs.clone(), r_int.clone()))
-        return original(buf, r_int)
+        return original(r_int, buf)
 
     monkeypatch.setattr(trainer, "_advantages", spy)
     assert trainer.new_steps == T + L

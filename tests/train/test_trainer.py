@@ -137,7 +137,7 @@ def test_success_delta_of_the_value_target_on_success_steps(fake_env_cls, mode):
     assert torch.allclose(ret[s], expected, atol=1e-5)
     assert torch.allclose(ret[c], r[c], atol=1e-5)
     if mode == "authors":
-        assert torch.equal(trainer._successes, success)
+        assert torch.equal(trainer.buffer.success, success)
 
 
 def test_horizon_reset_starts_every_rollout_on_the_ground_with_yaw_zero():
