@@ -12,8 +12,15 @@ from typing import Any
 import torch
 from torch import Tensor, nn
 
+from curiofly.algos.ppo_fused import FusedPPOStep
 from curiofly.nets.actor_critic import ActorCritic
-from curiofly.storage.rollout import Minibatch, TrainBatch, iterate_minibatches
+from curiofly.storage.rollout import (
+    Minibatch,
+    TrainBatch,
+    iterate_minibatches,
+    iterate_packed_minibatches,
+    pack_batch,
+)
 from curiofly.train.config import PPOConfig
 
 __all__ = ["PPO", "clip_grad_per_tensor_", "clipped_surrogate", "explained_variance", "ppo_loss"]
@@ -105,6 +112,11 @@ class PPO:
             self.optimizers.append(
                 torch.optim.Adam(self.int_params, lr=cfg.lr_int, eps=cfg.adam_eps, fused=fused)
             )
+        self.all_params = self.main_params + self.int_params
+        mm = model.policy.matmul_dtype or torch.float32
+        self.fused: FusedPPOStep | None = (
+            FusedPPOStep(model, mm, cfg.clip_eps, cfg.ent_coef, cfg.vf_coef) if cfg.fused_update else None
+        )
 
     def set_learning_rate(self, fraction: float) -> None:
         """Scale both optimisers' learning rates to ``fraction`` of their configured values."""
@@ -114,6 +126,8 @@ class PPO:
 
     def _clip(self) -> Tensor:
         cfg = self.cfg
+        if cfg.grad_clip == "per-tensor":  # per tensor: one pass over both optimisers' tensors
+            return clip_grad_per_tensor_(self.all_params, cfg.max_grad_norm)
         norms = []
         for params in (self.main_params, self.int_params):
             if not params:
@@ -142,17 +156,27 @@ class PPO:
         batch = batch._replace(advantages=adv)
         totals = torch.zeros(5 + heads + 1, device=adv.device)
         count = 0
-        for mb in iterate_minibatches(batch, cfg.minibatch_size, cfg.epochs, generator):
-            loss, stats = ppo_loss(self.model, mb, cfg)
-            for opt in self.optimizers:
-                opt.zero_grad(set_to_none=True)
-            loss.backward()
-            grad_norm = self._clip()
-            for opt in self.optimizers:
-                opt.step()
-            totals[:-1] += stats
-            totals[-1] += grad_norm
-            count += 1
+        if self.fused is not None:  # hand-written backward: the same gradients, set directly
+            for rows in iterate_packed_minibatches(pack_batch(batch), cfg.minibatch_size, cfg.epochs, generator):
+                stats = self.fused(rows)
+                grad_norm = self._clip()
+                for opt in self.optimizers:
+                    opt.step()
+                totals[:-1] += stats
+                totals[-1] += grad_norm
+                count += 1
+        else:  # the reference: ppo_loss + autograd
+            for mb in iterate_minibatches(batch, cfg.minibatch_size, cfg.epochs, generator):
+                loss, stats = ppo_loss(self.model, mb, cfg)
+                for opt in self.optimizers:
+                    opt.zero_grad(set_to_none=True)
+                loss.backward()
+                grad_norm = self._clip()
+                for opt in self.optimizers:
+                    opt.step()
+                totals[:-1] += stats
+                totals[-1] += grad_norm
+                count += 1
         means = (totals / max(count, 1)).tolist()
         ev = explained_variance(batch.values_old, batch.returns).tolist()
         out = {

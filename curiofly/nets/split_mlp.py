@@ -36,7 +36,7 @@ class SplitInputMLP(nn.Module):
         out_dim: output size (4 action means, or 1 value).
         out_std: norm of each output unit's initial weight row (Baselines: 0.01 policy, 1.0 value).
         generator: random stream for the initial weights.
-        matmul_dtype: if given (torch.bfloat16), the second layer -- 90% of the FLOPs -- multiplies in this
+        matmul_dtype: if given (torch.bfloat16; float32 = None), the second layer -- 90% of the FLOPs -- multiplies in this
             dtype (AMX / tensor cores), accumulating and returning float32; weights stay float32.
 
     >>> net = SplitInputMLP(38, 28, 256, 4, generator=torch.Generator().manual_seed(0))
@@ -60,7 +60,7 @@ class SplitInputMLP(nn.Module):
         if hidden < 1 or out_dim < 1:
             raise ValueError(f"SplitInputMLP hidden and out_dim must be >= 1, got {hidden!r}, {out_dim!r}")
         self.split = split
-        self.matmul_dtype = matmul_dtype
+        self.matmul_dtype = None if matmul_dtype == torch.float32 else matmul_dtype
         self.first = nn.Linear(split, hidden)
         self.second = nn.Linear(hidden + obs_dim - split, hidden)
         self.out = nn.Linear(hidden, out_dim)

@@ -10,7 +10,14 @@ from torch import Tensor
 
 from curiofly.curiosity.base import CuriosityBlock
 
-__all__ = ["Minibatch", "RolloutBuffer", "TrainBatch", "iterate_minibatches"]
+__all__ = [
+    "Minibatch",
+    "RolloutBuffer",
+    "TrainBatch",
+    "iterate_minibatches",
+    "iterate_packed_minibatches",
+    "pack_batch",
+]
 
 
 class TrainBatch(NamedTuple):
@@ -106,26 +113,40 @@ class RolloutBuffer:
         )
 
 
+def pack_batch(batch: TrainBatch) -> Tensor:
+    """The fields a minibatch needs as one (B, O + A + 2 + H) tensor: obs, actions, logp_old,
+    advantages, returns (so that each minibatch is a single gather)."""
+    return torch.cat(
+        (batch.obs, batch.actions, batch.logp_old[:, None], batch.advantages[:, None], batch.returns), dim=1
+    )
+
+
+def iterate_packed_minibatches(
+    packed: Tensor, minibatch_size: int, epochs: int, generator: torch.Generator | None = None
+) -> Iterator[Tensor]:
+    """Shuffle the rows of ``packed`` (B, F) once per epoch and yield minibatches of rows (b, F) (the last
+    one of an epoch may be smaller)."""
+    if minibatch_size < 1 or epochs < 1:
+        raise ValueError(
+            f"iterate_minibatches needs minibatch_size, epochs >= 1, got {minibatch_size}, {epochs}"
+        )
+    size = packed.shape[0]
+    for _ in range(epochs):
+        perm = torch.randperm(size, generator=generator, device=packed.device)
+        for start in range(0, size, minibatch_size):
+            yield packed.index_select(0, perm[start : start + minibatch_size])  # (b, F)
+
+
 def iterate_minibatches(
     batch: TrainBatch, minibatch_size: int, epochs: int, generator: torch.Generator | None = None
 ) -> Iterator[Minibatch]:
     """Shuffle ``batch`` once per epoch and yield minibatches (the last one of an epoch may be smaller).
 
-    All fields are packed into one (B, F) tensor up front so that each minibatch is a single gather.
+    All fields are packed into one (B, F) tensor up front (`pack_batch`) so that each minibatch is a
+    single gather.
     """
-    if minibatch_size < 1 or epochs < 1:
-        raise ValueError(
-            f"iterate_minibatches needs minibatch_size, epochs >= 1, got {minibatch_size}, {epochs}"
-        )
     obs_dim, act_dim, heads = batch.obs.shape[1], batch.actions.shape[1], batch.returns.shape[1]
-    packed = torch.cat(
-        (batch.obs, batch.actions, batch.logp_old[:, None], batch.advantages[:, None], batch.returns), dim=1
-    )  # (B, O + A + 2 + H)
     sizes = [obs_dim, act_dim, 1, 1, heads]
-    size = packed.shape[0]
-    for _ in range(epochs):
-        perm = torch.randperm(size, generator=generator, device=packed.device)
-        for start in range(0, size, minibatch_size):
-            rows = packed.index_select(0, perm[start : start + minibatch_size])  # (b, F)
-            obs, actions, logp, adv, ret = torch.split(rows, sizes, dim=1)
-            yield Minibatch(obs, actions, logp[:, 0], adv[:, 0], ret)
+    for rows in iterate_packed_minibatches(pack_batch(batch), minibatch_size, epochs, generator):
+        obs, actions, logp, adv, ret = torch.split(rows, sizes, dim=1)
+        yield Minibatch(obs, actions, logp[:, 0], adv[:, 0], ret)

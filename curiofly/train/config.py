@@ -53,10 +53,11 @@ class NetConfig:
     """Norm of each initial weight row of the policy's output layer (Baselines' normc(0.01))."""
     value_out_std: float = 1.0
     """Norm of each initial weight row of the value heads' output layers (Baselines' normc(1.0))."""
-    matmul_dtype: Literal["float32", "bfloat16"] = "float32"
-    """Dtype of each network's second-layer matmul (90% of the FLOPs). 'bfloat16' uses AMX / tensor cores
-    (about 1.5x faster PPO updates on a Sapphire Rapids CPU) with float32 weights, tanh and optimiser;
-    'float32' (default) is the paper's precision."""
+    matmul_dtype: Literal["auto", "float32", "bfloat16"] = "auto"
+    """Dtype of each network's second-layer matmuls (90% of the FLOPs), forward and backward. 'auto'
+    (default): bfloat16 where the hardware runs it natively (a CPU with AMX or AVX512-BF16, a CUDA device
+    with bf16), else float32. 'bfloat16' forces it; 'float32' is the paper's precision. Weights, biases,
+    tanh, losses, the gradient clip and the optimisers stay float32 either way."""
     obs_clip: float = 5.0
     """Normalised observations are clipped to +-obs_clip."""
     obs_var_floor: float = 1e-2
@@ -66,9 +67,9 @@ class NetConfig:
         check_int(self, "hidden", 1)
         check_int(self, "split", 1)
         check_positive(self, "policy_out_std", "value_out_std", "obs_clip")
-        if self.matmul_dtype not in ("float32", "bfloat16"):
+        if self.matmul_dtype not in ("auto", "float32", "bfloat16"):
             raise ValueError(
-                f"NetConfig.matmul_dtype must be 'float32' or 'bfloat16', got {self.matmul_dtype!r}"
+                f"NetConfig.matmul_dtype must be 'auto', 'float32' or 'bfloat16', got {self.matmul_dtype!r}"
             )
         if not (math.isfinite(self.log_std_init) and -20 <= self.log_std_init <= 2):
             raise ValueError(f"NetConfig.log_std_init must be in [-20, 2], got {self.log_std_init!r}")
@@ -109,6 +110,10 @@ class PPOConfig:
     """Norm bound of the gradient clip."""
     norm_adv: bool = True
     """Standardise the policy advantages over each update's batch."""
+    fused_update: bool = True
+    """Compute each minibatch's gradients with the hand-written backward of `curiofly.algos.ppo_fused`
+    (same loss, same gradients, several times faster on a CPU); False: `ppo_loss` + autograd, the
+    reference it is tested against."""
 
     def __post_init__(self) -> None:
         for name in ("gamma", "gae_lambda"):

@@ -29,6 +29,7 @@ from curiofly.algos.ppo import PPO
 from curiofly.curiosity.base import CuriosityModule
 from curiofly.nets.actor_critic import ActorCritic
 from curiofly.nets.normalizer import RunningMeanStd
+from curiofly.nets.precision import resolve_matmul_dtype
 from curiofly.storage.rollout import RolloutBuffer, TrainBatch
 from curiofly.train.config import TrainConfig
 from curiofly.train.episode_stats import EpisodeStats
@@ -90,7 +91,7 @@ def build_model(cfg: TrainConfig, obs_dim: int, act_dim: int, num_value_heads: i
         policy_out_std=n.policy_out_std,
         value_out_std=n.value_out_std,
         generator=gen,
-        matmul_dtype=None if n.matmul_dtype == "float32" else torch.bfloat16,
+        matmul_dtype=resolve_matmul_dtype(n.matmul_dtype, cfg.device),
     )
     return model.to(cfg.device)
 
