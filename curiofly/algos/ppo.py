@@ -118,6 +118,39 @@ class PPO:
             FusedPPOStep(model, mm, cfg.clip_eps, cfg.ent_coef, cfg.vf_coef) if cfg.fused_update else None
         )
 
+    def _adam_plan(self) -> list[tuple[list[Tensor], list[Tensor], list[Tensor], list[Tensor], dict]] | None:
+        """The lists `_adam_step` hands to the fused Adam kernel, one entry per distinct set of
+        hyperparameters (so one entry when lr == lr_int); None until every parameter has its state
+        (the first step goes through ``Optimizer.step``)."""
+        plan: dict[tuple, tuple[list[Tensor], list[Tensor], list[Tensor], list[Tensor], dict]] = {}
+        for opt in self.optimizers:
+            for group in opt.param_groups:
+                if group["amsgrad"] or group["maximize"] or group["weight_decay"] or not group["fused"]:
+                    return None
+                key = (group["lr"], *group["betas"], group["eps"])
+                entry = plan.setdefault(key, ([], [], [], [], group))
+                for p in group["params"]:
+                    state = opt.state.get(p)
+                    if not state:
+                        return None
+                    for lst, value in zip(entry, (p, state["exp_avg"], state["exp_avg_sq"], state["step"])):
+                        lst.append(value)
+        return list(plan.values())
+
+    def _adam_step(self, plan: list | None) -> None:
+        """Both optimisers' steps: torch.optim.Adam(fused=True)'s arithmetic, without its per-call
+        Python bookkeeping (which costs as much as the kernel at these sizes)."""
+        if plan is None:
+            for opt in self.optimizers:
+                opt.step()
+            return
+        for params, exp_avgs, exp_avg_sqs, steps, group in plan:
+            torch._foreach_add_(steps, 1)
+            beta1, beta2 = group["betas"]
+            torch._fused_adam_(params, [p.grad for p in params], exp_avgs, exp_avg_sqs, [], steps,
+                               lr=group["lr"], beta1=beta1, beta2=beta2, weight_decay=0.0, eps=group["eps"],
+                               amsgrad=False, maximize=False)  # fmt: skip
+
     def set_learning_rate(self, fraction: float) -> None:
         """Scale both optimisers' learning rates to ``fraction`` of their configured values."""
         for opt, lr in zip(self.optimizers, (self.cfg.lr, self.cfg.lr_int), strict=False):
@@ -157,11 +190,13 @@ class PPO:
         totals = torch.zeros(5 + heads + 1, device=adv.device)
         count = 0
         if self.fused is not None:  # hand-written backward: the same gradients, set directly
+            plan = self._adam_plan()
             for rows in iterate_packed_minibatches(pack_batch(batch), cfg.minibatch_size, cfg.epochs, generator):
                 stats = self.fused(rows)
                 grad_norm = self._clip()
-                for opt in self.optimizers:
-                    opt.step()
+                self._adam_step(plan)
+                if plan is None:
+                    plan = self._adam_plan()
                 totals[:-1] += stats
                 totals[-1] += grad_norm
                 count += 1

@@ -40,21 +40,20 @@ __all__ = ["FusedPPOStep", "fused_loss_and_grads"]
 
 _LOG_SQRT_2PI = 0.5 * math.log(2.0 * math.pi)
 
-NetWeights = tuple[Tensor, Tensor, Tensor, Tensor, Tensor, Tensor]
-"""(W1 (Hd, S), b1 (Hd,), W2 (Hd, Hd + O - S) in the matmul dtype, b2 (Hd,), Wo (P, Hd), bo (P,))."""
+NetWeights = tuple[Tensor, Tensor, Tensor, Tensor]
+"""One network's upper layers: W2 (Hd, Hd + O - S) in the matmul dtype, b2 (Hd,), Wo (P, Hd), bo (P,)."""
 
 
-def _forward(x1: Tensor, x2: Tensor, w: NetWeights) -> tuple[Tensor, Tensor, Tensor, Tensor]:
-    w1, b1, w2, b2, wo, bo = w
-    h1 = torch.addmm(b1, x1, w1.t()).tanh_()  # (b, Hd)
+def _forward(h1: Tensor, x2: Tensor, w: NetWeights) -> tuple[Tensor, Tensor, Tensor]:
+    w2, b2, wo, bo = w
     z = torch.cat((h1, x2), 1).to(w2.dtype)  # (b, Hd + O - S)
     h2 = torch.add(torch.mm(z, w2.t()), b2).tanh_()  # (b, Hd) float32: bf16 product + f32 bias
-    return h1, z, h2, torch.addmm(bo, h2, wo.t())  # out (b, P)
+    return z, h2, torch.addmm(bo, h2, wo.t())  # out (b, P)
 
 
-def _backward(x1: Tensor, h1: Tensor, z: Tensor, h2: Tensor, w: NetWeights, g_out: Tensor) -> list[Tensor]:
-    """Gradients (W1, b1, W2, b2, Wo, bo) of one network from the output gradient g_out (b, P)."""
-    _, _, w2, _, wo, _ = w
+def _backward(h1: Tensor, z: Tensor, h2: Tensor, w: NetWeights, g_out: Tensor, x1: Tensor) -> list[Tensor]:
+    """Gradients (W1, b1, W2, b2, Wo, bo) of one network from its output gradient g_out (b, P)."""
+    w2, _, wo, _ = w
     hidden = h1.shape[1]
     g_h2 = g_out @ wo if g_out.shape[1] > 1 else g_out * wo  # (b, Hd); P = 1: an outer product
     g_a2 = torch.addcmul(g_h2, g_h2 * h2, h2, value=-1.0)  # tanh': (1 - h2^2)
@@ -67,7 +66,9 @@ def _backward(x1: Tensor, h1: Tensor, z: Tensor, h2: Tensor, w: NetWeights, g_ou
 
 def fused_loss_and_grads(
     rows: Tensor,
-    weights: list[NetWeights],
+    w1: Tensor,
+    b1: Tensor,
+    nets: list[NetWeights],
     log_std: Tensor,
     split: int,
     act_dim: int,
@@ -80,27 +81,32 @@ def fused_loss_and_grads(
     Args:
         rows: (b, O + A + 2 + H) packed minibatch (`iterate_minibatches`): normalised obs, actions,
             logp_old, advantage, returns per head.
-        weights: per network (policy first, then the H value heads) its `NetWeights`.
+        w1, b1: (K Hd, S), (K Hd,) the K = 1 + H networks' first layers stacked along the output (policy
+            first): they share their input, so one matmul serves all.
+        nets: per network (policy first, then the H value heads) its `NetWeights`.
         log_std: (A,) the Gaussian's log-std.
         split, act_dim: S and A.
         clip_eps, ent_coef, vf_coef: PPO's constants.
 
     Returns:
         stats (5 + H,) as `ppo_loss` returns them (policy loss, entropy, approx KL, clip fraction, total
-        loss, value loss per head), the gradients (six per network, in `NetWeights` order, float32) and
-        the gradient of the log-std (A,) (meaningful where it is learned).
+        loss, value loss per head); the gradients, float32: W1, b1, W2, b2, Wo, bo of each network in
+        turn; and the gradient of the log-std (A,) (meaningful where it is learned).
     """
     b = rows.shape[0]
-    hidden = weights[0][0].shape[0]
-    obs_dim = weights[0][2].shape[1] - hidden + split
-    x1, x2 = rows[:, :split], rows[:, split:obs_dim]  # (b, S), (b, O - S)
+    k = len(nets)
+    hidden = w1.shape[0] // k
+    obs_dim = nets[0][0].shape[1] - hidden + split
+    x1, x2 = rows[:, :split].contiguous(), rows[:, split:obs_dim]  # (b, S), (b, O - S)
     actions = rows[:, obs_dim : obs_dim + act_dim]  # (b, A)
     logp_old = rows[:, obs_dim + act_dim]  # (b,)
     adv = rows[:, obs_dim + act_dim + 1]  # (b,)
     returns = rows[:, obs_dim + act_dim + 2 :]  # (b, H)
+    h1_all = torch.addmm(b1, x1, w1.t()).tanh_()  # (b, K Hd)
+    h1s = h1_all.split(hidden, 1)
 
     # policy: forward, surrogate, backward (ppo_loss's clipped_surrogate and log_prob)
-    h1, z, h2, mean = _forward(x1, x2, weights[0])
+    z, h2, mean = _forward(h1s[0], x2, nets[0])
     inv_std = torch.exp(-log_std)
     zs = (actions - mean) * inv_std  # (b, A)
     logp = -0.5 * zs.square().sum(1) - (log_std.sum() + act_dim * _LOG_SQRT_2PI)
@@ -112,15 +118,15 @@ def fused_loss_and_grads(
     g_logp = torch.where(unclipped <= clipped, unclipped, 0.0) * (-1.0 / b)  # dL/dlogp = dL/dr * r
     g_mean = (g_logp.unsqueeze(1) * zs) * inv_std  # dlogp/dmean = z / sigma
     g_log_std = (g_logp.unsqueeze(1) * (zs.square() - 1.0)).sum(0) - ent_coef  # dlogp/dlogstd = z^2 - 1
-    grads = _backward(x1, h1, z, h2, weights[0], g_mean)
+    grads = _backward(h1s[0], z, h2, nets[0], g_mean, x1)
 
     # value heads: each squared error and its backward
     value_losses = []
-    for i in range(1, len(weights)):
-        h1, z, h2, v = _forward(x1, x2, weights[i])
+    for i in range(1, k):
+        z, h2, v = _forward(h1s[i], x2, nets[i])
         err = v - returns[:, i - 1 : i]  # (b, 1)
         value_losses.append(err.square().mean())
-        grads += _backward(x1, h1, z, h2, weights[i], err * (2.0 * vf_coef / b))
+        grads += _backward(h1s[i], z, h2, nets[i], err * (2.0 * vf_coef / b), x1)
 
     vl = torch.stack(value_losses)  # (H,)
     entropy = (log_std + 0.5 + _LOG_SQRT_2PI).sum()
@@ -134,9 +140,9 @@ def fused_loss_and_grads(
 class FusedPPOStep:
     """Runs `fused_loss_and_grads` on an `ActorCritic` and sets every parameter's ``.grad``.
 
-    The modules keep their float32 parameters (the master weights the optimisers update); with a
-    bfloat16 matmul dtype this object holds the bfloat16 copies of the second layers, refreshed in one
-    operation per minibatch.
+    The modules keep their float32 parameters (the master weights the optimisers update); this object
+    holds the stacked copy of the first layers and (bfloat16) copies of the second layers, refreshed in
+    one operation per minibatch.
 
     Args:
         model: the networks.
@@ -163,16 +169,20 @@ class FusedPPOStep:
     ) -> None:
         nets = [model.policy, model.value] + ([model.value_int] if model.value_int is not None else [])
         self.model = model
-        self.params: list[nn.Parameter] = []
-        for net in nets:
-            self.params += [net.first.weight, net.first.bias, net.second.weight, net.second.bias,
-                            net.out.weight, net.out.bias]  # fmt: skip
+        first = [net.first for net in nets]
+        self.w1 = torch.cat([layer.weight.detach() for layer in first])  # (K Hd, S) stacked copy
+        self.b1 = torch.cat([layer.bias.detach() for layer in first])  # (K Hd,)
+        self._first_src = [t for layer in first for t in (layer.weight, layer.bias)]
+        hidden = first[0].weight.shape[0]
+        self._first_dst = [t for pair in zip(self.w1.split(hidden), self.b1.split(hidden)) for t in pair]
         self._second = [net.second.weight for net in nets]
-        self._second_mm = (
-            [torch.empty_like(w, dtype=matmul_dtype) for w in self._second]
-            if matmul_dtype != torch.float32
-            else None
-        )
+        self._second_mm = [torch.empty_like(w, dtype=matmul_dtype) for w in self._second]
+        self.params = [p for net in nets for p in net.parameters()]  # W1, b1, W2, b2, Wo, bo of each
+        self.upper_params = [p for net in nets for p in
+                             (net.second.weight, net.second.bias, net.out.weight, net.out.bias)]  # fmt: skip
+        self._src = self._first_src + (self._second if matmul_dtype != torch.float32 else [])
+        self._dst = self._first_dst + (self._second_mm if matmul_dtype != torch.float32 else [])
+        self._lower_dtype = matmul_dtype != torch.float32
         self.consts = (model.policy.split, model.act_dim, float(clip_eps), float(ent_coef), float(vf_coef))
         self._compiled = torch.compile(fused_loss_and_grads, dynamic=False) if compile else None
         self._compiled_rows: int | None = None
@@ -180,13 +190,10 @@ class FusedPPOStep:
     @torch.no_grad()
     def __call__(self, rows: Tensor) -> Tensor:
         """One minibatch (b, F); returns the (5 + H,) statistics of `ppo_loss` and sets the ``.grad``s."""
-        p = self.params
-        second = self._second
-        if self._second_mm is not None:
-            torch._foreach_copy_(self._second_mm, self._second)  # float32 masters -> bfloat16
-            second = self._second_mm
-        weights = [(p[j], p[j + 1], second[i], p[j + 3], p[j + 4], p[j + 5]) for i, j in
-                   enumerate(range(0, len(p), 6))]  # fmt: skip
+        torch._foreach_copy_(self._dst, self._src)  # 1 op: float32 masters -> stacked / bf16 copies
+        up = self.upper_params
+        second = self._second_mm if self._lower_dtype else self._second
+        nets = [(second[i], up[j + 1], up[j + 2], up[j + 3]) for i, j in enumerate(range(0, len(up), 4))]
         fn = fused_loss_and_grads
         if self._compiled is not None:
             if self._compiled_rows is None:
@@ -194,8 +201,8 @@ class FusedPPOStep:
             if rows.shape[0] == self._compiled_rows:
                 fn = self._compiled  # type: ignore[assignment]
         log_std = self.model.log_std
-        stats, grads, g_log_std = fn(rows, weights, log_std, *self.consts)
-        for param, grad in zip(p, grads, strict=True):
+        stats, grads, g_log_std = fn(rows, self.w1, self.b1, nets, log_std, *self.consts)
+        for param, grad in zip(self.params, grads, strict=True):
             param.grad = grad
         if isinstance(log_std, nn.Parameter):
             log_std.grad = g_log_std

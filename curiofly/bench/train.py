@@ -74,7 +74,7 @@ def bench_train(
     env_compile: Literal["on", "off", "auto"] = "on",
     device: str = "cpu",
     seed: int = 0,
-    matmul_dtype: Literal["float32", "bfloat16"] = "float32",
+    matmul_dtype: Literal["auto", "float32", "bfloat16"] = "auto",
     within_episodes: bool = False,
     background: Literal["off", "exact", "overlap"] | None = None,
 ) -> dict[str, Any]:
@@ -158,7 +158,7 @@ def bench_train(
         "env_compiled": bool(getattr(trainer.env, "compiled", False)),
         "threads": torch.get_num_threads(),
         "device": device,
-        "matmul_dtype": matmul_dtype,
+        "matmul_dtype": str(trainer.model.policy.matmul_dtype or torch.float32).removeprefix("torch."),
     }
 
 
@@ -182,8 +182,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--threads", type=int, default=1, help="torch threads (0: torch's default)")
     parser.add_argument("--env-compile", choices=("on", "off", "auto"), default="on")
     parser.add_argument("--device", default="cpu")
-    parser.add_argument("--matmul-dtype", choices=("float32", "bfloat16"), default="float32",
-                        help="dtype of the networks' second-layer matmul (bfloat16: AMX)")  # fmt: skip
+    parser.add_argument("--matmul-dtype", choices=("auto", "float32", "bfloat16"), default="auto",
+                        help="dtype of the networks' second-layer matmuls (auto: bfloat16 where AMX / "
+                        "AVX512-BF16 runs it natively; float32 forces the paper's precision)")  # fmt: skip
     parser.add_argument(
         "--within-episodes",
         action="store_true",
