@@ -107,9 +107,16 @@ class ActorCritic(nn.Module):
     def sample(self, mean: Tensor, generator: torch.Generator | None = None) -> tuple[Tensor, Tensor]:
         """Draw actions (B, A) around ``mean`` (B, A); returns (actions, log-probabilities (B,))."""
         noise = torch.randn(mean.shape, generator=generator, device=mean.device, dtype=mean.dtype)  # (B, A)
-        actions = mean + noise * self.log_std.exp()
-        logp = -0.5 * noise.square().sum(-1) - (self.log_std.sum() + self.act_dim * _LOG_SQRT_2PI)  # (B,)
-        return actions, logp
+        return self.sample_with_noise(mean, noise)
+
+    def sample_with_noise(self, mean: Tensor, noise: Tensor) -> tuple[Tensor, Tensor]:
+        """`sample` with the standard-normal draw given: (actions (B, A), log-probabilities (B,))."""
+        return mean + noise * self.log_std.exp(), self.noise_log_prob(noise)
+
+    def noise_log_prob(self, noise: Tensor) -> Tensor:
+        """Log-density (...,) of ``mean + sigma * noise`` for a draw ``noise`` (..., A): it does not depend
+        on the mean, so a rollout computes it for all its steps at once."""
+        return -0.5 * noise.square().sum(-1) - (self.log_std.sum() + self.act_dim * _LOG_SQRT_2PI)
 
     def log_prob(self, mean: Tensor, actions: Tensor) -> Tensor:
         """Log-density (B,) of ``actions`` (B, A) under the Gaussian around ``mean`` (B, A)."""

@@ -11,7 +11,11 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor, nn
 
-__all__ = ["SplitInputMLP", "normc_"]
+__all__ = ["LOW_PRECISION_MIN_ROWS", "SplitInputMLP", "normc_"]
+
+LOW_PRECISION_MIN_ROWS = 128
+"""Batches smaller than this multiply in float32 whatever ``matmul_dtype`` says: at N = 16 (a rollout
+step) the casts and oneDNN's per-call cost of a bfloat16 matmul exceed the float32 matmul itself."""
 
 
 @torch.no_grad()
@@ -73,7 +77,7 @@ class SplitInputMLP(nn.Module):
         head, tail = obs[..., : self.split], obs[..., self.split :]  # (B, 28), (B, 10)
         h = torch.tanh(F.linear(head, self.first.weight, self.first.bias))  # (B, 256)
         z = torch.cat((h, tail), dim=-1)  # (B, 266)
-        if self.matmul_dtype is None:
+        if self.matmul_dtype is None or obs.shape[0] < LOW_PRECISION_MIN_ROWS:
             h = torch.tanh(F.linear(z, self.second.weight, self.second.bias))  # (B, 256)
         else:  # tanh stays in float32: bfloat16 tanh is slow on CPU
             low = F.linear(z.to(self.matmul_dtype), self.second.weight.to(self.matmul_dtype))

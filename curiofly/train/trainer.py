@@ -152,28 +152,44 @@ class Trainer:
         return self.model.num_value_heads
 
     # ------------------------------------------------------------------------------------- rollout
+    def _policy_mean(self, obs: Tensor, mean_obs: Tensor, inv_std: Tensor) -> Tensor:
+        """Raw obs (N, O) -> the Gaussian's mean (N, A) on the normalised observation."""
+        obs_n = (obs - mean_obs).mul_(inv_std).clamp_(-self.obs_rms.clip, self.obs_rms.clip)  # (N, O)
+        return self.model.action_mean(obs_n)
+
     @torch.no_grad()
     def collect(self) -> dict[str, float]:
-        """Fill the rollout buffer with T steps of every copy; returns the episode and reward means."""
+        """Fill the rollout buffer with T steps of every copy; returns the episode and reward means.
+
+        The control loop does only what must happen step by step -- act, step the env -- and keeps
+        references to what the env returns; the buffer, the episode statistics and the final-observation
+        selection are written once, for the whole block, after the loop (no per-step copies). The action
+        noise of the whole rollout is one draw from the run's generator.
+        """
         if self._obs is None:
             obs, _ = self.env.reset(seed=self._reset_seed)
             self._obs = obs.to(torch.float32)
         obs = self._obs
-        buf, model, gen = self.buffer, self.model, self.generator
+        buf = self.buffer
+        t_steps, n = buf.num_steps, buf.num_envs
         mean_obs, inv_std = (s.to(torch.float32) for s in self.obs_rms.scale())
-        clip = self.obs_rms.clip
-        for t in range(buf.num_steps):
-            obs_n = ((obs - mean_obs) * inv_std).clamp_(-clip, clip)  # (N, O)
-            actions, logp = model.sample(model.action_mean(obs_n), gen)  # (N, A), (N,)
+        model = self.model
+        # The whole rollout's action noise in one draw; its log-density does not depend on the mean.
+        noise = torch.randn((t_steps, n, buf.actions.shape[2]), generator=self.generator, device=self.device)
+        buf.logp.copy_(model.noise_log_prob(noise))  # (T, N)
+        scaled = (noise * model.log_std.exp()).unbind(0)  # T x (N, A)
+        steps: list[tuple[Tensor, Tensor, Tensor, Tensor, Tensor, dict[str, Any]]] = []
+        for t in range(t_steps):
+            actions = self._policy_mean(obs, mean_obs, inv_std).add_(scaled[t])  # (N, A)
             next_obs, reward, terminated, truncated, info = self.env.step(actions)
-            done = terminated | truncated  # (N,)
-            final = info.get("final_obs")
-            stored_next = next_obs if final is None else torch.where(done.unsqueeze(-1), final, next_obs)
-            buf.insert(t, obs, actions, logp, reward, terminated, truncated, stored_next)
-            self.stats.record(t, info, done)
+            if steps and next_obs is steps[-1][4]:  # an env that reuses its output tensors
+                next_obs, reward, terminated, truncated = (x.clone() for x in (next_obs, reward, terminated, truncated))
+                info = _clone_info(info)
+            steps.append((actions, reward, terminated, truncated, next_obs, info))
             obs = next_obs
-        self._obs = obs
-        self.env_steps += buf.num_steps * buf.num_envs
+        _store_block(buf, self.stats, self._obs, steps)
+        self._obs = obs.to(torch.float32)
+        self.env_steps += t_steps * n
         out = self.stats.summarize()
         self.episodes += int(out.get("episode/count", 0))
         out["reward/ext"] = float(buf.rewards.mean())
@@ -287,3 +303,59 @@ class Trainer:
             self.curiosity.load_state_dict(state["curiosity"])
         self._obs = None
         self._reset_seed = self.cfg.seed + 1_000_003 * self.iteration
+
+
+def _clone_info(info: dict[str, Any]) -> dict[str, Any]:
+    return {k: _clone_info(v) if isinstance(v, dict) else v.clone() if isinstance(v, Tensor) else v
+            for k, v in info.items()}  # fmt: skip
+
+
+def _stack_into(out: Tensor, tensors: list[Tensor]) -> Tensor:
+    """torch.stack(tensors) written into ``out`` (T, ...), converting the dtype where it differs."""
+    if all(x.dtype == out.dtype for x in tensors):
+        return torch.stack(tensors, out=out)
+    return out.copy_(torch.stack(tensors))
+
+
+def _store_block(
+    buf: RolloutBuffer,
+    stats: EpisodeStats,
+    first_obs: Tensor,
+    steps: list[tuple[Tensor, Tensor, Tensor, Tensor, Tensor, dict[str, Any]]],
+) -> None:
+    """Write a rollout's per-step env outputs into the buffer and the episode statistics, block-wise.
+
+    ``steps[t]`` = (actions, reward, terminated, truncated, next_obs, info) of step t (the log-probs are
+    already in the buffer); the stored
+    s_{t+1} is ``info["final_obs"]`` where the episode ended (the env has already reset that copy).
+    """
+    actions, reward, terminated, truncated, next_obs, infos = (list(x) for x in zip(*steps, strict=True))
+    _stack_into(buf.obs, [first_obs, *next_obs[:-1]])
+    _stack_into(buf.actions, actions)
+    _stack_into(buf.rewards, reward)
+    _stack_into(buf.terminated, terminated)
+    _stack_into(buf.truncated, truncated)
+    _stack_into(buf.next_obs, next_obs)
+    done = buf.done  # (T, N)
+    if infos[0].get("final_obs") is not None:
+        final = torch.stack([info["final_obs"] for info in infos]).to(buf.next_obs.dtype)  # (T, N, O)
+        torch.where(done.unsqueeze(-1), final, buf.next_obs, out=buf.next_obs)
+    if not bool(torch.isfinite(buf.actions).all()):
+        raise ValueError("the policy produced non-finite actions (NaN or inf) during the rollout")
+    # episode statistics: step 0 through EpisodeStats.record (it allocates its buffers), the rest at once
+    stats.record(0, infos[0], done[0])
+    assert stats.episode is not None and stats.done is not None and stats.terms is not None
+    if len(steps) > 1:
+        rest = infos[1:]
+        if stats.episode_keys:
+            columns = [torch.stack([i["episode"][k] for i in rest]).to(stats.episode.dtype)
+                       for k in stats.episode_keys]  # fmt: skip
+            torch.stack(columns, -1, out=stats.episode[1:])
+        if stats.term_keys:
+            columns = [torch.stack([i["reward_terms"][k] for i in rest]).to(stats.terms.dtype)
+                       for k in stats.term_keys]  # fmt: skip
+            torch.stack(columns, -1, out=stats.terms[1:])
+        if "done" in infos[0].get("episode", {}):
+            stats.done[1:].copy_(torch.stack([i["episode"]["done"] for i in rest]))
+        else:
+            stats.done[1:].copy_(done[1:])
