@@ -10,6 +10,7 @@ global gradient norm (0.05) rather than each tensor's, standardises advantages p
 log-std, and clips actions to the Box before the env does.
 
     .venv/bin/python benchmarks/sb3_ppo_compare.py --task l2fc --iterations 3 --json
+    .venv/bin/python benchmarks/sb3_ppo_compare.py --task l2fc --sb3-threads 2 --json   # SB3's best on 2 cores
 
 The last line (with --json) is ``{"curiofly_env_steps_per_s", "sb3_env_steps_per_s", "ratio", ...}``.
 """
@@ -75,18 +76,26 @@ class GymnasiumToSB3(VecEnv):
 
 
 def bench_sb3(
-    task: str, num_envs: int, steps_per_env: int, iterations: int, warmup: int, seed: int = 0
+    task: str,
+    num_envs: int,
+    steps_per_env: int,
+    iterations: int,
+    warmup: int,
+    seed: int = 0,
+    epochs: int = 15,
+    minibatch_size: int = 512,
+    env_compile: bool = True,
 ) -> dict:
     """env-steps/s of SB3 PPO training (rollout + update) over ``iterations`` rollouts after ``warmup``."""
     venv = gymnasium.make_vec(ENV_IDS[task], num_envs=num_envs, vectorization_mode="vector_entry_point",
-                              compile=True)  # fmt: skip
+                              compile=env_compile)  # fmt: skip
     env = VecNormalize(GymnasiumToSB3(venv), norm_obs=True, norm_reward=False, clip_obs=5.0)
     model = PPO(
         "MlpPolicy",
         env,
         n_steps=steps_per_env,
-        batch_size=512,
-        n_epochs=15,
+        batch_size=minibatch_size,
+        n_epochs=epochs,
         learning_rate=3e-4,
         gamma=0.99,
         gae_lambda=0.95,
@@ -111,7 +120,8 @@ def bench_sb3(
     t0 = time.perf_counter()
     model.learn(total_timesteps=iterations * rollout, reset_num_timesteps=False)
     total = time.perf_counter() - t0
-    return {"env_steps_per_s": iterations * rollout / total, "warmup_s": warmup_s}
+    return {"env_steps_per_s": iterations * rollout / total, "warmup_s": warmup_s,
+            "threads": torch.get_num_threads()}  # fmt: skip
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -122,20 +132,34 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--steps-per-env", type=int, default=1024)
     parser.add_argument("--iterations", type=int, default=3, help="timed rollouts + updates per library")
     parser.add_argument("--warmup", type=int, default=1, help="untimed iterations first (env compile)")
-    parser.add_argument("--threads", type=int, default=1, help="torch threads for both (0: torch default)")
+    parser.add_argument("--threads", type=int, default=1, help="torch threads for curiofly (0: torch default)")
+    parser.add_argument("--sb3-threads", type=int, default=None,
+                        help="torch threads for SB3 (default: --threads; on an idle 2-core CPU SB3 is "
+                        "fastest with 2)")  # fmt: skip
+    parser.add_argument("--epochs", type=int, default=15, help="PPO epochs for both (paper: 15)")
+    parser.add_argument("--minibatch-size", type=int, default=512, help="for both (paper: 512)")
+    parser.add_argument("--matmul-dtype", choices=("auto", "float32", "bfloat16"), default="auto",
+                        help="curiofly's matmul dtype (SB3 runs float32)")  # fmt: skip
+    parser.add_argument("--env-compile", choices=("on", "off"), default="on", help="torch.compile both envs")
     parser.add_argument("--json", action="store_true")
     args = parser.parse_args(argv)
-    if args.threads:
-        torch.set_num_threads(args.threads)
+    sb3_threads = args.threads if args.sb3_threads is None else args.sb3_threads
     torch.set_flush_denormal(True)
-    ours = bench_train(args.task, args.num_envs, args.steps_per_env, args.iterations, args.warmup,
-                       threads=args.threads)  # fmt: skip
-    print(f"curiofly PPO   {ours['env_steps_per_s']:>8,.0f} env-steps/s", flush=True)
-    sb3 = bench_sb3(args.task, args.num_envs, args.steps_per_env, args.iterations, args.warmup)
-    print(f"SB3 PPO        {sb3['env_steps_per_s']:>8,.0f} env-steps/s", flush=True)
+    ours = bench_train(
+        "ppo", args.task, args.num_envs, args.steps_per_env, args.iterations, args.warmup,
+        threads=args.threads, env_compile=args.env_compile, matmul_dtype=args.matmul_dtype,
+        epochs=args.epochs, minibatch_size=args.minibatch_size,
+    )  # fmt: skip
+    print(f"curiofly PPO   {ours['env_steps_per_s']:>8,.0f} env-steps/s  (threads={ours['threads']}, "
+          f"matmuls {ours['matmul_dtype']})", flush=True)  # fmt: skip
+    if sb3_threads:
+        torch.set_num_threads(sb3_threads)
+    sb3 = bench_sb3(args.task, args.num_envs, args.steps_per_env, args.iterations, args.warmup,
+                    epochs=args.epochs, minibatch_size=args.minibatch_size,
+                    env_compile=args.env_compile == "on")  # fmt: skip
+    print(f"SB3 PPO        {sb3['env_steps_per_s']:>8,.0f} env-steps/s  (threads={sb3['threads']})", flush=True)
     ratio = ours["env_steps_per_s"] / sb3["env_steps_per_s"]
-    print(f"ratio          {ratio:>8.2f} x  (threads={torch.get_num_threads()}, N={args.num_envs}, "
-          f"T={args.steps_per_env})")  # fmt: skip
+    print(f"ratio          {ratio:>8.2f} x  (N={args.num_envs}, T={args.steps_per_env})")
     if args.json:
         print(json.dumps({
             "curiofly_env_steps_per_s": ours["env_steps_per_s"],
@@ -145,7 +169,8 @@ def main(argv: list[str] | None = None) -> int:
             "num_envs": args.num_envs,
             "steps_per_env": args.steps_per_env,
             "iterations": args.iterations,
-            "threads": torch.get_num_threads(),
+            "threads": ours["threads"],
+            "sb3_threads": sb3["threads"],
             "curiofly": ours,
             "sb3": sb3,
         }))  # fmt: skip

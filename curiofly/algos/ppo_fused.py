@@ -56,11 +56,11 @@ def _backward(h1: Tensor, z: Tensor, h2: Tensor, w: NetWeights, g_out: Tensor, x
     w2, _, wo, _ = w
     hidden = h1.shape[1]
     g_h2 = g_out @ wo if g_out.shape[1] > 1 else g_out * wo  # (b, Hd); P = 1: an outer product
-    g_a2 = torch.addcmul(g_h2, g_h2 * h2, h2, value=-1.0)  # tanh': (1 - h2^2)
+    g_a2 = torch.ops.aten.tanh_backward(g_h2, h2)  # g_h2 (1 - h2^2), one pass
     g_a2_mm = g_a2.to(z.dtype)
     g_w2 = (g_a2_mm.t() @ z).float()  # (Hd, Hd + O - S)
     g_h1 = (g_a2_mm @ w2[:, :hidden]).float()  # (b, Hd)
-    g_a1 = torch.addcmul(g_h1, g_h1 * h1, h1, value=-1.0)
+    g_a1 = torch.ops.aten.tanh_backward(g_h1, h1)
     return [g_a1.t() @ x1, g_a1.sum(0), g_w2, g_a2.sum(0), g_out.t() @ h2, g_out.sum(0)]
 
 

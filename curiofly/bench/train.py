@@ -32,7 +32,7 @@ import torch
 
 from curiofly.curiosity.base import CuriosityBlock, CuriosityModule
 
-__all__ = ["ZeroCuriosity", "bench_train", "main", "update_flops"]
+__all__ = ["ZeroCuriosity", "bench_train", "main", "matmul_peaks", "update_flops"]
 
 
 class ZeroCuriosity(CuriosityModule):
@@ -62,6 +62,34 @@ def update_flops(samples: int, epochs: int, heads: int, obs_dim: int = 38, split
     return float(samples * epochs * (per_net(act_dim) + heads * per_net(1)))
 
 
+def matmul_peaks(device: str = "cpu", size: int = 1024, seconds: float = 0.3) -> dict[str, float]:
+    """GFLOP/s of a large square matmul in float32 and (where native) bfloat16 on this device and thread
+    setting: the peak the update's figure is compared against. Median of 5 timings."""
+    from curiofly.nets.precision import bf16_matmul_supported
+
+    out: dict[str, float] = {}
+    dtypes = [torch.float32] + ([torch.bfloat16] if bf16_matmul_supported(device) else [])
+    for dtype in dtypes:
+        a = torch.randn(size, size, device=device).to(dtype)
+        b = torch.randn(size, size, device=device).to(dtype)
+        a @ b  # warm-up (oneDNN builds its kernel)
+        t0 = time.perf_counter()
+        reps = 0
+        while time.perf_counter() - t0 < seconds / 5 or reps < 2:
+            a @ b
+            reps += 1
+        rates = []
+        for _ in range(5):
+            t0 = time.perf_counter()
+            for _ in range(reps):
+                a @ b
+            if device != "cpu" and torch.cuda.is_available():
+                torch.cuda.synchronize()
+            rates.append(2 * size**3 * reps / (time.perf_counter() - t0) / 1e9)
+        out[str(dtype).removeprefix("torch.")] = sorted(rates)[2]
+    return out
+
+
 def bench_train(
     algo: Literal["ppo", "ppo-icm", "ppo-hcm"] = "ppo",
     task: Literal["l2fc", "hover"] = "l2fc",
@@ -77,6 +105,9 @@ def bench_train(
     matmul_dtype: Literal["auto", "float32", "bfloat16"] = "auto",
     within_episodes: bool = False,
     background: Literal["off", "exact", "overlap"] | None = None,
+    epochs: int | None = None,
+    minibatch_size: int | None = None,
+    measure_peaks: bool = True,
 ) -> dict[str, Any]:
     """Time ``iterations`` training iterations after ``warmup`` ones; return the figures as a dict.
 
@@ -104,6 +135,11 @@ def bench_train(
         device=device,
         seed=seed,
         net=dataclasses.replace(PRESETS["paper"].net, matmul_dtype=matmul_dtype),
+        ppo=dataclasses.replace(
+            base.ppo,
+            epochs=base.ppo.epochs if epochs is None else epochs,
+            minibatch_size=base.ppo.minibatch_size if minibatch_size is None else minibatch_size,
+        ),
     )
     curiosity = CURIOSITY[algo](cfg)
     if curiosity is None and heads == 2:
@@ -134,6 +170,8 @@ def bench_train(
         trainer.curiosity.wait()
     steps = iterations * cfg.rollout_size
     flops = update_flops(cfg.rollout_size, cfg.ppo.epochs, heads, hidden=cfg.net.hidden, split=cfg.net.split)
+    mm_dtype = trainer.model.policy.matmul_dtype or torch.float32
+    peaks = matmul_peaks(device) if measure_peaks else {}
     return {
         "env_steps_per_s": steps / total,
         "algo": algo,
@@ -158,7 +196,11 @@ def bench_train(
         "env_compiled": bool(getattr(trainer.env, "compiled", False)),
         "threads": torch.get_num_threads(),
         "device": device,
-        "matmul_dtype": str(trainer.model.policy.matmul_dtype or torch.float32).removeprefix("torch."),
+        "matmul_dtype": str(mm_dtype).removeprefix("torch."),
+        # The update's rate is counted against the peak of its second-layer dtype (90 % of its FLOPs).
+        "update_peak_gflop_per_s": peaks.get(str(mm_dtype).removeprefix("torch.")),
+        "peak_float32_gflop_per_s": peaks.get("float32"),
+        "peak_bfloat16_gflop_per_s": peaks.get("bfloat16"),
     }
 
 
@@ -215,7 +257,8 @@ def main(argv: list[str] | None = None) -> int:
         f"  rollout      {r['rollout_s_per_iter']:>9.2f} s/iter  "
         f"({r['rollout_env_steps_per_s']:,.0f} env-steps/s)\n"
         f"  update       {r['update_s_per_iter']:>9.2f} s/iter  ({r['update_gflop_per_iter']:.0f} GFLOP, "
-        f"{r['update_gflop_per_s']:.0f} GFLOP/s)\n"
+        f"{r['update_gflop_per_s']:.0f} GFLOP/s; peak here: float32 {r['peak_float32_gflop_per_s'] or 0:.0f}, "
+        f"bfloat16 {r['peak_bfloat16_gflop_per_s'] or 0:.0f})\n"
         f"  warm-up      {r['warmup_s']:>9.1f} s  (env compiled: {r['env_compiled']})"
     )
     if r["heads"] == 2 and args.algo != "ppo":

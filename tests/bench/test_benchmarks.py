@@ -1,0 +1,37 @@
+"""Every script under benchmarks/ runs end to end at tiny sizes (so that none can rot unnoticed)."""
+
+import importlib.util
+import json
+from pathlib import Path
+
+import pytest
+
+BENCHMARKS = Path(__file__).resolve().parents[2] / "benchmarks"
+
+# script -> tiny arguments (no torch.compile waits); every script under benchmarks/ must be listed
+TINY_ARGS = {
+    "sb3_ppo_compare.py": ["--task", "hover", "--num-envs", "2", "--steps-per-env", "64", "--iterations", "1",
+                           "--warmup", "0", "--epochs", "1", "--minibatch-size", "64", "--env-compile", "off",
+                           "--json"],  # fmt: skip
+    "sim_accuracy_speed.py": ["--num-envs", "4", "--count", "1", "--steps", "3", "--eager", "--only", "1"],
+    "sac_scaling.py": ["--task", "hover", "--grid", "2:1", "--steps", "8", "--json"],
+}
+
+
+def _load(path: Path):
+    spec = importlib.util.spec_from_file_location(f"benchmarks_{path.stem}", path)
+    assert spec is not None and spec.loader is not None
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_every_benchmark_has_a_smoke_test():
+    assert sorted(p.name for p in BENCHMARKS.glob("*.py")) == sorted(TINY_ARGS)
+
+
+@pytest.mark.parametrize("script", sorted(TINY_ARGS))
+def test_benchmark_runs_at_tiny_size(script, capsys):
+    _load(BENCHMARKS / script).main(TINY_ARGS[script])
+    last = capsys.readouterr().out.strip().splitlines()[-1]
+    json.loads(last)  # each script ends with one JSON line
