@@ -54,8 +54,11 @@ def main(argv: list[str] | None = None) -> int:
     """Run the grid; print a table and, with --json, one JSON list on the last line."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--task", choices=("l2fc", "hover"), default="hover")
-    parser.add_argument("--grid", default="1:1,4:1,16:1,64:1,16:4,16:16",
-                        help="comma-separated NUM_ENVS:GRADIENT_STEPS pairs (1:1 = SB3's defaults)")  # fmt: skip
+    parser.add_argument(
+        "--grid",
+        default="1:1,4:1,16:1,64:1,16:4,16:16",
+        help="NUM_ENVS:GRADIENT_STEPS pairs, comma-separated (1:1: SB3's defaults)",
+    )
     parser.add_argument("--steps", type=int, default=2048, help="timed env steps per setting")
     parser.add_argument("--threads", type=int, default=1, help="torch threads (0: torch's default)")
     parser.add_argument("--env-compile", action="store_true", help="torch.compile the env's step")

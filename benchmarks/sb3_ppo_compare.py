@@ -10,7 +10,7 @@ global gradient norm (0.05) rather than each tensor's, standardises advantages p
 log-std, and clips actions to the Box before the env does.
 
     .venv/bin/python benchmarks/sb3_ppo_compare.py --task l2fc --iterations 3 --json
-    .venv/bin/python benchmarks/sb3_ppo_compare.py --task l2fc --sb3-threads 2 --json   # SB3's best on 2 cores
+    .venv/bin/python benchmarks/sb3_ppo_compare.py --task l2fc --sb3-threads 2 --json  # SB3 best on 2 cores
 
 The last line (with --json) is ``{"curiofly_env_steps_per_s", "sb3_env_steps_per_s", "ratio", ...}``.
 """
@@ -132,7 +132,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--steps-per-env", type=int, default=1024)
     parser.add_argument("--iterations", type=int, default=3, help="timed rollouts + updates per library")
     parser.add_argument("--warmup", type=int, default=1, help="untimed iterations first (env compile)")
-    parser.add_argument("--threads", type=int, default=1, help="torch threads for curiofly (0: torch default)")
+    parser.add_argument(
+        "--threads", type=int, default=1, help="torch threads for curiofly (0: torch default)"
+    )
     parser.add_argument("--sb3-threads", type=int, default=None,
                         help="torch threads for SB3 (default: --threads; on an idle 2-core CPU SB3 is "
                         "fastest with 2)")  # fmt: skip
@@ -157,7 +159,9 @@ def main(argv: list[str] | None = None) -> int:
     sb3 = bench_sb3(args.task, args.num_envs, args.steps_per_env, args.iterations, args.warmup,
                     epochs=args.epochs, minibatch_size=args.minibatch_size,
                     env_compile=args.env_compile == "on")  # fmt: skip
-    print(f"SB3 PPO        {sb3['env_steps_per_s']:>8,.0f} env-steps/s  (threads={sb3['threads']})", flush=True)
+    print(
+        f"SB3 PPO        {sb3['env_steps_per_s']:>8,.0f} env-steps/s  (threads={sb3['threads']})", flush=True
+    )
     ratio = ours["env_steps_per_s"] / sb3["env_steps_per_s"]
     print(f"ratio          {ratio:>8.2f} x  (N={args.num_envs}, T={args.steps_per_env})")
     if args.json:

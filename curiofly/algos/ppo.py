@@ -133,8 +133,10 @@ class PPO:
                     state = opt.state.get(p)
                     if not state:
                         return None
-                    for lst, value in zip(entry, (p, state["exp_avg"], state["exp_avg_sq"], state["step"])):
-                        lst.append(value)
+                    entry[0].append(p)
+                    entry[1].append(state["exp_avg"])
+                    entry[2].append(state["exp_avg_sq"])
+                    entry[3].append(state["step"])
         return list(plan.values())
 
     def _adam_step(self, plan: list | None) -> None:
@@ -191,7 +193,9 @@ class PPO:
         count = 0
         if self.fused is not None:  # hand-written backward: the same gradients, set directly
             plan = self._adam_plan()
-            for rows in iterate_packed_minibatches(pack_batch(batch), cfg.minibatch_size, cfg.epochs, generator):
+            for rows in iterate_packed_minibatches(
+                pack_batch(batch), cfg.minibatch_size, cfg.epochs, generator
+            ):
                 stats = self.fused(rows)
                 grad_norm = self._clip()
                 self._adam_step(plan)

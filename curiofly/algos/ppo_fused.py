@@ -174,7 +174,9 @@ class FusedPPOStep:
         self.b1 = torch.cat([layer.bias.detach() for layer in first])  # (K Hd,)
         self._first_src = [t for layer in first for t in (layer.weight, layer.bias)]
         hidden = first[0].weight.shape[0]
-        self._first_dst = [t for pair in zip(self.w1.split(hidden), self.b1.split(hidden)) for t in pair]
+        self._first_dst = [
+            t for pair in zip(self.w1.split(hidden), self.b1.split(hidden), strict=True) for t in pair
+        ]
         self._second = [net.second.weight for net in nets]
         self._second_mm = [torch.empty_like(w, dtype=matmul_dtype) for w in self._second]
         self.params = [p for net in nets for p in net.parameters()]  # W1, b1, W2, b2, Wo, bo of each

@@ -257,7 +257,8 @@ def main(argv: list[str] | None = None) -> int:
         f"  rollout      {r['rollout_s_per_iter']:>9.2f} s/iter  "
         f"({r['rollout_env_steps_per_s']:,.0f} env-steps/s)\n"
         f"  update       {r['update_s_per_iter']:>9.2f} s/iter  ({r['update_gflop_per_iter']:.0f} GFLOP, "
-        f"{r['update_gflop_per_s']:.0f} GFLOP/s; peak here: float32 {r['peak_float32_gflop_per_s'] or 0:.0f}, "
+        f"{r['update_gflop_per_s']:.0f} GFLOP/s; peak here: "
+        f"float32 {r['peak_float32_gflop_per_s'] or 0:.0f}, "
         f"bfloat16 {r['peak_bfloat16_gflop_per_s'] or 0:.0f})\n"
         f"  warm-up      {r['warmup_s']:>9.1f} s  (env compiled: {r['env_compiled']})"
     )

@@ -40,8 +40,9 @@ class SplitInputMLP(nn.Module):
         out_dim: output size (4 action means, or 1 value).
         out_std: norm of each output unit's initial weight row (Baselines: 0.01 policy, 1.0 value).
         generator: random stream for the initial weights.
-        matmul_dtype: if given (torch.bfloat16; float32 = None), the second layer -- 90% of the FLOPs -- multiplies in this
-            dtype (AMX / tensor cores), accumulating and returning float32; weights stay float32.
+        matmul_dtype: if given (torch.bfloat16; float32 means None), the second layer -- 90% of the
+            FLOPs -- multiplies in this dtype (AMX / tensor cores), accumulating and returning float32;
+            weights stay float32. Batches below `LOW_PRECISION_MIN_ROWS` rows stay float32.
 
     >>> net = SplitInputMLP(38, 28, 256, 4, generator=torch.Generator().manual_seed(0))
     >>> net(torch.zeros(5, 38)).shape

@@ -183,7 +183,9 @@ class Trainer:
             actions = self._policy_mean(obs, mean_obs, inv_std).add_(scaled[t])  # (N, A)
             next_obs, reward, terminated, truncated, info = self.env.step(actions)
             if steps and next_obs is steps[-1][4]:  # an env that reuses its output tensors
-                next_obs, reward, terminated, truncated = (x.clone() for x in (next_obs, reward, terminated, truncated))
+                next_obs, reward, terminated, truncated = (
+                    x.clone() for x in (next_obs, reward, terminated, truncated)
+                )
                 info = _clone_info(info)
             steps.append((actions, reward, terminated, truncated, next_obs, info))
             obs = next_obs

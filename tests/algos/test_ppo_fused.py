@@ -3,7 +3,8 @@
 Tolerances on a fixed batch, relative per parameter tensor: float32 matmuls against float32 autograd
 1e-5 (the same arithmetic in another order); bfloat16 second-layer matmuls against autograd through the
 same bfloat16 forward 1e-2 (measured about 5e-3: the backward's products are rounded to bfloat16 here,
-to float32 there); bfloat16 against float32 autograd 5e-2 (measured 2e-2) on a batch of ratios near 1, as in the first
+to float32 there); bfloat16 against float32 autograd 5e-2 (measured 2e-2) on a batch of ratios near 1,
+as in the first
 epoch (with ratios spread across the clip boundary, the rounded forward moves a few of them across it and
 the log-std's gradient, a sum with cancellation, then differs by up to 50 %).
 """

@@ -10,9 +10,25 @@ BENCHMARKS = Path(__file__).resolve().parents[2] / "benchmarks"
 
 # script -> tiny arguments (no torch.compile waits); every script under benchmarks/ must be listed
 TINY_ARGS = {
-    "sb3_ppo_compare.py": ["--task", "hover", "--num-envs", "2", "--steps-per-env", "64", "--iterations", "1",
-                           "--warmup", "0", "--epochs", "1", "--minibatch-size", "64", "--env-compile", "off",
-                           "--json"],  # fmt: skip
+    "sb3_ppo_compare.py": [
+        "--task",
+        "hover",
+        "--num-envs",
+        "2",
+        "--steps-per-env",
+        "64",
+        "--iterations",
+        "1",
+        "--warmup",
+        "0",
+        "--epochs",
+        "1",
+        "--minibatch-size",
+        "64",
+        "--env-compile",
+        "off",
+        "--json",
+    ],  # fmt: skip
     "sim_accuracy_speed.py": ["--num-envs", "4", "--count", "1", "--steps", "3", "--eager", "--only", "1"],
     "sac_scaling.py": ["--task", "hover", "--grid", "2:1", "--steps", "8", "--json"],
 }
