@@ -8,7 +8,8 @@ computed by hand, network by network, with the matmuls of the paper's split-inpu
     forward   h1 = tanh(x1 W1' + b1), z = [h1, x2], h2 = tanh(z W2' + b2), out = h2 Wo' + bo
     backward  g_a2 = (g_out Wo) (1 - h2^2), dW2 = g_a2' z, g_a1 = (g_a2 W2[:, :Hd]) (1 - h1^2), dW1 = g_a1' x1
 
-Each network's forward and backward run back to back, because the loss is a sum of per-network terms
+The first layers of all networks share their input and run as one wide matmul (K Hd outputs); above
+them, each network's forward and backward run back to back, because the loss is a sum of per-network terms
 (the policy term needs only the policy, each value term only its head): its activations are then still
 in the cache when the backward reads them. Stacking the three networks into one batched matmul was
 measured too and is slower on a 2-core CPU with 2 MB of L2 per core: (3, 512, 256) float32 activations
@@ -178,13 +179,15 @@ class FusedPPOStep:
             t for pair in zip(self.w1.split(hidden), self.b1.split(hidden), strict=True) for t in pair
         ]
         self._second = [net.second.weight for net in nets]
-        self._second_mm = [torch.empty_like(w, dtype=matmul_dtype) for w in self._second]
+        self._lower_dtype = matmul_dtype != torch.float32
+        self._second_mm = (
+            [torch.empty_like(w, dtype=matmul_dtype) for w in self._second] if self._lower_dtype else []
+        )
         self.params = [p for net in nets for p in net.parameters()]  # W1, b1, W2, b2, Wo, bo of each
         self.upper_params = [p for net in nets for p in
                              (net.second.weight, net.second.bias, net.out.weight, net.out.bias)]  # fmt: skip
-        self._src = self._first_src + (self._second if matmul_dtype != torch.float32 else [])
-        self._dst = self._first_dst + (self._second_mm if matmul_dtype != torch.float32 else [])
-        self._lower_dtype = matmul_dtype != torch.float32
+        self._src = self._first_src + (self._second if self._lower_dtype else [])
+        self._dst = self._first_dst + self._second_mm
         self.consts = (model.policy.split, model.act_dim, float(clip_eps), float(ent_coef), float(vf_coef))
         self._compiled = torch.compile(fused_loss_and_grads, dynamic=False) if compile else None
         self._compiled_rows: int | None = None
