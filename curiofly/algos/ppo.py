@@ -115,7 +115,9 @@ class PPO:
         self.all_params = self.main_params + self.int_params
         mm = model.policy.matmul_dtype or torch.float32
         self.fused: FusedPPOStep | None = (
-            FusedPPOStep(model, mm, cfg.clip_eps, cfg.ent_coef, cfg.vf_coef) if cfg.fused_update else None
+            FusedPPOStep(model, mm, cfg.clip_eps, cfg.ent_coef, cfg.vf_coef, compile=cfg.compile_update)
+            if cfg.fused_update
+            else None
         )
 
     def _adam_plan(self) -> list[tuple[list[Tensor], list[Tensor], list[Tensor], list[Tensor], dict]] | None:

@@ -108,6 +108,7 @@ def bench_train(
     epochs: int | None = None,
     minibatch_size: int | None = None,
     measure_peaks: bool = True,
+    compile_update: bool = False,
 ) -> dict[str, Any]:
     """Time ``iterations`` training iterations after ``warmup`` ones; return the figures as a dict.
 
@@ -139,6 +140,7 @@ def bench_train(
             base.ppo,
             epochs=base.ppo.epochs if epochs is None else epochs,
             minibatch_size=base.ppo.minibatch_size if minibatch_size is None else minibatch_size,
+            compile_update=compile_update,
         ),
     )
     curiosity = CURIOSITY[algo](cfg)
@@ -197,6 +199,7 @@ def bench_train(
         "threads": torch.get_num_threads(),
         "device": device,
         "matmul_dtype": str(mm_dtype).removeprefix("torch."),
+        "compile_update": compile_update,
         # The update's rate is counted against the peak of its second-layer dtype (90 % of its FLOPs).
         "update_peak_gflop_per_s": peaks.get(str(mm_dtype).removeprefix("torch.")),
         "peak_float32_gflop_per_s": peaks.get("float32"),
@@ -227,6 +230,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--matmul-dtype", choices=("auto", "float32", "bfloat16"), default="auto",
                         help="dtype of the networks' second-layer matmuls (auto: bfloat16 where AMX / "
                         "AVX512-BF16 runs it natively; float32 forces the paper's precision)")  # fmt: skip
+    parser.add_argument("--compile-update", action="store_true",
+                        help="torch.compile the fused PPO minibatch step")  # fmt: skip
     parser.add_argument(
         "--within-episodes",
         action="store_true",
@@ -246,7 +251,8 @@ def main(argv: list[str] | None = None) -> int:
     background = None if args.background == "config" else args.background
     r = bench_train(args.algo, args.task, args.num_envs, args.steps_per_env, args.iterations, args.warmup,
                     args.heads, args.threads, args.env_compile, args.device, matmul_dtype=args.matmul_dtype,
-                    within_episodes=args.within_episodes, background=background)  # fmt: skip
+                    within_episodes=args.within_episodes, background=background,
+                    compile_update=args.compile_update)  # fmt: skip
     head = (
         f"{args.algo} on {r['task']}, {r['heads']} value head(s), N={r['num_envs']} x T={r['steps_per_env']}"
     )

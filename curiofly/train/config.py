@@ -114,6 +114,9 @@ class PPOConfig:
     """Compute each minibatch's gradients with the hand-written backward of `curiofly.algos.ppo_fused`
     (same loss, same gradients, several times faster on a CPU); False: `ppo_loss` + autograd, the
     reference it is tested against."""
+    compile_update: bool = False
+    """torch.compile the fused minibatch step (with fused_update): measured 5-7 % faster updates on a
+    2-core CPU, after a compile of ~20 s at the start of the run (cached on disk for later runs)."""
 
     def __post_init__(self) -> None:
         for name in ("gamma", "gae_lambda"):

@@ -94,3 +94,16 @@ def test_last_smaller_minibatch_runs():
     ppo = PPO(model, PPOConfig(epochs=1, minibatch_size=100))
     out = ppo.update(_batch(model, b=250), torch.Generator().manual_seed(0))
     assert out["ppo/minibatches"] == 3.0 and math.isfinite(out["loss/total"])
+
+
+@pytest.mark.slow
+def test_compiled_step_matches_eager():
+    cfg = PPOConfig(epochs=2, minibatch_size=96)
+    models = [_model(2, True, None) for _ in range(2)]
+    batch = _batch(models[0])
+    for model, compiled in zip(models, (False, True), strict=True):
+        PPO(model, dataclasses.replace(cfg, compile_update=compiled)).update(
+            batch, torch.Generator().manual_seed(3)
+        )
+    for p, q in zip(models[0].parameters(), models[1].parameters(), strict=True):
+        assert torch.allclose(p, q, rtol=1e-5, atol=1e-7)
