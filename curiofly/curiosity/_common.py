@@ -2,12 +2,13 @@
 
 from __future__ import annotations
 
-import functools
 import time
 from contextlib import AbstractContextManager
 from typing import Any
 
 import torch
+
+from curiofly.nets.precision import bf16_matmul_supported
 
 __all__ = [
     "Stopwatch",
@@ -24,18 +25,10 @@ def fused_adam_supported(device: torch.device) -> bool:
     return device.type in ("cpu", "cuda")
 
 
-@functools.cache
 def cpu_has_native_bf16() -> bool:
-    """Whether this CPU multiplies bfloat16 in hardware (AMX-BF16 or AVX512-BF16; Linux /proc/cpuinfo)."""
-    try:
-        with open("/proc/cpuinfo") as f:
-            for line in f:
-                if line.startswith("flags"):
-                    flags = set(line.split(":", 1)[1].split())
-                    return bool(flags & {"amx_bf16", "avx512_bf16"})
-    except OSError:
-        pass
-    return False
+    """Whether this CPU multiplies bfloat16 in hardware (AMX-BF16 or AVX512-BF16); the same test as the
+    PPO networks' 'auto' matmul dtype (`curiofly.nets.precision`)."""
+    return bf16_matmul_supported("cpu")
 
 
 def resolve_compute_dtype(setting: str, device: torch.device) -> str:
