@@ -163,15 +163,13 @@ class PPO:
 
     def _clip(self) -> Tensor:
         cfg = self.cfg
-        if cfg.grad_clip == "per-tensor":  # per tensor: one pass over both optimisers' tensors
+        if cfg.grad_clip == "per-tensor":  # per tensor: one pass over both optimisers' tensors at once
             return clip_grad_per_tensor_(self.all_params, cfg.max_grad_norm)
         norms = []
         for params in (self.main_params, self.int_params):
             if not params:
                 continue
-            if cfg.grad_clip == "per-tensor":
-                norms.append(clip_grad_per_tensor_(params, cfg.max_grad_norm))
-            elif cfg.grad_clip == "global":
+            if cfg.grad_clip == "global":
                 norms.append(torch.nn.utils.clip_grad_norm_(params, cfg.max_grad_norm, foreach=True))
             else:
                 grads = [p.grad for p in params if p.grad is not None]

@@ -179,7 +179,7 @@ def _checkpoint(run_dir: Path, model: SAC, cfg: SACTrainConfig, counters: dict[s
         "replay_buffer": _buffer_state(_replay(model)) if cfg.checkpoint_replay_buffer else None,
         # SB3 samples replay minibatches from numpy's legacy global generator
         "rng": {"torch": torch.get_rng_state(), "numpy": np.random.get_state()},  # noqa: NPY002
-        "counters": dict(counters, env_steps=model.num_timesteps),
+        "counters": dict(counters, env_steps=model.num_timesteps * cfg.task_config.action_repeat),
         "config": config_to_dict(dataclasses.replace(cfg, resume="")),
     }
     return save_checkpoint(run_dir, counters["iteration"], state, cfg.output.keep_checkpoints)
@@ -227,9 +227,16 @@ def _save_visitation(
 
 # ------------------------------------------------------------------------------------- the run
 def _train_window(
-    model: SAC, vec: SB3VecEnv, sb3_logger: _WindowLogger, boundary: int, chunk: int, progress: Progress
+    model: SAC,
+    vec: SB3VecEnv,
+    sb3_logger: _WindowLogger,
+    boundary: int,
+    chunk: int,
+    progress: Progress,
+    repeat: int,
 ) -> dict[str, float]:
-    """Train until ``model.num_timesteps`` reaches ``boundary``; the window's metrics row (PPO's columns)."""
+    """Train until ``model.num_timesteps`` (agent steps) reaches ``boundary``; the window's metrics row
+    (PPO's columns; ``repeat`` environment steps per agent step)."""
     n = vec.num_envs
     vec.start_window((boundary - model.num_timesteps) // n)
     t0, env0, steps0 = time.perf_counter(), vec.env_time_s, model.num_timesteps
@@ -237,8 +244,9 @@ def _train_window(
         k = min(chunk, boundary - model.num_timesteps)
         # one learn() call is exactly k steps of one long learn(): SB3 keeps its counters and last obs
         model.learn(k, reset_num_timesteps=False, log_interval=None)  # type: ignore[arg-type]
-        progress.update(k, {})
-    wall, env_s, steps = time.perf_counter() - t0, vec.env_time_s - env0, model.num_timesteps - steps0
+        progress.update(k * repeat, {})
+    wall, env_s = time.perf_counter() - t0, vec.env_time_s - env0
+    steps = (model.num_timesteps - steps0) * repeat
     metrics = vec.summarize_window()
     metrics.update(dict.fromkeys(PPO_ONLY_COLUMNS, math.nan))
     metrics["time/curiosity_s"] = 0.0
@@ -307,26 +315,28 @@ def train_sac(
     saved = json.dumps(config_to_dict(dataclasses.replace(cfg, resume="")), indent=1)
     atomic_write_text(run_dir / "config.json", saved + "\n")
     logger = MetricsLogger(run_dir, cfg.output.tensorboard, resume_iteration)
-    window = cfg.window_steps
+    # SB3 counts agent steps; the budget, the window and the logs count environment steps (SPEC §1)
+    repeat = cfg.task_config.action_repeat
+    window = cfg.window_steps // repeat
     total = cfg.num_iterations * window
     unit = cfg.num_envs * cfg.sac.train_freq
     chunk = unit * max(1, _CHUNK_STEPS // unit)
-    progress = Progress(total, model.num_timesteps, cfg.output.progress)
+    progress = Progress(total * repeat, model.num_timesteps * repeat, cfg.output.progress)
     vis_start = counters["iteration"] + 1
     ckpt_path = latest_checkpoint(run_dir)
     try:
         while model.num_timesteps < total:
             boundary = (model.num_timesteps // window + 1) * window
-            metrics = _train_window(model, vec, sb3_logger, boundary, chunk, progress)
+            metrics = _train_window(model, vec, sb3_logger, boundary, chunk, progress, repeat)
             counters["iteration"] += 1
-            counters["env_steps"] = model.num_timesteps
+            counters["env_steps"] = model.num_timesteps * repeat
             counters["episodes"] += int(metrics.get("episode/count", 0))
             counters["elapsed_s"] += metrics["time/rollout_s"] + metrics["time/update_s"]
             it = counters["iteration"]
-            logger.log(it, model.num_timesteps, counters["elapsed_s"], metrics)
+            logger.log(it, counters["env_steps"], counters["elapsed_s"], metrics)
             progress.update(0, metrics)
             if it % cfg.output.visitation_every == 0:
-                _save_visitation(run_dir, vec, vis_start, it, model.num_timesteps, cfg.task_config)
+                _save_visitation(run_dir, vec, vis_start, it, counters["env_steps"], cfg.task_config)
                 vis_start = it + 1
             if it % cfg.output.checkpoint_every == 0:
                 ckpt_path = _checkpoint(run_dir, model, cfg, counters)
@@ -335,7 +345,8 @@ def train_sac(
         ckpt_path = _checkpoint(run_dir, model, cfg, counters)
         logger.close()
         print(
-            f"\ninterrupted at iteration {counters['iteration']} ({model.num_timesteps:,} env steps); "
+            f"\ninterrupted at iteration {counters['iteration']} "
+            f"({model.num_timesteps * repeat:,} env steps); "
             f"checkpoint {ckpt_path}\ncontinue with: curiofly train --resume {run_dir}",
             file=sys.stderr,
         )
@@ -344,7 +355,7 @@ def train_sac(
     logger.close()
     it = counters["iteration"]
     if vis_start <= it:
-        _save_visitation(run_dir, vec, vis_start, it, model.num_timesteps, cfg.task_config)
+        _save_visitation(run_dir, vec, vis_start, it, model.num_timesteps * repeat, cfg.task_config)
     if ckpt_path is None or not ckpt_path.name.endswith(f"{it:07d}.pt"):
         ckpt_path = _checkpoint(run_dir, model, cfg, counters)
     info = {**counters, "algo": "sac", "task": cfg.task, "iterations": it, "checkpoint": ckpt_path}
@@ -413,7 +424,7 @@ def parse_sac_config(argv: list[str]) -> SACTrainConfig:
             raise ValueError(f"--resume {resume}: a {data.get('algo')!r} run, not a SAC run")
         base = dataclasses.replace(config_from_dict(SACTrainConfig, data), resume=resume)
     else:
-        base = task_base(flag_value(argv, "--task") or "l2fc")
+        base = task_base(flag_value(argv, "--task") or "l2fc", flag_value(argv, "--preset"))
     description = (
         "Train Stable-Baselines3's SAC (default hyperparameters, SPEC §8) on a curiofly task and write a run "
         "folder like PPO's (config.json, metrics.csv/jsonl, tb/, visitation/, checkpoints/, eval/)."

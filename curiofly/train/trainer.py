@@ -13,6 +13,13 @@ update, so the stored log-probabilities are exactly those of the policy being up
 3. values V (and V_C) of every s_t and s_{t+1} in one batched pass, per-head GAE, combined advantage;
 4. PPO update;
 5. the observation normaliser absorbs the rollout's observations.
+
+A curiosity module with a lookahead L > 0 (HCM: 2n - 2) completes a step's r_int only once it has seen
+the L steps after it. The buffer then holds T + L steps per copy: PPO trains on the first T, whose r_int
+is complete, and the last L are held over as the next update's first steps (the first rollout collects
+T + L). Held-over steps were sampled by the policy before the previous update; their stored
+log-probabilities are those of that behaviour policy, so PPO's ratio stays the right importance weight,
+and their values are recomputed with the current networks, as every step's are.
 """
 
 from __future__ import annotations
@@ -132,13 +139,23 @@ class Trainer:
             raise ValueError(
                 f"NetConfig.split must be below the observation size {obs_dim}, got {cfg.net.split}"
             )
+        self.lookahead = 0 if curiosity is None else curiosity.lookahead
+        """L: steps of each rollout held over to the next update (the curiosity module's lookahead)."""
+        t, n = cfg.steps_per_env, cfg.num_envs
+        if self.lookahead >= t:
+            raise ValueError(
+                f"TrainConfig.steps_per_env ({t}) must exceed the curiosity module's lookahead "
+                f"({self.lookahead} steps held over per update; HCM: 2 x segment_length - 2)"
+            )
         self.model = build_model(cfg, obs_dim, act_dim, heads)
         self.obs_rms = RunningMeanStd((obs_dim,), cfg.net.obs_clip, cfg.net.obs_var_floor).to(self.device)
         self.ppo = PPO(self.model, cfg.ppo)
         self.generator = torch.Generator(device=self.device).manual_seed(cfg.seed + 1)  # actions, minibatches
-        t, n = cfg.steps_per_env, cfg.num_envs
-        self.buffer = RolloutBuffer(t, n, obs_dim, act_dim, self.device, torch.float32)
-        self.stats = EpisodeStats(t, n, self.device)
+        self.buffer = RolloutBuffer(t + self.lookahead, n, obs_dim, act_dim, self.device, torch.float32)
+        self.stats = EpisodeStats(t + self.lookahead, n, self.device)
+        self._held = 0  # steps at the buffer's front held over from the previous rollout
+        self._repeat = cfg.task_config.action_repeat  # environment steps per agent step
+        self._authors_gae = cfg.ppo.success_delta == "authors"  # record success steps for their GAE
         self.iteration = 0  # PPO updates done
         self.env_steps = 0  # environment steps taken in training
         self.episodes = 0  # training episodes finished
@@ -157,9 +174,15 @@ class Trainer:
         obs_n = (obs - mean_obs).mul_(inv_std).clamp_(-self.obs_rms.clip, self.obs_rms.clip)  # (N, O)
         return self.model.action_mean(obs_n)
 
+    @property
+    def new_steps(self) -> int:
+        """Agent steps per copy that the next `collect` takes: T, or T + L before the first update."""
+        return self.buffer.num_steps - self._held
+
     @torch.no_grad()
     def collect(self) -> dict[str, float]:
-        """Fill the rollout buffer with T steps of every copy; returns the episode and reward means.
+        """Fill the rollout buffer behind the held-over steps with `new_steps` steps of every copy;
+        returns the means of the episodes that ended and of the new steps' rewards.
 
         The control loop does only what must happen step by step -- act, step the env -- and keeps
         references to what the env returns; the buffer, the episode statistics and the final-observation
@@ -169,17 +192,21 @@ class Trainer:
         if self._obs is None:
             obs, _ = self.env.reset(seed=self._reset_seed)
             self._obs = obs.to(torch.float32)
+        if self.cfg.horizon_reset:  # the authors' ground start with yaw 0 at every rollout start
+            self._obs = self.env.horizon_reset().to(torch.float32)  # type: ignore[attr-defined]
         obs = self._obs
         buf = self.buffer
-        t_steps, n = buf.num_steps, buf.num_envs
+        held = self._held
+        new, n = buf.num_steps - held, buf.num_envs
+        block = buf.rows(held, buf.num_steps)  # views of the steps this rollout writes
         mean_obs, inv_std = (s.to(torch.float32) for s in self.obs_rms.scale())
         model = self.model
         # The whole rollout's action noise in one draw; its log-density does not depend on the mean.
-        noise = torch.randn((t_steps, n, buf.actions.shape[2]), generator=self.generator, device=self.device)
-        buf.logp.copy_(model.noise_log_prob(noise))  # (T, N)
+        noise = torch.randn((new, n, buf.actions.shape[2]), generator=self.generator, device=self.device)
+        block.logp.copy_(model.noise_log_prob(noise))  # (T, N)
         scaled = (noise * model.log_std.exp()).unbind(0)  # T x (N, A)
         steps: list[tuple[Tensor, Tensor, Tensor, Tensor, Tensor, dict[str, Any]]] = []
-        for t in range(t_steps):
+        for t in range(new):
             actions = self._policy_mean(obs, mean_obs, inv_std).add_(scaled[t])  # (N, A)
             next_obs, reward, terminated, truncated, info = self.env.step(actions)
             if steps and next_obs is steps[-1][4]:  # an env that reuses its output tensors
@@ -189,18 +216,23 @@ class Trainer:
                 info = _clone_info(info)
             steps.append((actions, reward, terminated, truncated, next_obs, info))
             obs = next_obs
-        _store_block(buf, self.stats, self._obs, steps)
+        _store_block(block, self.stats, self._obs, steps)
+        if self._authors_gae:
+            success = torch.stack([i["episode"]["success"] for i in (s[5] for s in steps)]).to(torch.bool)
+            torch.logical_and(block.terminated, success, out=block.success)
         self._obs = obs.to(torch.float32)
-        self.env_steps += t_steps * n
-        out = self.stats.summarize()
+        self.env_steps += new * n * self._repeat
+        out = self.stats.summarize(new)
         self.episodes += int(out.get("episode/count", 0))
-        out["reward/ext"] = float(buf.rewards.mean())
+        out["reward/ext"] = float(buf.rewards[held:].mean())
         return out
 
     # -------------------------------------------------------------------------------------- learning
     @torch.no_grad()
-    def _advantages(self, rewards_int: Tensor | None) -> TrainBatch:
-        buf = self.buffer
+    def _advantages(self, rewards_int: Tensor | None, buf: RolloutBuffer | None = None) -> TrainBatch:
+        """The PPO batch of the steps in ``buf`` (T, N; default: the buffer's first T, those PPO trains
+        on), with r_int (T, N) for the curiosity head."""
+        buf = self.buffer.rows(0, self.cfg.steps_per_env) if buf is None else buf
         t, n, o = buf.obs.shape
         both = torch.cat((buf.obs.reshape(t * n, o), buf.next_obs.reshape(t * n, o)))  # (2B, O)
         both_n = self.obs_rms.normalize(both)
@@ -214,8 +246,9 @@ class Trainer:
             rewards = torch.cat((rewards, r_int.to(rewards.dtype).unsqueeze(-1)), -1)  # (T, N, 2)
         p = self.cfg.ppo
         adv = compute_advantages(
-            rewards, values, next_values, buf.terminated, buf.truncated, p.gamma, p.gae_lambda
-        )
+            rewards, values, next_values, buf.terminated, buf.truncated, p.gamma, p.gae_lambda,
+            reward_only=buf.success if self._authors_gae else None,
+        )  # fmt: skip
         b = t * n
         return TrainBatch(
             obs=both_n[:b],
@@ -227,22 +260,29 @@ class Trainer:
         )
 
     def learn(self) -> dict[str, float]:
-        """Curiosity, advantages, PPO update and normaliser update on the filled buffer."""
+        """Curiosity, advantages, PPO update and normaliser update on the filled buffer; then the last
+        L steps move to the front, held over for the next update."""
         out: dict[str, float] = {}
         r_int = None
+        t = self.cfg.steps_per_env
+        new = self.buffer.rows(self._held, self.buffer.num_steps)  # this rollout's steps
+        trained = self.buffer.rows(0, t)  # the steps PPO trains on (their r_int is complete)
         t0 = time.perf_counter()
         if self.curiosity is not None:
-            block = self.buffer.curiosity_block()
-            r_int = self.curiosity.intrinsic_reward(block)  # (T, N)
+            block = new.curiosity_block()
+            r_int = self.curiosity.intrinsic_reward(block)[-t:]  # (T, N) of the trained steps
             self.curiosity.observe(block)
             out.update({f"curiosity/{k}": v for k, v in self.curiosity.update(self.iteration).items()})
             out["reward/int"] = float(r_int.mean())
         t1 = time.perf_counter()
         if self.cfg.ppo.anneal_lr:
             self.ppo.set_learning_rate(1.0 - self.iteration / self.cfg.num_iterations)
-        batch = self._advantages(r_int)
+        batch = self._advantages(r_int, trained)
         out.update(self.ppo.update(batch, self.generator))
-        self.obs_rms.update(self.buffer.obs)
+        self.obs_rms.update(new.obs)
+        if self.lookahead:
+            self.buffer.move_to_front(t)
+            self._held = self.lookahead
         self.iteration += 1
         out["time/curiosity_s"] = t1 - t0
         return out
@@ -250,11 +290,11 @@ class Trainer:
     def iterate(self) -> dict[str, float]:
         """One rollout and one update; returns every metric of the iteration (dict[str, float])."""
         t0 = time.perf_counter()
+        steps = self.new_steps * self.buffer.num_envs * self._repeat
         metrics = self.collect()
         t1 = time.perf_counter()
         metrics.update(self.learn())
         t2 = time.perf_counter()
-        steps = self.buffer.num_steps * self.buffer.num_envs
         self.elapsed_s += t2 - t0
         metrics["time/rollout_s"] = t1 - t0
         metrics["time/update_s"] = t2 - t1 - metrics["time/curiosity_s"]
@@ -304,6 +344,7 @@ class Trainer:
         if self.curiosity is not None and state.get("curiosity") is not None:
             self.curiosity.load_state_dict(state["curiosity"])
         self._obs = None
+        self._held = 0
         self._reset_seed = self.cfg.seed + 1_000_003 * self.iteration
 
 
@@ -325,7 +366,8 @@ def _store_block(
     first_obs: Tensor,
     steps: list[tuple[Tensor, Tensor, Tensor, Tensor, Tensor, dict[str, Any]]],
 ) -> None:
-    """Write a rollout's per-step env outputs into the buffer and the episode statistics, block-wise.
+    """Write a rollout's per-step env outputs into ``buf`` (the new steps' rows) and into rows
+    0 ... len(steps) - 1 of the episode statistics, block-wise.
 
     ``steps[t]`` = (actions, reward, terminated, truncated, next_obs, info) of step t (the log-probs are
     already in the buffer); the stored
@@ -352,12 +394,12 @@ def _store_block(
         if stats.episode_keys:
             columns = [torch.stack([i["episode"][k] for i in rest]).to(stats.episode.dtype)
                        for k in stats.episode_keys]  # fmt: skip
-            torch.stack(columns, -1, out=stats.episode[1:])
+            torch.stack(columns, -1, out=stats.episode[1 : len(steps)])
         if stats.term_keys:
             columns = [torch.stack([i["reward_terms"][k] for i in rest]).to(stats.terms.dtype)
                        for k in stats.term_keys]  # fmt: skip
-            torch.stack(columns, -1, out=stats.terms[1:])
+            torch.stack(columns, -1, out=stats.terms[1 : len(steps)])
         if "done" in infos[0].get("episode", {}):
-            stats.done[1:].copy_(torch.stack([i["episode"]["done"] for i in rest]))
+            stats.done[1 : len(steps)].copy_(torch.stack([i["episode"]["done"] for i in rest]))
         else:
-            stats.done[1:].copy_(done[1:])
+            stats.done[1 : len(steps)].copy_(done[1:])
