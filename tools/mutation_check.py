@@ -111,8 +111,8 @@ MUTATIONS: tuple[Mutation, ...] = (
     Mutation(
         "trainer-bootstraps-from-the-reset-obs",
         TRAINER,
-        "stored_next = next_obs if final is None else torch.where(done.unsqueeze(-1), final, next_obs)",
-        "stored_next = next_obs",
+        "torch.where(done.unsqueeze(-1), final, buf.next_obs, out=buf.next_obs)",
+        "pass",
         "a truncation bootstraps from V(next episode's first obs), not V(final obs)",
         (T_ADV,),
     ),

@@ -12,8 +12,15 @@ from typing import Any
 import torch
 from torch import Tensor, nn
 
+from curiofly.algos.ppo_fused import FusedPPOStep
 from curiofly.nets.actor_critic import ActorCritic
-from curiofly.storage.rollout import Minibatch, TrainBatch, iterate_minibatches
+from curiofly.storage.rollout import (
+    Minibatch,
+    TrainBatch,
+    iterate_minibatches,
+    iterate_packed_minibatches,
+    pack_batch,
+)
 from curiofly.train.config import PPOConfig
 
 __all__ = ["PPO", "clip_grad_per_tensor_", "clipped_surrogate", "explained_variance", "ppo_loss"]
@@ -105,6 +112,48 @@ class PPO:
             self.optimizers.append(
                 torch.optim.Adam(self.int_params, lr=cfg.lr_int, eps=cfg.adam_eps, fused=fused)
             )
+        self.all_params = self.main_params + self.int_params
+        mm = model.policy.matmul_dtype or torch.float32
+        self.fused: FusedPPOStep | None = (
+            FusedPPOStep(model, mm, cfg.clip_eps, cfg.ent_coef, cfg.vf_coef, compile=cfg.compile_update)
+            if cfg.fused_update
+            else None
+        )
+
+    def _adam_plan(self) -> list[tuple[list[Tensor], list[Tensor], list[Tensor], list[Tensor], dict]] | None:
+        """The lists `_adam_step` hands to the fused Adam kernel, one entry per distinct set of
+        hyperparameters (so one entry when lr == lr_int); None until every parameter has its state
+        (the first step goes through ``Optimizer.step``)."""
+        plan: dict[tuple, tuple[list[Tensor], list[Tensor], list[Tensor], list[Tensor], dict]] = {}
+        for opt in self.optimizers:
+            for group in opt.param_groups:
+                if group["amsgrad"] or group["maximize"] or group["weight_decay"] or not group["fused"]:
+                    return None
+                key = (group["lr"], *group["betas"], group["eps"])
+                entry = plan.setdefault(key, ([], [], [], [], group))
+                for p in group["params"]:
+                    state = opt.state.get(p)
+                    if not state:
+                        return None
+                    entry[0].append(p)
+                    entry[1].append(state["exp_avg"])
+                    entry[2].append(state["exp_avg_sq"])
+                    entry[3].append(state["step"])
+        return list(plan.values())
+
+    def _adam_step(self, plan: list | None) -> None:
+        """Both optimisers' steps: torch.optim.Adam(fused=True)'s arithmetic, without its per-call
+        Python bookkeeping (which costs as much as the kernel at these sizes)."""
+        if plan is None:
+            for opt in self.optimizers:
+                opt.step()
+            return
+        for params, exp_avgs, exp_avg_sqs, steps, group in plan:
+            torch._foreach_add_(steps, 1)
+            beta1, beta2 = group["betas"]
+            torch._fused_adam_(params, [p.grad for p in params], exp_avgs, exp_avg_sqs, [], steps,
+                               lr=group["lr"], beta1=beta1, beta2=beta2, weight_decay=0.0, eps=group["eps"],
+                               amsgrad=False, maximize=False)  # fmt: skip
 
     def set_learning_rate(self, fraction: float) -> None:
         """Scale both optimisers' learning rates to ``fraction`` of their configured values."""
@@ -114,13 +163,13 @@ class PPO:
 
     def _clip(self) -> Tensor:
         cfg = self.cfg
+        if cfg.grad_clip == "per-tensor":  # per tensor: one pass over both optimisers' tensors at once
+            return clip_grad_per_tensor_(self.all_params, cfg.max_grad_norm)
         norms = []
         for params in (self.main_params, self.int_params):
             if not params:
                 continue
-            if cfg.grad_clip == "per-tensor":
-                norms.append(clip_grad_per_tensor_(params, cfg.max_grad_norm))
-            elif cfg.grad_clip == "global":
+            if cfg.grad_clip == "global":
                 norms.append(torch.nn.utils.clip_grad_norm_(params, cfg.max_grad_norm, foreach=True))
             else:
                 grads = [p.grad for p in params if p.grad is not None]
@@ -142,17 +191,31 @@ class PPO:
         batch = batch._replace(advantages=adv)
         totals = torch.zeros(5 + heads + 1, device=adv.device)
         count = 0
-        for mb in iterate_minibatches(batch, cfg.minibatch_size, cfg.epochs, generator):
-            loss, stats = ppo_loss(self.model, mb, cfg)
-            for opt in self.optimizers:
-                opt.zero_grad(set_to_none=True)
-            loss.backward()
-            grad_norm = self._clip()
-            for opt in self.optimizers:
-                opt.step()
-            totals[:-1] += stats
-            totals[-1] += grad_norm
-            count += 1
+        if self.fused is not None:  # hand-written backward: the same gradients, set directly
+            plan = self._adam_plan()
+            for rows in iterate_packed_minibatches(
+                pack_batch(batch), cfg.minibatch_size, cfg.epochs, generator
+            ):
+                stats = self.fused(rows)
+                grad_norm = self._clip()
+                self._adam_step(plan)
+                if plan is None:
+                    plan = self._adam_plan()
+                totals[:-1] += stats
+                totals[-1] += grad_norm
+                count += 1
+        else:  # the reference: ppo_loss + autograd
+            for mb in iterate_minibatches(batch, cfg.minibatch_size, cfg.epochs, generator):
+                loss, stats = ppo_loss(self.model, mb, cfg)
+                for opt in self.optimizers:
+                    opt.zero_grad(set_to_none=True)
+                loss.backward()
+                grad_norm = self._clip()
+                for opt in self.optimizers:
+                    opt.step()
+                totals[:-1] += stats
+                totals[-1] += grad_norm
+                count += 1
         means = (totals / max(count, 1)).tolist()
         ev = explained_variance(batch.values_old, batch.returns).tolist()
         out = {

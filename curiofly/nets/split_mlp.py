@@ -11,7 +11,11 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor, nn
 
-__all__ = ["SplitInputMLP", "normc_"]
+__all__ = ["LOW_PRECISION_MIN_ROWS", "SplitInputMLP", "normc_"]
+
+LOW_PRECISION_MIN_ROWS = 128
+"""Batches smaller than this multiply in float32 whatever ``matmul_dtype`` says: at N = 16 (a rollout
+step) the casts and oneDNN's per-call cost of a bfloat16 matmul exceed the float32 matmul itself."""
 
 
 @torch.no_grad()
@@ -36,8 +40,9 @@ class SplitInputMLP(nn.Module):
         out_dim: output size (4 action means, or 1 value).
         out_std: norm of each output unit's initial weight row (Baselines: 0.01 policy, 1.0 value).
         generator: random stream for the initial weights.
-        matmul_dtype: if given (torch.bfloat16), the second layer -- 90% of the FLOPs -- multiplies in this
-            dtype (AMX / tensor cores), accumulating and returning float32; weights stay float32.
+        matmul_dtype: if given (torch.bfloat16; float32 means None), the second layer -- 90% of the
+            FLOPs -- multiplies in this dtype (AMX / tensor cores), accumulating and returning float32;
+            weights stay float32. Batches below `LOW_PRECISION_MIN_ROWS` rows stay float32.
 
     >>> net = SplitInputMLP(38, 28, 256, 4, generator=torch.Generator().manual_seed(0))
     >>> net(torch.zeros(5, 38)).shape
@@ -60,7 +65,7 @@ class SplitInputMLP(nn.Module):
         if hidden < 1 or out_dim < 1:
             raise ValueError(f"SplitInputMLP hidden and out_dim must be >= 1, got {hidden!r}, {out_dim!r}")
         self.split = split
-        self.matmul_dtype = matmul_dtype
+        self.matmul_dtype = None if matmul_dtype == torch.float32 else matmul_dtype
         self.first = nn.Linear(split, hidden)
         self.second = nn.Linear(hidden + obs_dim - split, hidden)
         self.out = nn.Linear(hidden, out_dim)
@@ -73,7 +78,7 @@ class SplitInputMLP(nn.Module):
         head, tail = obs[..., : self.split], obs[..., self.split :]  # (B, 28), (B, 10)
         h = torch.tanh(F.linear(head, self.first.weight, self.first.bias))  # (B, 256)
         z = torch.cat((h, tail), dim=-1)  # (B, 266)
-        if self.matmul_dtype is None:
+        if self.matmul_dtype is None or obs.shape[0] < LOW_PRECISION_MIN_ROWS:
             h = torch.tanh(F.linear(z, self.second.weight, self.second.bias))  # (B, 256)
         else:  # tanh stays in float32: bfloat16 tanh is slow on CPU
             low = F.linear(z.to(self.matmul_dtype), self.second.weight.to(self.matmul_dtype))

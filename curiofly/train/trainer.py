@@ -36,6 +36,7 @@ from curiofly.algos.ppo import PPO
 from curiofly.curiosity.base import CuriosityModule
 from curiofly.nets.actor_critic import ActorCritic
 from curiofly.nets.normalizer import RunningMeanStd
+from curiofly.nets.precision import resolve_matmul_dtype
 from curiofly.storage.rollout import RolloutBuffer, TrainBatch
 from curiofly.train.config import TrainConfig
 from curiofly.train.episode_stats import EpisodeStats
@@ -97,7 +98,7 @@ def build_model(cfg: TrainConfig, obs_dim: int, act_dim: int, num_value_heads: i
         policy_out_std=n.policy_out_std,
         value_out_std=n.value_out_std,
         generator=gen,
-        matmul_dtype=None if n.matmul_dtype == "float32" else torch.bfloat16,
+        matmul_dtype=resolve_matmul_dtype(n.matmul_dtype, cfg.device),
     )
     return model.to(cfg.device)
 
@@ -168,6 +169,11 @@ class Trainer:
         return self.model.num_value_heads
 
     # ------------------------------------------------------------------------------------- rollout
+    def _policy_mean(self, obs: Tensor, mean_obs: Tensor, inv_std: Tensor) -> Tensor:
+        """Raw obs (N, O) -> the Gaussian's mean (N, A) on the normalised observation."""
+        obs_n = (obs - mean_obs).mul_(inv_std).clamp_(-self.obs_rms.clip, self.obs_rms.clip)  # (N, O)
+        return self.model.action_mean(obs_n)
+
     @property
     def new_steps(self) -> int:
         """Agent steps per copy that the next `collect` takes: T, or T + L before the first update."""
@@ -176,32 +182,46 @@ class Trainer:
     @torch.no_grad()
     def collect(self) -> dict[str, float]:
         """Fill the rollout buffer behind the held-over steps with `new_steps` steps of every copy;
-        returns the means of the episodes that ended and of the new steps' rewards."""
+        returns the means of the episodes that ended and of the new steps' rewards.
+
+        The control loop does only what must happen step by step -- act, step the env -- and keeps
+        references to what the env returns; the buffer, the episode statistics and the final-observation
+        selection are written once, for the whole block, after the loop (no per-step copies). The action
+        noise of the whole rollout is one draw from the run's generator.
+        """
         if self._obs is None:
             obs, _ = self.env.reset(seed=self._reset_seed)
             self._obs = obs.to(torch.float32)
         if self.cfg.horizon_reset:  # the authors' ground start with yaw 0 at every rollout start
             self._obs = self.env.horizon_reset().to(torch.float32)  # type: ignore[attr-defined]
         obs = self._obs
-        buf, model, gen = self.buffer, self.model, self.generator
-        mean_obs, inv_std = (s.to(torch.float32) for s in self.obs_rms.scale())
-        clip = self.obs_rms.clip
+        buf = self.buffer
         held = self._held
-        for t in range(held, buf.num_steps):
-            obs_n = ((obs - mean_obs) * inv_std).clamp_(-clip, clip)  # (N, O)
-            actions, logp = model.sample(model.action_mean(obs_n), gen)  # (N, A), (N,)
+        new, n = buf.num_steps - held, buf.num_envs
+        block = buf.rows(held, buf.num_steps)  # views of the steps this rollout writes
+        mean_obs, inv_std = (s.to(torch.float32) for s in self.obs_rms.scale())
+        model = self.model
+        # The whole rollout's action noise in one draw; its log-density does not depend on the mean.
+        noise = torch.randn((new, n, buf.actions.shape[2]), generator=self.generator, device=self.device)
+        block.logp.copy_(model.noise_log_prob(noise))  # (T, N)
+        scaled = (noise * model.log_std.exp()).unbind(0)  # T x (N, A)
+        steps: list[tuple[Tensor, Tensor, Tensor, Tensor, Tensor, dict[str, Any]]] = []
+        for t in range(new):
+            actions = self._policy_mean(obs, mean_obs, inv_std).add_(scaled[t])  # (N, A)
             next_obs, reward, terminated, truncated, info = self.env.step(actions)
-            done = terminated | truncated  # (N,)
-            final = info.get("final_obs")
-            stored_next = next_obs if final is None else torch.where(done.unsqueeze(-1), final, next_obs)
-            buf.insert(t, obs, actions, logp, reward, terminated, truncated, stored_next)
-            self.stats.record(t - held, info, done)
-            if self._authors_gae:
-                buf.success[t] = terminated & info["episode"]["success"].to(torch.bool)
+            if steps and next_obs is steps[-1][4]:  # an env that reuses its output tensors
+                next_obs, reward, terminated, truncated = (
+                    x.clone() for x in (next_obs, reward, terminated, truncated)
+                )
+                info = _clone_info(info)
+            steps.append((actions, reward, terminated, truncated, next_obs, info))
             obs = next_obs
-        self._obs = obs
-        new = buf.num_steps - held
-        self.env_steps += new * buf.num_envs * self._repeat
+        _store_block(block, self.stats, self._obs, steps)
+        if self._authors_gae:
+            success = torch.stack([i["episode"]["success"] for i in (s[5] for s in steps)]).to(torch.bool)
+            torch.logical_and(block.terminated, success, out=block.success)
+        self._obs = obs.to(torch.float32)
+        self.env_steps += new * n * self._repeat
         out = self.stats.summarize(new)
         self.episodes += int(out.get("episode/count", 0))
         out["reward/ext"] = float(buf.rewards[held:].mean())
@@ -326,3 +346,60 @@ class Trainer:
         self._obs = None
         self._held = 0
         self._reset_seed = self.cfg.seed + 1_000_003 * self.iteration
+
+
+def _clone_info(info: dict[str, Any]) -> dict[str, Any]:
+    return {k: _clone_info(v) if isinstance(v, dict) else v.clone() if isinstance(v, Tensor) else v
+            for k, v in info.items()}  # fmt: skip
+
+
+def _stack_into(out: Tensor, tensors: list[Tensor]) -> Tensor:
+    """torch.stack(tensors) written into ``out`` (T, ...), converting the dtype where it differs."""
+    if all(x.dtype == out.dtype for x in tensors):
+        return torch.stack(tensors, out=out)
+    return out.copy_(torch.stack(tensors))
+
+
+def _store_block(
+    buf: RolloutBuffer,
+    stats: EpisodeStats,
+    first_obs: Tensor,
+    steps: list[tuple[Tensor, Tensor, Tensor, Tensor, Tensor, dict[str, Any]]],
+) -> None:
+    """Write a rollout's per-step env outputs into ``buf`` (the new steps' rows) and into rows
+    0 ... len(steps) - 1 of the episode statistics, block-wise.
+
+    ``steps[t]`` = (actions, reward, terminated, truncated, next_obs, info) of step t (the log-probs are
+    already in the buffer); the stored
+    s_{t+1} is ``info["final_obs"]`` where the episode ended (the env has already reset that copy).
+    """
+    actions, reward, terminated, truncated, next_obs, infos = (list(x) for x in zip(*steps, strict=True))
+    _stack_into(buf.obs, [first_obs, *next_obs[:-1]])
+    _stack_into(buf.actions, actions)
+    _stack_into(buf.rewards, reward)
+    _stack_into(buf.terminated, terminated)
+    _stack_into(buf.truncated, truncated)
+    _stack_into(buf.next_obs, next_obs)
+    done = buf.done  # (T, N)
+    if infos[0].get("final_obs") is not None:
+        final = torch.stack([info["final_obs"] for info in infos]).to(buf.next_obs.dtype)  # (T, N, O)
+        torch.where(done.unsqueeze(-1), final, buf.next_obs, out=buf.next_obs)
+    if not bool(torch.isfinite(buf.actions).all()):
+        raise ValueError("the policy produced non-finite actions (NaN or inf) during the rollout")
+    # episode statistics: step 0 through EpisodeStats.record (it allocates its buffers), the rest at once
+    stats.record(0, infos[0], done[0])
+    assert stats.episode is not None and stats.done is not None and stats.terms is not None
+    if len(steps) > 1:
+        rest = infos[1:]
+        if stats.episode_keys:
+            columns = [torch.stack([i["episode"][k] for i in rest]).to(stats.episode.dtype)
+                       for k in stats.episode_keys]  # fmt: skip
+            torch.stack(columns, -1, out=stats.episode[1 : len(steps)])
+        if stats.term_keys:
+            columns = [torch.stack([i["reward_terms"][k] for i in rest]).to(stats.terms.dtype)
+                       for k in stats.term_keys]  # fmt: skip
+            torch.stack(columns, -1, out=stats.terms[1 : len(steps)])
+        if "done" in infos[0].get("episode", {}):
+            stats.done[1 : len(steps)].copy_(torch.stack([i["episode"]["done"] for i in rest]))
+        else:
+            stats.done[1 : len(steps)].copy_(done[1:])

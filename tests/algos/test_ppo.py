@@ -152,23 +152,32 @@ def test_entropy_bonus_raises_a_learned_log_std() -> None:
     assert (model.log_std.detach() > before + 0.05).all()
 
 
+@pytest.mark.parametrize("fused", [True, False])
 @pytest.mark.parametrize("norm_adv", [True, False])
-def test_advantages_are_standardised_over_the_update_batch(monkeypatch, norm_adv: bool) -> None:
-    """norm_adv: the minibatches see (A - mean A) / std A of the whole batch; without it, A itself."""
+def test_advantages_are_standardised_over_the_update_batch(monkeypatch, norm_adv: bool, fused: bool) -> None:
+    """norm_adv: the minibatches see (A - mean A) / std A of the whole batch; without it, A itself
+    (in the fused step's packed rows and in the autograd reference's minibatches alike)."""
     import curiofly.algos.ppo as ppo_module
+    import curiofly.algos.ppo_fused as fused_module
 
     seen: list[torch.Tensor] = []
     original = ppo_module.ppo_loss
+    original_call = fused_module.FusedPPOStep.__call__
 
     def spy(model, mb, cfg):
         seen.append(mb.advantages.detach().clone())
         return original(model, mb, cfg)
 
+    def spy_call(self, rows):
+        seen.append(rows[:, 38 + 4 + 1].clone())  # packed: obs, actions, logp_old, advantage, returns
+        return original_call(self, rows)
+
     monkeypatch.setattr(ppo_module, "ppo_loss", spy)
+    monkeypatch.setattr(fused_module.FusedPPOStep, "__call__", spy_call)
     model = ActorCritic(num_value_heads=1, generator=torch.Generator().manual_seed(0))
     batch = _batch(heads=1)
     batch = batch._replace(advantages=3.0 + 2.0 * batch.advantages)
-    PPO(model, PPOConfig(epochs=1, minibatch_size=64, norm_adv=norm_adv)).update(batch)
+    PPO(model, PPOConfig(epochs=1, minibatch_size=64, norm_adv=norm_adv, fused_update=fused)).update(batch)
     got = torch.cat(seen).sort().values
     a = batch.advantages
     expected = ((a - a.mean()) / a.std() if norm_adv else a).sort().values
