@@ -142,6 +142,12 @@ class Trainer:
         self.lookahead = 0 if curiosity is None else curiosity.lookahead
         """L: steps of each rollout held over to the next update (the curiosity module's lookahead)."""
         t, n = cfg.steps_per_env, cfg.num_envs
+        if self.lookahead and cfg.horizon_reset:
+            raise ValueError(
+                "TrainConfig.horizon_reset cuts the episodes at every rollout start, but the curiosity "
+                f"module holds {self.lookahead} steps over the cut (HCM's complete_bonus): set "
+                "--hcm.no-complete-bonus with --horizon-reset"
+            )
         if self.lookahead >= t:
             raise ValueError(
                 f"TrainConfig.steps_per_env ({t}) must exceed the curiosity module's lookahead "

@@ -92,3 +92,8 @@ def test_plain_ppo_holds_nothing_over(fake_env_cls) -> None:
 def test_lookahead_must_be_shorter_than_the_rollout(fake_env_cls) -> None:
     with pytest.raises(ValueError, match="steps_per_env"):
         Trainer(config(), env=fake_env_cls(N), curiosity=LateCuriosity(lookahead=T))
+
+
+def test_horizon_reset_cannot_cut_through_held_over_steps(fake_env_cls) -> None:
+    with pytest.raises(ValueError, match="horizon_reset"):
+        Trainer(config(horizon_reset=True), env=fake_env_cls(N), curiosity=LateCuriosity())
