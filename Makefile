@@ -17,7 +17,7 @@ $(STAMP): pyproject.toml
 	$(VENV)/bin/python -m pip install --quiet -e '.[dev]'
 	touch $(STAMP)
 
-# The main job: the paper's PPO+HCM on L2FC (preset 'paper', 1.5M env steps, about 10 min on 2 cores:
+# The main job: the paper's PPO+HCM on L2FC (preset 'paper', 1.5M env steps, 10-15 min on 2 cores:
 # the run loop on one core, HCM's training on the other), then an evaluation of the deterministic policy
 # and where the run folder, metrics and figures are.
 demo: $(STAMP)
