@@ -82,26 +82,6 @@ class RolloutBuffer:
         self.truncated = torch.zeros(t, n, dtype=torch.bool, device=device)  # (T, N)
         self.success = torch.zeros(t, n, dtype=torch.bool, device=device)  # (T, N) ended by success at t
 
-    def insert(
-        self,
-        t: int,
-        obs: Tensor,
-        actions: Tensor,
-        logp: Tensor,
-        rewards: Tensor,
-        terminated: Tensor,
-        truncated: Tensor,
-        next_obs: Tensor,
-    ) -> None:
-        """Write step ``t`` (copies, so the env may reuse its tensors); every argument is (N, ...)."""
-        self.obs[t].copy_(obs)
-        self.actions[t].copy_(actions)
-        self.logp[t].copy_(logp)
-        self.rewards[t].copy_(rewards)
-        self.terminated[t].copy_(terminated)
-        self.truncated[t].copy_(truncated)
-        self.next_obs[t].copy_(next_obs)
-
     def rows(self, start: int, stop: int) -> RolloutBuffer:
         """Steps ``start ... stop - 1`` of every copy as a buffer of views (writes go to this one)."""
         view = object.__new__(RolloutBuffer)
