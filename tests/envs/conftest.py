@@ -76,6 +76,19 @@ def place(
     env.state = state
 
 
+def hover_action(env) -> torch.Tensor:
+    """(N, 4) actions whose steady motor command u hovers the vehicle (SPEC §2)."""
+    u = env.vehicle.hover_rotor_speed / 1000.0
+    return torch.full((env.num_envs, 4), 2 * u - 1)
+
+
+def place_hovering(env, pos=(0.0, 0.0, 1.5), **kw) -> None:
+    """`place` the vehicle level at ``pos`` with rotors and command filter at hover."""
+    u = env.vehicle.hover_rotor_speed / 1000.0
+    place(env, pos=pos, rpy_deg=(0.0, 0.0, 0.0), rotor_speed=env.vehicle.hover_rotor_speed,
+          filtered=math.sqrt(u), heading_deg=0.0, **kw)  # fmt: skip
+
+
 @pytest.fixture
 def make() -> Callable[..., BatchedQuadEnv]:
     """``make(cfg, n=1, seed=0)``: an eager env, reset."""

@@ -13,21 +13,10 @@ from curiofly.envs.observation import desired_heading, relative_attitude
 from curiofly.envs.spawn import place_obstacles
 from curiofly.envs.termination import in_goal_region
 
-from .conftest import place, quiet_hover, quiet_l2fc
+from .conftest import hover_action, place, place_hovering, quiet_hover, quiet_l2fc
 
 W = 0.01  # reward_obstacle_weight
 FAR = [(-5.0, -5.0), (5.0, 5.0), (-5.0, 5.0)]  # obstacles out of the way
-
-
-def hover_action(env) -> torch.Tensor:
-    u = env.vehicle.hover_rotor_speed / 1000.0
-    return torch.full((env.num_envs, 4), 2 * u - 1)
-
-
-def place_hovering(env, pos=(0.0, 0.0, 1.5), **kw) -> None:
-    u = env.vehicle.hover_rotor_speed / 1000.0
-    place(env, pos=pos, rpy_deg=(0.0, 0.0, 0.0), rotor_speed=env.vehicle.hover_rotor_speed,
-          filtered=math.sqrt(u), heading_deg=0.0, **kw)  # fmt: skip
 
 
 def yaw_of(quat: torch.Tensor) -> float:

@@ -10,18 +10,7 @@ import torch
 from curiofly.config import SimConfig, VehicleConfig
 from curiofly.envs import EPISODE_KEYS, make_env
 
-from .conftest import place, quiet_hover, quiet_l2fc
-
-
-def hover_action(env) -> torch.Tensor:
-    u = env.vehicle.hover_rotor_speed / 1000.0
-    return torch.full((env.num_envs, 4), 2 * u - 1)
-
-
-def place_hovering(env, pos=(0.0, 0.0, 1.5), **kw) -> None:
-    u = env.vehicle.hover_rotor_speed / 1000.0
-    place(env, pos=pos, rpy_deg=(0.0, 0.0, 0.0), rotor_speed=env.vehicle.hover_rotor_speed,
-          filtered=math.sqrt(u), heading_deg=0.0, **kw)  # fmt: skip
+from .conftest import hover_action, place, place_hovering, quiet_hover, quiet_l2fc
 
 
 def test_contract_attributes_and_shapes() -> None:

@@ -119,16 +119,21 @@ def fake_env_cls():
     return FakeEnv
 
 
-@pytest.fixture
-def patch_build_env(monkeypatch):
-    """Make `curiofly.train.trainer.build_env` (used by train and eval) build FakeEnvs."""
+def _patch_build_env(monkeypatch, env_cls):
+    """Make `curiofly.train.trainer.build_env` (used by train and eval) build ``env_cls`` envs."""
     import curiofly.train.trainer as trainer
 
     def build(cfg, num_envs=None, seed=None, compile=None):
-        return FakeEnv(cfg.num_envs if num_envs is None else num_envs, cfg.seed if seed is None else seed)
+        return env_cls(cfg.num_envs if num_envs is None else num_envs, cfg.seed if seed is None else seed)
 
     monkeypatch.setattr(trainer, "build_env", build)
     return build
+
+
+@pytest.fixture
+def patch_build_env(monkeypatch):
+    """Make `curiofly.train.trainer.build_env` (used by train and eval) build FakeEnvs."""
+    return _patch_build_env(monkeypatch, FakeEnv)
 
 
 class OutcomeEnv(FakeEnv):
@@ -170,10 +175,4 @@ class OutcomeEnv(FakeEnv):
 @pytest.fixture
 def patch_outcome_env(monkeypatch):
     """Make `curiofly.train.trainer.build_env` (train and eval) build OutcomeEnvs."""
-    import curiofly.train.trainer as trainer
-
-    def build(cfg, num_envs=None, seed=None, compile=None):
-        return OutcomeEnv(cfg.num_envs if num_envs is None else num_envs, cfg.seed if seed is None else seed)
-
-    monkeypatch.setattr(trainer, "build_env", build)
-    return build
+    return _patch_build_env(monkeypatch, OutcomeEnv)

@@ -5,7 +5,8 @@ from __future__ import annotations
 import pytest
 import torch
 
-from curiofly.curiosity.base import CuriosityBlock, CuriosityModule
+from curiofly.bench.train import ZeroCuriosity
+from curiofly.curiosity.base import CuriosityBlock
 from curiofly.train.config import OutputConfig, PPOConfig, TrainConfig
 from curiofly.train.trainer import Trainer
 
@@ -25,7 +26,7 @@ def config(**kw) -> TrainConfig:
     return TrainConfig(**base)
 
 
-class LateCuriosity(CuriosityModule):
+class LateCuriosity(ZeroCuriosity):
     """Lookahead L; r_int of output row i is a distinct marker 1000 * call + i, so slicing shows."""
 
     def __init__(self, lookahead: int = L) -> None:
@@ -40,18 +41,6 @@ class LateCuriosity(CuriosityModule):
         self.blocks.append(CuriosityBlock(*(x.clone() for x in block)))
         rows = torch.arange(block.rewards.shape[0], dtype=torch.float32) + 1000 * len(self.blocks)
         return rows[:, None].expand_as(block.rewards).clone()
-
-    def observe(self, block: CuriosityBlock) -> None:
-        pass
-
-    def update(self, ppo_update: int) -> dict[str, float]:
-        return {}
-
-    def state_dict(self):
-        return {}
-
-    def load_state_dict(self, state) -> None:
-        pass
 
 
 def test_held_over_steps_train_with_their_late_r_int(fake_env_cls, monkeypatch) -> None:

@@ -16,7 +16,8 @@ import copy
 import pytest
 import torch
 
-from curiofly.curiosity.base import CuriosityBlock, CuriosityModule
+from curiofly.bench.train import ZeroCuriosity
+from curiofly.curiosity.base import CuriosityBlock
 from curiofly.train.config import OutputConfig, PPOConfig, TrainConfig
 from curiofly.train.trainer import Trainer
 
@@ -77,7 +78,7 @@ class ScriptedEnv:
         return obs.clone(), reward, terminated, truncated, {"final_obs": final, "episode": {"done": done}}
 
 
-class KnownCuriosity(CuriosityModule):
+class KnownCuriosity(ZeroCuriosity):
     """r_int = a fixed random (T, N) tensor, whatever the block."""
 
     def __init__(self) -> None:
@@ -85,18 +86,6 @@ class KnownCuriosity(CuriosityModule):
 
     def intrinsic_reward(self, block: CuriosityBlock) -> torch.Tensor:
         return self.r_int.clone()
-
-    def observe(self, block: CuriosityBlock) -> None:
-        pass
-
-    def update(self, ppo_update: int) -> dict[str, float]:
-        return {}
-
-    def state_dict(self):
-        return {}
-
-    def load_state_dict(self, state) -> None:
-        pass
 
 
 def config(**kw) -> TrainConfig:
