@@ -109,6 +109,16 @@ def params(
     return p, i, means
 
 
+@njit(cache=True, inline="always")
+def _rotmat(q0, q1, q2, q3):  # type: ignore[no-untyped-def]
+    """rotations.quat_to_rotmat on scalars, row-major (the formula, without normalising q)."""
+    return (
+        1 - 2 * (q2 * q2 + q3 * q3), 2 * (q1 * q2 - q0 * q3), 2 * (q1 * q3 + q0 * q2),
+        2 * (q1 * q2 + q0 * q3), 1 - 2 * (q1 * q1 + q3 * q3), 2 * (q2 * q3 - q0 * q1),
+        2 * (q1 * q3 - q0 * q2), 2 * (q2 * q3 + q0 * q1), 1 - 2 * (q1 * q1 + q2 * q2),
+    )  # fmt: skip
+
+
 @njit(cache=True)
 def _derivs(s, k, a, sp, sq, P):  # type: ignore[no-untyped-def]
     """dynamics.integrators.derivatives at (quat, vel, omega) = s[3:13] + a k, on scalars.
@@ -118,15 +128,8 @@ def _derivs(s, k, a, sp, sq, P):  # type: ignore[no-untyped-def]
     q0, q1, q2, q3 = s[3] + a * k[0], s[4] + a * k[1], s[5] + a * k[2], s[6] + a * k[3]
     vx, vy, vz = s[7] + a * k[4], s[8] + a * k[5], s[9] + a * k[6]
     wx, wy, wz = s[10] + a * k[7], s[11] + a * k[8], s[12] + a * k[9]
-    r00 = 1 - 2 * (q2 * q2 + q3 * q3)  # rotations.quat_to_rotmat (stage quaternions are not normalised)
-    r01 = 2 * (q1 * q2 - q0 * q3)
-    r02 = 2 * (q1 * q3 + q0 * q2)
-    r10 = 2 * (q1 * q2 + q0 * q3)
-    r11 = 1 - 2 * (q1 * q1 + q3 * q3)
-    r12 = 2 * (q2 * q3 - q0 * q1)
-    r20 = 2 * (q1 * q3 - q0 * q2)
-    r21 = 2 * (q2 * q3 + q0 * q1)
-    r22 = 1 - 2 * (q1 * q1 + q2 * q2)
+    # rotations.quat_to_rotmat (stage quaternions are not normalised)
+    r00, r01, r02, r10, r11, r12, r20, r21, r22 = _rotmat(q0, q1, q2, q3)
     bx = r00 * vx + r10 * vy + r20 * vz  # R^T v
     by = r01 * vx + r11 * vy + r21 * vz
     h, length = P[ROTOR_H], P[ARM]
@@ -256,15 +259,7 @@ def kernel(fs, ist, action, white, pool, visit, P, I, means, out):  # type: igno
                 s[i] = 0.0
         x, y, z = s[0], s[1], s[2]
         q0, q1, q2, q3 = s[3], s[4], s[5], s[6]
-        r00 = 1 - 2 * (q2 * q2 + q3 * q3)
-        r01 = 2 * (q1 * q2 - q0 * q3)
-        r02 = 2 * (q1 * q3 + q0 * q2)
-        r10 = 2 * (q1 * q2 + q0 * q3)
-        r11 = 1 - 2 * (q1 * q1 + q3 * q3)
-        r12 = 2 * (q2 * q3 - q0 * q1)
-        r20 = 2 * (q1 * q3 - q0 * q2)
-        r21 = 2 * (q2 * q3 + q0 * q1)
-        r22 = 1 - 2 * (q1 * q1 + q2 * q2)
+        r00, r01, r02, r10, r11, r12, r20, r21, r22 = _rotmat(q0, q1, q2, q3)
         vx, vy, vz = s[7], s[8], s[9]
         bx = r00 * vx + r10 * vy + r20 * vz
         by = r01 * vx + r11 * vy + r21 * vz
