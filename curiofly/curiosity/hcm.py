@@ -196,8 +196,8 @@ class HCM(CuriosityModule):
 
     def _new_windows(self, valid: Tensor) -> Tensor:
         """``valid`` (S - 2n + 1, N) restricted to the windows that end in the new block: the first
-        C - (2n - 1) window starts were scored with an earlier block."""
-        scored = self.config.carry_length - (2 * self.config.segment_length - 1)
+        C - (2n - 1) = L window starts were scored with an earlier block."""
+        scored = self.lookahead
         if scored > 0:
             valid = valid.clone()
             valid[:scored] = False
