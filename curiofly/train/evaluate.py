@@ -27,9 +27,21 @@ from torch import Tensor
 from curiofly.train.checkpoint import atomic_write_text, load_checkpoint, read_json
 from curiofly.train.config import TrainConfig, config_from_dict
 
-__all__ = ["EvalArgs", "EvalResult", "evaluate_policy", "evaluate_run", "format_eval", "load_policy", "main"]
+__all__ = [
+    "EvalArgs",
+    "EvalResult",
+    "build_eval_env",
+    "eval_seed",
+    "evaluate_policy",
+    "evaluate_run",
+    "format_eval",
+    "load_policy",
+    "main",
+]
 
 _RATES = {"success": "success_rate", "crashed": "crash_rate", "obstacle_hit": "obstacle_hit_rate"}
+_TRAJ_OUTCOMES = ("success", "crashed", "obstacle_hit", "crash_reason")
+"""Per-trajectory outcome keys of ``EvalResult.trajectories`` (crash_reason: the env's code, 0 = none)."""
 
 
 class EvalResult(NamedTuple):
@@ -112,7 +124,7 @@ def evaluate_policy(
     traj_obs = [obs[:k].clone()]  # list of (k, O)
     traj_len = torch.zeros(k, dtype=torch.long, device=device)
     traj_open = torch.ones(k, dtype=torch.bool, device=device)
-    traj_outcome = {key: torch.zeros(k, device=device) for key in ("success", "crashed", "obstacle_hit")}
+    traj_outcome = {key: torch.zeros(k, device=device) for key in _TRAJ_OUTCOMES}
     steps = 0
     while bool((got < need).any()):
         obs, _, terminated, truncated, info = env.step(policy(obs))
@@ -192,8 +204,14 @@ def _trajectories(
         "obstacles": obstacles.astype(np.float32),  # (k, 3, 2), NaN for absent obstacles
         "lengths": lens.astype(np.int64),  # (k,)
         "goal": np.asarray(goal, dtype=np.float32),
-        **{key: v.cpu().numpy().astype(bool) for key, v in outcome.items()},  # (k,) how it ended
+        **{key: _outcome_array(key, v) for key, v in outcome.items()},  # (k,) how it ended
     }
+
+
+def _outcome_array(key: str, values: Tensor) -> np.ndarray:
+    """(k,) outcome of each trajectory: the crash-reason code as int64, the flags as bool."""
+    values = values.cpu().numpy()
+    return values.astype(np.int64) if key == "crash_reason" else values.astype(bool)
 
 
 def load_policy(run: str | Path, checkpoint: str = "", device: str = "") -> tuple[TrainConfig, Any, dict]:
@@ -254,6 +272,19 @@ def scoring_config(cfg: Any) -> Any:
     return dataclasses.replace(cfg, **{cfg.task: dataclasses.replace(task, **rule)})
 
 
+def eval_seed(cfg: Any, seed: int = -1) -> int:
+    """The evaluation seed: ``seed``, or for -1 the run's seed + 1000003 (episodes unseen in training)."""
+    return cfg.seed + 1_000_003 if seed < 0 else seed
+
+
+def build_eval_env(cfg: Any, num_envs: int, seed: int) -> Any:
+    """The env evaluation runs on: the run's task scored by its own success rule (`scoring_config`),
+    eager (an evaluation is a few thousand steps, shorter than a compile of the step core)."""
+    from curiofly.train.trainer import build_env
+
+    return build_env(scoring_config(cfg), num_envs=num_envs, seed=seed, compile=False)
+
+
 def evaluate_run(
     run: str | Path,
     episodes: int = 100,
@@ -275,15 +306,11 @@ def evaluate_run(
     Returns:
         (result, path of the JSON file).
     """
-    from curiofly.train.trainer import build_env
-
     cfg, policy, state = load_run_policy(run, checkpoint, device)
     own = seed < 0 and episodes == cfg.output.eval_episodes
-    seed = cfg.seed + 1_000_003 if seed < 0 else seed
+    seed = eval_seed(cfg, seed)
     if env is None:
-        # eager: an evaluation is a few thousand steps, shorter than a compile of the step core
-        scoring = scoring_config(cfg)
-        env = build_env(scoring, num_envs=num_envs or min(episodes, 256), seed=seed, compile=False)
+        env = build_eval_env(cfg, num_envs or min(episodes, 256), seed)
     task = cfg.task_config
     result = evaluate_policy(policy, env, episodes, trajectories, seed, task.goal, task.yaw_freeze_half_width)
     iteration = int(state["counters"]["iteration"])

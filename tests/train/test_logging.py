@@ -68,3 +68,17 @@ def test_evaluate_policy_rates_count_each_outcome_where_it_happened():
     assert s["crash_altitude_rate"] == 0.25 and s["crash_obstacle_rate"] == 0.25
     assert s["mean_length"] == (3 + 2 + 2 + 4) / 4
     assert s["mean_return"] == pytest.approx((50.2 - 9.9 - 9.9 + 0.4) / 4)
+
+
+def test_evaluate_policy_trajectories_record_how_each_flight_ended():
+    """The recorded trajectories carry each copy's first outcome, crash reason code included (for plots)."""
+    from .conftest import OutcomeEnv
+
+    tr = evaluate_policy(
+        lambda obs: torch.zeros(obs.shape[0], 4), OutcomeEnv(4), 4, trajectories=4
+    ).trajectories
+    assert tr["success"].tolist() == [True, False, False, False]
+    assert tr["crashed"].tolist() == [False, True, True, False]
+    assert tr["obstacle_hit"].tolist() == [False, False, True, False]
+    assert tr["crash_reason"].tolist() == [0, 1, 5, 0] and tr["crash_reason"].dtype == np.int64
+    assert tr["lengths"].tolist() == [4, 3, 3, 5]  # the spawn plus one observation per step
