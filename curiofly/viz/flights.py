@@ -274,14 +274,14 @@ def draw_flights(
 
         # Spawn and end markers.
         start, end = pos[0], pos[-1]
-        top.plot(*start[:2], marker=marker, ms=9, mfc=colour, mec="k", mew=1.2, zorder=7)
+        top.plot(*start[:2], marker=marker, ms=10, mfc=colour, mec="k", mew=1.2, zorder=7)
         ax3.plot(*start[:, None], marker=marker, ms=7, mfc=colour, mec="k", mew=1.0)
         if tag:
             top.annotate(tag, start[:2], xytext=(7, 5), textcoords="offset points", fontsize=9, weight="bold",
                          color=colour)  # fmt: skip
         ended = bool(traj["crashed"][i]) or bool(traj["obstacle_hit"][i])
         end_style = _end_style(bool(traj["success"][i]), ended)
-        top.plot(*end[:2], zorder=7, **end_style)
+        top.plot(*end[:2], zorder=8, **end_style)  # above the spawn: a crash at spawn shows both
         ax3.plot(*end[:, None], **end_style)
         name = f"flight {tag}: " if tag else ""
         handles.append(
@@ -330,7 +330,7 @@ def _end_style(success: bool, crashed: bool) -> dict[str, Any]:
     if success:
         return dict(marker="*", ms=14, color="tab:green", mec="k", mew=0.6)
     if crashed:
-        return dict(marker="X", ms=11, color="k", mec="w", mew=0.8)
+        return dict(marker="X", ms=9, color="k", mec="w", mew=0.8)
     return dict(marker="o", ms=8, color="0.6", mec="k", mew=0.6)
 
 
