@@ -343,7 +343,7 @@ MUTATIONS: tuple[Mutation, ...] = (
         'if state["num_value_heads"] != self.num_value_heads:',
         "if False:",
         "resume with another --algo is not named as a value-head mismatch",
-        (f"{T_CLI}::test_resume_with_another_algo_names_the_value_head_mismatch",),
+        (f"{T_CLI}::test_loading_a_checkpoint_with_other_value_heads_names_the_mismatch",),
     ),
     Mutation(
         "checkpoint-format-unchecked",

@@ -12,6 +12,7 @@ from typing import Any
 import torch
 from torch import Tensor, nn
 
+from curiofly.algos.ppo_config import PPOConfig
 from curiofly.algos.ppo_fused import FusedPPOStep
 from curiofly.nets.actor_critic import ActorCritic
 from curiofly.storage.rollout import (
@@ -21,7 +22,6 @@ from curiofly.storage.rollout import (
     iterate_packed_minibatches,
     pack_batch,
 )
-from curiofly.train.config import PPOConfig
 
 __all__ = ["PPO", "clip_grad_per_tensor_", "clipped_surrogate", "explained_variance", "ppo_loss"]
 
@@ -93,7 +93,7 @@ class PPO:
         model: the networks; its number of value heads decides whether the second Adam exists.
         cfg: hyperparameters.
 
-    >>> from curiofly.train.config import PPOConfig
+    >>> from curiofly.algos.ppo_config import PPOConfig
     >>> ppo = PPO(ActorCritic(num_value_heads=2), PPOConfig())
     >>> len(ppo.optimizers)
     2

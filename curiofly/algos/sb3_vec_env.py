@@ -9,7 +9,7 @@ rewards (N,) and dones (N,) go out as numpy. A copy whose episode ended is reset
 SB3's replay buffer bootstraps truncations and not terminations (SPEC §3).
 
 While a metrics window is open (`start_window`), every step's ``info["episode"]`` and
-``info["reward_terms"]`` are stacked on the device by the PPO runner's `EpisodeStats`, so that
+``info["reward_terms"]`` are stacked on the device by `EpisodeStatsBuffer` (as PPO's rollout does), so that
 `summarize_window` returns exactly the per-iteration episode metrics a PPO run logs.
 
 >>> from curiofly.envs import make_env
@@ -35,9 +35,9 @@ import torch
 from stable_baselines3.common.vec_env import VecEnv
 from stable_baselines3.common.vec_env.base_vec_env import VecEnvIndices, VecEnvStepReturn
 
+from curiofly.envs.contract import BatchedEnv
 from curiofly.envs.gym_env import action_space, observation_space
-from curiofly.train.episode_stats import EpisodeStats
-from curiofly.train.trainer import BatchedEnv
+from curiofly.storage.episode_stats import EpisodeStatsBuffer
 
 __all__ = ["SB3VecEnv"]
 
@@ -50,7 +50,7 @@ class SB3VecEnv(VecEnv):
     """N copies of a curiofly task as an SB3 `VecEnv`.
 
     Args:
-        env: a batched env (the `curiofly.train.trainer.BatchedEnv` contract, e.g. ``make_env(...)``).
+        env: a batched env (the `curiofly.envs.contract.BatchedEnv` contract, e.g. ``make_env(...)``).
 
     Attributes:
         env: the wrapped batched env (its ``visitation`` grid keeps counting every step).
@@ -62,7 +62,7 @@ class SB3VecEnv(VecEnv):
         self.render_mode = None
         self.env_time_s = 0.0
         self._actions: torch.Tensor | None = None  # (N, A) pending actions of step_async
-        self._stats: EpisodeStats | None = None
+        self._stats: EpisodeStatsBuffer | None = None
         self._t = 0  # steps recorded in the open window
         self._reward_sum = torch.zeros((), dtype=torch.float64, device=env.device)
         super().__init__(env.num_envs, observation_space(), action_space())
@@ -165,7 +165,7 @@ class SB3VecEnv(VecEnv):
         """Open a metrics window of ``steps_per_copy`` steps of every copy (N * steps_per_copy env steps)."""
         if steps_per_copy < 1:
             raise ValueError(f"start_window: steps_per_copy must be >= 1, got {steps_per_copy}")
-        self._stats = EpisodeStats(steps_per_copy, self.num_envs, self.env.device)
+        self._stats = EpisodeStatsBuffer(steps_per_copy, self.num_envs, self.env.device)
         self._t = 0
         self._reward_sum.zero_()
 

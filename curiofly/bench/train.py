@@ -116,38 +116,47 @@ def bench_train(
     ``background`` ('off' | 'exact' | 'overlap'; None: the config's default) sets HCM's background
     training.
     """
-    from curiofly.train.cli import CURIOSITY
-    from curiofly.train.config import PRESETS
+    from curiofly.curiosity.config import HCMConfig
+    from curiofly.runtime import configure_process
+    from curiofly.train.config import PPOAlgo
+    from curiofly.train.presets import preset_config
     from curiofly.train.trainer import Trainer
 
-    base = PRESETS["paper"]
-    hcm = dataclasses.replace(base.hcm, cross_episodes=base.hcm.cross_episodes or not within_episodes)
-    if background is not None:
-        hcm = dataclasses.replace(hcm, background_training=background)
+    base = preset_config("paper", algo, task)
+    p = base.algo
+    assert isinstance(p, PPOAlgo)
+    curiosity_config = p.curiosity
+    if isinstance(curiosity_config, HCMConfig):
+        curiosity_config = dataclasses.replace(
+            curiosity_config, cross_episodes=curiosity_config.cross_episodes or not within_episodes
+        )
+        if background is not None:
+            curiosity_config = dataclasses.replace(curiosity_config, background_training=background)
+    ppo_algo = dataclasses.replace(
+        p,
+        curiosity=curiosity_config,
+        steps_per_env=steps_per_env,
+        net=dataclasses.replace(p.net, matmul_dtype=matmul_dtype),
+        ppo=dataclasses.replace(
+            p.ppo,
+            epochs=p.ppo.epochs if epochs is None else epochs,
+            minibatch_size=p.ppo.minibatch_size if minibatch_size is None else minibatch_size,
+            compile_update=compile_update,
+        ),
+    )
     cfg = dataclasses.replace(
         base,
-        algo=algo,
-        hcm=hcm,
-        task=task,
+        algo=ppo_algo,
         num_envs=num_envs,
-        steps_per_env=steps_per_env,
         threads=threads,
         env_compile=env_compile,
         device=device,
         seed=seed,
-        net=dataclasses.replace(PRESETS["paper"].net, matmul_dtype=matmul_dtype),
-        ppo=dataclasses.replace(
-            base.ppo,
-            epochs=base.ppo.epochs if epochs is None else epochs,
-            minibatch_size=base.ppo.minibatch_size if minibatch_size is None else minibatch_size,
-            compile_update=compile_update,
-        ),
     )
-    curiosity = CURIOSITY[algo](cfg)
-    if curiosity is None and heads == 2:
-        curiosity = lambda env: ZeroCuriosity()  # noqa: E731
-    heads = 1 if curiosity is None else 2
-    period = {"ppo-icm": cfg.icm.train_every, "ppo-hcm": cfg.hcm.train_every}.get(algo, 1)
+    configure_process(cfg.threads, cfg.flush_denormal, cfg.device)
+    curiosity = (lambda env: ZeroCuriosity()) if curiosity_config is None and heads == 2 else None  # noqa: E731
+    heads = 1 if curiosity is None and curiosity_config is None else 2
+    period = 1 if curiosity_config is None else curiosity_config.train_every
     iterations = -(-iterations // period) * period
     if period > 1:  # the window starts just after an update that trains: warm-up of 1 + k x period updates
         warmup = 1 + -(-max(warmup - 1, 0) // period) * period
@@ -170,8 +179,10 @@ def bench_train(
     total = time.perf_counter() - t0
     if trainer.curiosity is not None:
         trainer.curiosity.wait()
-    steps = iterations * cfg.rollout_size
-    flops = update_flops(cfg.rollout_size, cfg.ppo.epochs, heads, hidden=cfg.net.hidden, split=cfg.net.split)
+    rollout_size = cfg.num_envs * ppo_algo.steps_per_env
+    steps = iterations * rollout_size
+    net = ppo_algo.net
+    flops = update_flops(rollout_size, ppo_algo.ppo.epochs, heads, hidden=net.hidden, split=net.split)
     mm_dtype = trainer.model.policy.matmul_dtype or torch.float32
     peaks = matmul_peaks(device) if measure_peaks else {}
     return {
@@ -181,16 +192,18 @@ def bench_train(
         "heads": heads,
         "num_envs": num_envs,
         "steps_per_env": steps_per_env,
-        "rollout_size": cfg.rollout_size,
-        "epochs": cfg.ppo.epochs,
-        "minibatch_size": cfg.ppo.minibatch_size,
+        "rollout_size": rollout_size,
+        "epochs": ppo_algo.ppo.epochs,
+        "minibatch_size": ppo_algo.ppo.minibatch_size,
         "iterations": iterations,
         "rollout_s_per_iter": rollout / iterations,
         "update_s_per_iter": update / iterations,
         "curiosity_s_per_iter": curious / iterations,
         "curiosity_trainings": trainings,
         "centre_fraction": sum(centres) / len(centres) if centres else None,
-        "background_training": cfg.hcm.background_training if algo == "ppo-hcm" else None,
+        "background_training": curiosity_config.background_training
+        if isinstance(curiosity_config, HCMConfig)
+        else None,
         "rollout_env_steps_per_s": steps / rollout,
         "update_gflop_per_iter": flops / 1e9,
         "update_gflop_per_s": flops * iterations / update / 1e9,

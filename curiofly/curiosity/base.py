@@ -1,29 +1,21 @@
 """The one small interface between the run loop and a curiosity module (ICM, HCM).
 
 The run loop calls, once per rollout and in this order: `intrinsic_reward(block)` for the (T, N) block
-of new steps, `observe(block)` to add the block's experience to the module's buffer, and `update(ppo_update)`,
-which trains on the module's own schedule with its own optimiser(s) and returns metrics to log.
+of new steps (a `curiofly.storage.rollout.CuriosityBlock`), `observe(block)` to add the block's
+experience to the module's buffer, and `update(ppo_update)`, which trains on the module's own schedule
+with its own optimiser(s) and returns metrics to log.
 """
 
 from __future__ import annotations
 
 from abc import ABC, abstractmethod
-from typing import Any, NamedTuple
+from typing import Any
 
 from torch import Tensor
 
+from curiofly.storage.rollout import CuriosityBlock
+
 __all__ = ["CuriosityBlock", "CuriosityModule"]
-
-
-class CuriosityBlock(NamedTuple):
-    """One rollout as a curiosity module sees it; time-major, on the run's device."""
-
-    obs: Tensor  # (T, N, O) raw (unnormalised) observation s_t the action was taken in
-    actions: Tensor  # (T, N, A) action a_t as sampled by the policy (before the env's clip)
-    next_obs: Tensor  # (T, N, O) raw s_{t+1}; the final observation where the episode ended at t
-    rewards: Tensor  # (T, N) extrinsic reward r_ext,t
-    terminated: Tensor  # (T, N) bool: episode ended at t by crash or success
-    truncated: Tensor  # (T, N) bool: episode ended at t by the time limit
 
 
 class CuriosityModule(ABC):

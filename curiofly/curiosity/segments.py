@@ -14,32 +14,19 @@ the encoders' bias inside their matmul).
 
 from __future__ import annotations
 
-from typing import NamedTuple
-
 import torch
 import torch.nn.functional as F
 from torch import Tensor
 
 __all__ = [
-    "SegmentBatch",
     "covered_steps",
     "curiosity_states",
     "gather_windows",
     "spread",
     "spread_kernel",
-    "split_windows",
     "valid_centres",
     "waypoints",
 ]
-
-
-class SegmentBatch(NamedTuple):
-    """A batch of HCM transitions Λ, each from one 2n-step window; leading dims ``(...)`` = batch dims."""
-
-    back: Tensor  # (..., n, D) ζ_back: curiosity states s_{t-n} ... s_{t-1}
-    fwd: Tensor  # (..., n, D) ζ_fwd: curiosity states s_t ... s_{t+n-1}
-    reward: Tensor  # (..., n) Γ: the reward segment
-    waypoints: Tensor  # (..., 9) F_WP: ζ_back[i].pos - ζ_fwd[i].pos at i = 0, n/2, n - 1
 
 
 def curiosity_states(obs: Tensor, indices: tuple[int, ...], round_decimals: int | None) -> Tensor:
@@ -150,18 +137,3 @@ def gather_windows(sequence: Tensor, copy: Tensor, start: Tensor, length: int) -
     """
     windows = sequence.unfold(1, length, 1)  # (N, S - length + 1, C, length), a view
     return windows[copy, start].transpose(1, 2).contiguous()  # (M, length, C)
-
-
-def split_windows(windows: Tensor, n: int, reward_offset: int, state_dim: int) -> SegmentBatch:
-    """Cut stored 2n-step rows into ζ_back, ζ_fwd, Γ and F_WP.
-
-    Args:
-        windows: (..., 2n, >= D + 1): curiosity state in channels 0 ... D - 1, Γ's value in channel D.
-        n: segment length.
-        reward_offset: first window row of Γ (n for the paper's Γ, n/2 for the authors').
-        state_dim: D.
-    """
-    back = windows[..., :n, :state_dim]
-    fwd = windows[..., n:, :state_dim]
-    reward = windows[..., reward_offset : reward_offset + n, state_dim]
-    return SegmentBatch(back, fwd, reward, waypoints(back, fwd))

@@ -1,5 +1,13 @@
-"""Rollout storage: time-major (T, N, ...) blocks and typed minibatches."""
+"""Rollout storage: time-major (T, N, ...) blocks, typed minibatches and the episode-metrics buffer."""
 
-from curiofly.storage.rollout import Minibatch, RolloutBuffer, TrainBatch, iterate_minibatches
+from curiofly.storage.episode_stats import EpisodeStatsBuffer
+from curiofly.storage.rollout import CuriosityBlock, Minibatch, RolloutBuffer, TrainBatch, iterate_minibatches
 
-__all__ = ["Minibatch", "RolloutBuffer", "TrainBatch", "iterate_minibatches"]
+__all__ = [
+    "CuriosityBlock",
+    "EpisodeStatsBuffer",
+    "Minibatch",
+    "RolloutBuffer",
+    "TrainBatch",
+    "iterate_minibatches",
+]

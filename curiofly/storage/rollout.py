@@ -1,4 +1,5 @@
-"""Rollout storage: one time-major block (T, N, ...) per PPO update, and typed minibatches over it."""
+"""Rollout storage: one time-major block (T, N, ...) per PPO update, the view of it a curiosity module
+reads (`CuriosityBlock`), and typed minibatches over it."""
 
 from __future__ import annotations
 
@@ -8,9 +9,8 @@ from typing import Any, NamedTuple
 import torch
 from torch import Tensor
 
-from curiofly.curiosity.base import CuriosityBlock
-
 __all__ = [
+    "CuriosityBlock",
     "Minibatch",
     "RolloutBuffer",
     "TrainBatch",
@@ -18,6 +18,17 @@ __all__ = [
     "iterate_packed_minibatches",
     "pack_batch",
 ]
+
+
+class CuriosityBlock(NamedTuple):
+    """One rollout as a curiosity module sees it; time-major, on the run's device."""
+
+    obs: Tensor  # (T, N, O) raw (unnormalised) observation s_t the action was taken in
+    actions: Tensor  # (T, N, A) action a_t as sampled by the policy (before the env's clip)
+    next_obs: Tensor  # (T, N, O) raw s_{t+1}; the final observation where the episode ended at t
+    rewards: Tensor  # (T, N) extrinsic reward r_ext,t
+    terminated: Tensor  # (T, N) bool: episode ended at t by crash or success
+    truncated: Tensor  # (T, N) bool: episode ended at t by the time limit
 
 
 class TrainBatch(NamedTuple):

@@ -11,6 +11,7 @@ episodes are not over-represented.
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 import sys
@@ -24,10 +25,21 @@ import torch
 import tyro
 from torch import Tensor
 
+from curiofly.algos.sac_config import SACAlgo
+from curiofly.runtime import episode_seed
 from curiofly.train.checkpoint import atomic_write_text, load_checkpoint, read_json
 from curiofly.train.config import TrainConfig, config_from_dict
 
-__all__ = ["EvalArgs", "EvalResult", "evaluate_policy", "evaluate_run", "format_eval", "load_policy", "main"]
+__all__ = [
+    "EvalArgs",
+    "EvalResult",
+    "evaluate_policy",
+    "evaluate_run",
+    "format_eval",
+    "load_numpy_policy",
+    "load_policy",
+    "main",
+]
 
 _RATES = {"success": "success_rate", "crashed": "crash_rate", "obstacle_hit": "obstacle_hit_rate"}
 
@@ -88,7 +100,7 @@ def evaluate_policy(
 
     Args:
         policy: deterministic policy on raw observations.
-        env: a batched env (the `curiofly.train.trainer.BatchedEnv` contract).
+        env: a batched env (the `curiofly.envs.contract.BatchedEnv` contract).
         episodes: episodes to collect; copy i contributes episodes // N (+1 for i < episodes % N).
         trajectories: record the first episode of this many copies.
         seed: reset seed.
@@ -197,45 +209,68 @@ def _trajectories(
 
 
 def load_policy(run: str | Path, checkpoint: str = "", device: str = "") -> tuple[TrainConfig, Any, dict]:
-    """(config, deterministic policy on raw obs, checkpoint) of a run folder."""
-    from curiofly.nets.normalizer import RunningMeanStd
-    from curiofly.train.trainer import build_model
-
+    """(config, deterministic policy on raw obs tensors (N, O) -> (N, A), checkpoint) of a run folder,
+    whatever its algorithm."""
     run = Path(run)
     if not (run / "config.json").exists():
         raise ValueError(f"{run} is not a run folder (no config.json); pass the folder curiofly train wrote")
     cfg = config_from_dict(TrainConfig, read_json(run / "config.json"))
     if device:
-        cfg = _replace(cfg, device=device)
+        cfg = dataclasses.replace(cfg, device=device)
     state = load_checkpoint(checkpoint or run, map_location=cfg.device)
+    policy = _sac_policy(cfg, state) if isinstance(cfg.algo, SACAlgo) else _ppo_policy(cfg, state)
+    return cfg, policy, state
+
+
+def _ppo_policy(cfg: TrainConfig, state: dict[str, Any]) -> Callable[[Tensor], Tensor]:
+    from curiofly.nets.normalizer import RunningMeanStd
+    from curiofly.train.trainer import build_model
+
     obs_dim = state["obs_rms"]["mean"].shape[0]
     act_dim = state["model"]["log_std"].shape[0]
     model = build_model(cfg, obs_dim, act_dim, state["num_value_heads"])
     model.load_state_dict(state["model"])
     model.eval()
-    rms = RunningMeanStd((obs_dim,), cfg.net.obs_clip, cfg.net.obs_var_floor).to(cfg.device)
+    net = cfg.algo.net  # type: ignore[union-attr]  # a PPOAlgo
+    rms = RunningMeanStd((obs_dim,), net.obs_clip, net.obs_var_floor).to(cfg.device)
     rms.load_state_dict(state["obs_rms"])
 
     def policy(obs: Tensor) -> Tensor:
         return model.action_mean(rms.normalize(obs.to(torch.float32)))
 
-    return cfg, policy, state
+    return policy
 
 
-def load_run_policy(run: str | Path, checkpoint: str = "", device: str = "") -> tuple[Any, Any, dict]:
-    """`load_policy` for any run folder: SAC runs (config.json's algo 'sac') load through SAC's loader."""
-    config_path = Path(run) / "config.json"
-    if config_path.exists() and read_json(config_path).get("algo") == "sac":
-        from curiofly.algos.sac import load_sac_for_eval
+def _sac_policy(cfg: TrainConfig, state: dict[str, Any]) -> Callable[[Tensor], Tensor]:
+    """SAC's deterministic action: tanh of the Gaussian's mean."""
+    from curiofly.algos.sac import load_sac_model
 
-        return load_sac_for_eval(run, checkpoint, device)
-    return load_policy(run, checkpoint, device)
+    model = load_sac_model(state, cfg.device)
+    model.policy.set_training_mode(False)
+    actor = model.actor
+
+    @torch.no_grad()
+    def policy(obs: Tensor) -> Tensor:
+        return actor(obs.to(model.device, torch.float32), deterministic=True)
+
+    return policy
 
 
-def _replace(cfg: TrainConfig, **changes: Any) -> TrainConfig:
-    import dataclasses
+def load_numpy_policy(
+    run: str | Path, checkpoint: str = "", device: str = "cpu"
+) -> Callable[[np.ndarray], np.ndarray]:
+    """The deterministic policy of a run folder on numpy: obs (N, 38) (or (38,)) -> actions (N, 4).
 
-    return dataclasses.replace(cfg, **changes)
+    >>> # act = load_numpy_policy("runs/hover-sac-s0-..."); act(np.zeros((2, 38), np.float32)).shape
+    """
+    _, policy, _ = load_policy(run, checkpoint, device)
+
+    def act(obs: np.ndarray) -> np.ndarray:
+        x = torch.as_tensor(np.asarray(obs, dtype=np.float32))
+        out = policy(x[None] if x.ndim == 1 else x).cpu().numpy()
+        return out[0] if x.ndim == 1 else out
+
+    return act
 
 
 SUCCESS_RULE_FIELDS = ("hold_steps", "hold_consecutive", "hold_across_episodes")
@@ -244,14 +279,11 @@ region within the episode), whatever the learner trained with (e.g. the authors'
 PPO+HCM, or their counter that carried over episodes and would inflate an evaluation)."""
 
 
-def scoring_config(cfg: Any) -> Any:
+def scoring_config(cfg: TrainConfig) -> TrainConfig:
     """The run's config with the task's own success rule (`SUCCESS_RULE_FIELDS` at their defaults)."""
-    import dataclasses
-
-    task = cfg.task_config
-    default = type(task)()
+    default = type(cfg.task)()
     rule = {name: getattr(default, name) for name in SUCCESS_RULE_FIELDS}
-    return dataclasses.replace(cfg, **{cfg.task: dataclasses.replace(task, **rule)})
+    return dataclasses.replace(cfg, task=dataclasses.replace(cfg.task, **rule))
 
 
 def evaluate_run(
@@ -277,14 +309,14 @@ def evaluate_run(
     """
     from curiofly.train.trainer import build_env
 
-    cfg, policy, state = load_run_policy(run, checkpoint, device)
+    cfg, policy, state = load_policy(run, checkpoint, device)
     own = seed < 0 and episodes == cfg.output.eval_episodes
-    seed = cfg.seed + 1_000_003 if seed < 0 else seed
+    seed = episode_seed(cfg.seed) if seed < 0 else seed
     if env is None:
         # eager: an evaluation is a few thousand steps, shorter than a compile of the step core
         scoring = scoring_config(cfg)
         env = build_env(scoring, num_envs=num_envs or min(episodes, 256), seed=seed, compile=False)
-    task = cfg.task_config
+    task = cfg.task
     result = evaluate_policy(policy, env, episodes, trajectories, seed, task.goal, task.yaw_freeze_half_width)
     iteration = int(state["counters"]["iteration"])
     result.summary["iteration"] = float(iteration)

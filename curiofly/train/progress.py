@@ -53,6 +53,10 @@ class Progress:
         )
         self.bar.update(steps)
 
+    def advance(self, steps: int) -> None:
+        """Advance by ``steps`` environment steps (called while an iteration runs)."""
+        self.bar.update(steps)
+
     def close(self) -> None:
         """Close the bar."""
         self.bar.close()

@@ -1,9 +1,10 @@
-"""The training run: `Trainer` iterations with logging, visitation grids, checkpoints and a final evaluation.
+"""The run loop of every algorithm: an `Agent`'s iterations with logging, visitation grids, checkpoints,
+a clean stop on SIGINT / SIGTERM and a final evaluation.
 
-Run folder layout::
+Run folder layout (the same for PPO and SAC)::
 
     RUN/
-      config.json                 the full resolved TrainConfig
+      config.json                 the full resolved TrainConfig (schema version 2)
       metrics.csv, metrics.jsonl  one row per iteration (see curiofly.train.logger)
       tb/                         TensorBoard events (x axis: env steps)
       visitation/visit_<it>.npz   XY visitation counts of the window of iterations ending at <it>
@@ -12,7 +13,7 @@ Run folder layout::
       eval/trajectories_<it>.npz  a few evaluation trajectories for plotting
       summary.txt                 the end-of-run screen
 
->>> # train(TrainConfig(task="hover", total_steps=50_000)) writes runs/hover-ppo-s0-<date>-<time>/
+>>> # train(TrainConfig(task=HoverConfig(), total_steps=50_000)) writes runs/hover-ppo-s0-<date>-<time>/
 """
 
 from __future__ import annotations
@@ -29,21 +30,25 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
+from curiofly.algos.agent import Agent
+from curiofly.algos.sac_config import SACAlgo
 from curiofly.curiosity.base import CuriosityModule
+from curiofly.envs.contract import BatchedEnv
+from curiofly.runtime import configure_process
 from curiofly.train.checkpoint import atomic_write_text, latest_checkpoint, load_checkpoint, save_checkpoint
 from curiofly.train.config import OutputConfig, TrainConfig, config_to_dict
 from curiofly.train.logger import MetricsLogger
 from curiofly.train.progress import Progress, format_summary
-from curiofly.train.trainer import BatchedEnv, CuriosityFactory, Trainer
+from curiofly.train.trainer import CuriosityFactory, Trainer, build_env
 
-__all__ = ["RunResult", "finish_run", "resolve_run_dir", "train"]
+__all__ = ["RunResult", "build_agent", "finish_run", "resolve_run_dir", "train"]
 
 
 class RunResult(NamedTuple):
     """What `train` leaves behind."""
 
     run_dir: Path
-    trainer: Trainer
+    agent: Agent
     eval_summary: dict[str, float] | None
     summary: str
 
@@ -52,29 +57,43 @@ def resolve_run_dir(cfg: TrainConfig) -> Path:
     """The run folder: ``--resume`` if given, else ``out/name`` or ``out/{task}-{algo}-s{seed}-{time}``."""
     if cfg.resume:
         return Path(cfg.resume)
-    name = cfg.name or f"{cfg.task}-{cfg.algo}-s{cfg.seed}-{datetime.now():%Y%m%d-%H%M%S}"
+    name = cfg.name or f"{cfg.task_name}-{cfg.algo_name}-s{cfg.seed}-{datetime.now():%Y%m%d-%H%M%S}"
     return Path(cfg.out) / name
 
 
-def _save_visitation(
-    run_dir: Path, env: Any, trainer: Trainer, first_iteration: int, cfg: TrainConfig
-) -> None:
+def build_agent(
+    cfg: TrainConfig, env: BatchedEnv, curiosity: CuriosityModule | CuriosityFactory | None = None
+) -> Agent:
+    """The run's algorithm on ``env``: PPO's `Trainer` or the SB3 `SACAgent`.
+
+    ``curiosity`` (PPO only) replaces the module the config names (tests give stubs).
+    """
+    if isinstance(cfg.algo, SACAlgo):
+        if curiosity is not None:
+            raise ValueError("SAC takes no curiosity module")
+        from curiofly.algos.sac import SACAgent
+
+        return SACAgent(cfg.algo, env, cfg.seed, cfg.device, cfg.task.action_repeat)
+    return Trainer(cfg, env, curiosity)
+
+
+def _save_visitation(run_dir: Path, agent: Agent, first_iteration: int, cfg: TrainConfig) -> None:
+    env = agent.env
     grid = getattr(env, "visitation", None)
     if grid is None:
         return
-    task = cfg.task_config
-    path = run_dir / "visitation" / f"visit_{trainer.iteration:07d}.npz"
+    path = run_dir / "visitation" / f"visit_{agent.iteration:07d}.npz"
     path.parent.mkdir(parents=True, exist_ok=True)
     np.savez_compressed(
         path,
         counts=grid.cpu().numpy(),  # (200, 200) cells [ix, iy] over [-10, 10]^2 m
         first_iteration=first_iteration,
-        last_iteration=trainer.iteration,
-        env_steps=trainer.env_steps,
-        half_width=task.visitation_half_width,
-        cell=task.visitation_cell,
+        last_iteration=agent.iteration,
+        env_steps=agent.env_steps,
+        half_width=cfg.task.visitation_half_width,
+        cell=cfg.task.visitation_cell,
     )
-    env.reset_visitation()
+    env.reset_visitation()  # type: ignore[attr-defined]
 
 
 class _StopRequest:
@@ -105,10 +124,10 @@ class _StopRequest:
             signal.signal(sig, handler)
 
 
-def _checkpoint(run_dir: Path, trainer: Trainer, cfg: TrainConfig) -> Path:
-    state = trainer.state_dict()
-    state["config"] = config_to_dict(cfg)
-    return save_checkpoint(run_dir, trainer.iteration, state, cfg.output.keep_checkpoints)
+def _checkpoint(run_dir: Path, agent: Agent, cfg: TrainConfig) -> Path:
+    state = agent.state_dict()
+    state["config"] = config_to_dict(dataclasses.replace(cfg, resume=""))
+    return save_checkpoint(run_dir, agent.iteration, state, cfg.output.keep_checkpoints)
 
 
 def train(
@@ -119,12 +138,12 @@ def train(
     eval_env: BatchedEnv | None = None,
     echo: bool = True,
 ) -> RunResult:
-    """Train per ``cfg`` and write the run folder; resume if ``cfg.resume`` names one.
+    """Train per ``cfg`` (any algorithm) and write the run folder; resume if ``cfg.resume`` names one.
 
     Args:
         cfg: the resolved configuration.
-        curiosity: None for plain PPO (one value head), or a curiosity module / factory: it is called
-            once per rollout (intrinsic_reward, observe, update) and its r_int trains the head V_C.
+        curiosity: PPO only: a curiosity module / factory instead of the one ``cfg.algo.curiosity``
+            names (called once per rollout: intrinsic_reward, observe, update; its r_int trains V_C).
         env: the training env (default: built from ``cfg``).
         eval_env: the env of the final evaluation (default: built from ``cfg`` with fresh seeds).
         echo: print the summary at the end (it is also written to summary.txt).
@@ -137,44 +156,45 @@ def train(
         raise ValueError(
             f"{run_dir} already holds a run: continue it with --resume {run_dir}, or pick --name"
         )
-    trainer = Trainer(cfg, env, curiosity)
+    configure_process(cfg.threads, cfg.flush_denormal, cfg.device)
+    env = env if env is not None else build_env(cfg)
+    if env.num_envs != cfg.num_envs:
+        raise ValueError(f"TrainConfig.num_envs is {cfg.num_envs} but the env has {env.num_envs} copies")
+    agent = build_agent(cfg, env, curiosity)
     resume_iteration = None
     if cfg.resume:
         ckpt = latest_checkpoint(run_dir)
         if ckpt is None:
             raise ValueError(f"--resume {run_dir}: no checkpoint under {run_dir / 'checkpoints'}")
-        trainer.load_state_dict(load_checkpoint(ckpt, map_location=cfg.device))
-        resume_iteration = trainer.iteration
+        agent.load_state_dict(load_checkpoint(ckpt, map_location=cfg.device))
+        resume_iteration = agent.iteration
     saved_cfg = dataclasses.replace(cfg, resume="")
     run_dir.mkdir(parents=True, exist_ok=True)
     atomic_write_text(run_dir / "config.json", json.dumps(config_to_dict(saved_cfg), indent=1) + "\n")
     logger = MetricsLogger(run_dir, cfg.output.tensorboard, resume_iteration)
-    remaining = max(0, cfg.num_iterations - trainer.iteration) * cfg.rollout_env_steps
-    first_extra = (trainer.new_steps - cfg.steps_per_env) * cfg.num_envs * cfg.task_config.action_repeat
-    progress = Progress(trainer.env_steps + remaining + first_extra, trainer.env_steps, cfg.output.progress)
-    window_start = trainer.iteration + 1
+    progress = Progress(agent.env_steps_after(cfg.num_iterations), agent.env_steps, cfg.output.progress)
+    window_start = agent.iteration + 1
     ckpt_path = latest_checkpoint(run_dir)
     stop = _StopRequest()
     try:
-        while trainer.iteration < cfg.num_iterations:
+        while agent.iteration < cfg.num_iterations:
             if stop.requested:
                 raise KeyboardInterrupt
-            steps_before = trainer.env_steps
-            metrics = trainer.iterate()
-            logger.log(trainer.iteration, trainer.env_steps, trainer.elapsed_s, metrics)
-            progress.update(trainer.env_steps - steps_before, metrics)
-            if trainer.iteration % cfg.output.visitation_every == 0:
-                _save_visitation(run_dir, trainer.env, trainer, window_start, cfg)
-                window_start = trainer.iteration + 1
-            if trainer.iteration % cfg.output.checkpoint_every == 0:
-                ckpt_path = _checkpoint(run_dir, trainer, cfg)
+            metrics = agent.iterate(progress.advance)
+            logger.log(agent.iteration, agent.env_steps, agent.elapsed_s, metrics)
+            progress.update(0, metrics)
+            if agent.iteration % cfg.output.visitation_every == 0:
+                _save_visitation(run_dir, agent, window_start, cfg)
+                window_start = agent.iteration + 1
+            if agent.iteration % cfg.output.checkpoint_every == 0:
+                ckpt_path = _checkpoint(run_dir, agent, cfg)
     except KeyboardInterrupt:
         progress.close()
-        ckpt_path = _checkpoint(run_dir, trainer, cfg)
+        ckpt_path = _checkpoint(run_dir, agent, cfg)
         logger.close()
         print(
-            f"\ninterrupted at iteration {trainer.iteration}; checkpoint {ckpt_path}\n"
-            f"continue with: curiofly train --resume {run_dir}",
+            f"\ninterrupted at iteration {agent.iteration} ({agent.env_steps:,} env steps); checkpoint "
+            f"{ckpt_path}\ncontinue with: curiofly train --resume {run_dir}",
             file=sys.stderr,
         )
         raise
@@ -182,21 +202,21 @@ def train(
         stop.restore()
     progress.close()
     logger.close()
-    if window_start <= trainer.iteration:
-        _save_visitation(run_dir, trainer.env, trainer, window_start, cfg)
-    if ckpt_path is None or not ckpt_path.name.endswith(f"{trainer.iteration:07d}.pt"):
-        ckpt_path = _checkpoint(run_dir, trainer, cfg)
+    if window_start <= agent.iteration:
+        _save_visitation(run_dir, agent, window_start, cfg)
+    if ckpt_path is None or not ckpt_path.name.endswith(f"{agent.iteration:07d}.pt"):
+        ckpt_path = _checkpoint(run_dir, agent, cfg)
     info = {
-        "algo": cfg.algo,
-        "task": cfg.task,
-        "iterations": trainer.iteration,
-        "env_steps": trainer.env_steps,
-        "episodes": trainer.episodes,
-        "elapsed_s": trainer.elapsed_s,
+        "algo": cfg.algo_name,
+        "task": cfg.task_name,
+        "iterations": agent.iteration,
+        "env_steps": agent.env_steps,
+        "episodes": agent.episodes,
+        "elapsed_s": agent.elapsed_s,
         "checkpoint": ckpt_path,
     }
     eval_summary, text = finish_run(run_dir, cfg.output, info, logger.rows, eval_env, echo)
-    return RunResult(run_dir, trainer, eval_summary, text)
+    return RunResult(run_dir, agent, eval_summary, text)
 
 
 def finish_run(

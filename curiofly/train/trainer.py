@@ -1,9 +1,9 @@
 """One PPO iteration: act -> step -> store -> curiosity -> advantages -> update (SPEC §5).
 
 `Trainer` owns everything that changes during training (env, networks, observation normaliser,
-optimisers, random streams, counters, the optional curiosity module) and nothing that writes files:
-`curiofly.train.runner` adds logging, checkpoints and evaluation around it; `curiofly bench train`
-times it bare.
+optimisers, random streams, counters, the optional curiosity module) and nothing that writes files. It
+is PPO's `curiofly.algos.agent.Agent`: `curiofly.train.runner` adds logging, checkpoints and evaluation
+around it; `curiofly bench train` times it bare.
 
 Order inside one iteration (the normaliser is frozen from the start of the rollout to the end of the
 update, so the stored log-probabilities are exactly those of the policy being updated):
@@ -26,36 +26,25 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable
-from typing import Any, Protocol
+from typing import Any
 
 import torch
 from torch import Tensor
 
+from curiofly.algos.agent import StepsHook
 from curiofly.algos.gae import compute_advantages
 from curiofly.algos.ppo import PPO
 from curiofly.curiosity.base import CuriosityModule
+from curiofly.envs.contract import BatchedEnv
 from curiofly.nets.actor_critic import ActorCritic
 from curiofly.nets.normalizer import RunningMeanStd
 from curiofly.nets.precision import resolve_matmul_dtype
+from curiofly.runtime import episode_seed
+from curiofly.storage.episode_stats import EpisodeStatsBuffer
 from curiofly.storage.rollout import RolloutBuffer, TrainBatch
-from curiofly.train.config import TrainConfig
-from curiofly.train.episode_stats import EpisodeStats
+from curiofly.train.config import PPOAlgo, TrainConfig
 
 __all__ = ["BatchedEnv", "CuriosityFactory", "Trainer", "build_env", "build_model"]
-
-
-class BatchedEnv(Protocol):
-    """The batched task env contract of ``curiofly.envs.make_env`` (what the trainer relies on)."""
-
-    num_envs: int
-    obs_dim: int
-    act_dim: int
-    device: torch.device
-    dtype: torch.dtype
-
-    def reset(self, seed: int | None = None) -> tuple[Tensor, dict[str, Any]]: ...
-
-    def step(self, actions: Tensor) -> tuple[Tensor, Tensor, Tensor, Tensor, dict[str, Any]]: ...
 
 
 CuriosityFactory = Callable[[BatchedEnv], CuriosityModule]
@@ -72,11 +61,11 @@ def build_env(
         compile = {"on": True, "off": False, "auto": None}[cfg.env_compile]
 
     return make_env(
-        cfg.task,
+        cfg.task_name,  # type: ignore[arg-type]  # 'l2fc' | 'hover'
         num_envs=cfg.num_envs if num_envs is None else num_envs,
         device=cfg.device,
         seed=cfg.seed if seed is None else seed,
-        config=cfg.task_config,  # type: ignore[arg-type]  # TaskConfig is L2FCConfig | HoverConfig
+        config=cfg.task,
         sim=cfg.sim,
         vehicle=cfg.vehicle,
         compile=compile,
@@ -86,7 +75,7 @@ def build_env(
 def build_model(cfg: TrainConfig, obs_dim: int, act_dim: int, num_value_heads: int) -> ActorCritic:
     """The networks, initialised from the run's seed."""
     gen = torch.Generator().manual_seed(cfg.seed)
-    n = cfg.net
+    n = _ppo_algo(cfg).net
     model = ActorCritic(
         obs_dim,
         act_dim,
@@ -103,14 +92,41 @@ def build_model(cfg: TrainConfig, obs_dim: int, act_dim: int, num_value_heads: i
     return model.to(cfg.device)
 
 
+def _ppo_algo(cfg: TrainConfig) -> PPOAlgo:
+    if not isinstance(cfg.algo, PPOAlgo):
+        raise TypeError(f"the PPO trainer needs a PPOAlgo config, got {type(cfg.algo).__name__}")
+    return cfg.algo
+
+
+def curiosity_factory(cfg: TrainConfig) -> CuriosityFactory | None:
+    """The builder of the curiosity module ``cfg.algo.curiosity`` names (None: plain PPO), seeded by
+    the run; it is called once the env exists."""
+    config = _ppo_algo(cfg).curiosity
+    if config is None:
+        return None
+
+    def factory(env: BatchedEnv) -> CuriosityModule:
+        from curiofly.curiosity import make_curiosity
+        from curiofly.train.config import KINDS
+
+        kind = KINDS[type(config)]
+        return make_curiosity(
+            kind,  # type: ignore[arg-type]  # 'icm' | 'hcm'
+            config, env.obs_dim, env.act_dim, env.num_envs, env.device, cfg.seed, cfg.task.action_repeat,
+        )  # fmt: skip
+
+    return factory
+
+
 class Trainer:
     """PPO (one head) or PPO with a curiosity module (two heads) on a batched env.
 
     Args:
-        cfg: the run's configuration.
+        cfg: the run's configuration (``cfg.algo`` a `PPOAlgo`).
         env: a batched env following the `BatchedEnv` contract; default: `build_env(cfg)`.
-        curiosity: a `CuriosityModule`, a `CuriosityFactory` that builds one from the env, or None for
-            plain PPO. With a module the networks get the curiosity head V_C and its own optimiser.
+        curiosity: a `CuriosityModule` or a `CuriosityFactory` that builds one from the env, instead of
+            the one ``cfg.algo.curiosity`` names (None: that one, or plain PPO). With a module the
+            networks get the curiosity head V_C and its own optimiser.
     """
 
     def __init__(
@@ -120,29 +136,28 @@ class Trainer:
         curiosity: CuriosityModule | CuriosityFactory | None = None,
     ) -> None:
         self.cfg = cfg
+        algo = self.algo = _ppo_algo(cfg)
         self.device = torch.device(cfg.device)
-        if cfg.threads:
-            torch.set_num_threads(cfg.threads)
-        if cfg.flush_denormal and self.device.type == "cpu":
-            torch.set_flush_denormal(True)
         self.env = env if env is not None else build_env(cfg)
         if self.env.num_envs != cfg.num_envs:
             raise ValueError(
                 f"TrainConfig.num_envs is {cfg.num_envs} but the env has {self.env.num_envs} copies"
             )
+        if curiosity is None:
+            curiosity = curiosity_factory(cfg)
         if curiosity is not None and not isinstance(curiosity, CuriosityModule):
             curiosity = curiosity(self.env)
         self.curiosity: CuriosityModule | None = curiosity
         heads = 1 if curiosity is None else 2
         obs_dim, act_dim = self.env.obs_dim, self.env.act_dim
-        if cfg.net.split >= obs_dim:
+        if algo.net.split >= obs_dim:
             raise ValueError(
-                f"NetConfig.split must be below the observation size {obs_dim}, got {cfg.net.split}"
+                f"NetConfig.split must be below the observation size {obs_dim}, got {algo.net.split}"
             )
         self.lookahead = 0 if curiosity is None else curiosity.lookahead
         """L: steps of each rollout held over to the next update (the curiosity module's lookahead)."""
-        t, n = cfg.steps_per_env, cfg.num_envs
-        if self.lookahead and cfg.horizon_reset:
+        t, n = algo.steps_per_env, cfg.num_envs
+        if self.lookahead and algo.horizon_reset:
             raise ValueError(
                 "TrainConfig.horizon_reset cuts the episodes at every rollout start, but the curiosity "
                 f"module holds {self.lookahead} steps over the cut (HCM's complete_bonus): set "
@@ -150,18 +165,18 @@ class Trainer:
             )
         if self.lookahead >= t:
             raise ValueError(
-                f"TrainConfig.steps_per_env ({t}) must exceed the curiosity module's lookahead "
+                f"steps_per_env ({t}) must exceed the curiosity module's lookahead "
                 f"({self.lookahead} steps held over per update; HCM: 2 x segment_length - 2)"
             )
         self.model = build_model(cfg, obs_dim, act_dim, heads)
-        self.obs_rms = RunningMeanStd((obs_dim,), cfg.net.obs_clip, cfg.net.obs_var_floor).to(self.device)
-        self.ppo = PPO(self.model, cfg.ppo)
+        self.obs_rms = RunningMeanStd((obs_dim,), algo.net.obs_clip, algo.net.obs_var_floor).to(self.device)
+        self.ppo = PPO(self.model, algo.ppo)
         self.generator = torch.Generator(device=self.device).manual_seed(cfg.seed + 1)  # actions, minibatches
         self.buffer = RolloutBuffer(t + self.lookahead, n, obs_dim, act_dim, self.device, torch.float32)
-        self.stats = EpisodeStats(t + self.lookahead, n, self.device)
+        self.stats = EpisodeStatsBuffer(t + self.lookahead, n, self.device)
         self._held = 0  # steps at the buffer's front held over from the previous rollout
-        self._repeat = cfg.task_config.action_repeat  # environment steps per agent step
-        self._authors_gae = cfg.ppo.success_delta == "authors"  # record success steps for their GAE
+        self._repeat = cfg.task.action_repeat  # environment steps per agent step
+        self._authors_gae = algo.ppo.success_delta == "authors"  # record success steps for their GAE
         self.iteration = 0  # PPO updates done
         self.env_steps = 0  # environment steps taken in training
         self.episodes = 0  # training episodes finished
@@ -198,7 +213,7 @@ class Trainer:
         if self._obs is None:
             obs, _ = self.env.reset(seed=self._reset_seed)
             self._obs = obs.to(torch.float32)
-        if self.cfg.horizon_reset:  # the authors' ground start with yaw 0 at every rollout start
+        if self.algo.horizon_reset:  # the authors' ground start with yaw 0 at every rollout start
             self._obs = self.env.horizon_reset().to(torch.float32)  # type: ignore[attr-defined]
         obs = self._obs
         buf = self.buffer
@@ -238,7 +253,7 @@ class Trainer:
     def _advantages(self, rewards_int: Tensor | None, buf: RolloutBuffer | None = None) -> TrainBatch:
         """The PPO batch of the steps in ``buf`` (T, N; default: the buffer's first T, those PPO trains
         on), with r_int (T, N) for the curiosity head."""
-        buf = self.buffer.rows(0, self.cfg.steps_per_env) if buf is None else buf
+        buf = self.buffer.rows(0, self.algo.steps_per_env) if buf is None else buf
         t, n, o = buf.obs.shape
         both = torch.cat((buf.obs.reshape(t * n, o), buf.next_obs.reshape(t * n, o)))  # (2B, O)
         both_n = self.obs_rms.normalize(both)
@@ -250,7 +265,7 @@ class Trainer:
         if heads == 2:
             r_int = rewards_int if rewards_int is not None else torch.zeros_like(buf.rewards)
             rewards = torch.cat((rewards, r_int.to(rewards.dtype).unsqueeze(-1)), -1)  # (T, N, 2)
-        p = self.cfg.ppo
+        p = self.algo.ppo
         adv = compute_advantages(
             rewards, values, next_values, buf.terminated, buf.truncated, p.gamma, p.gae_lambda,
             reward_only=buf.success if self._authors_gae else None,
@@ -270,7 +285,7 @@ class Trainer:
         L steps move to the front, held over for the next update."""
         out: dict[str, float] = {}
         r_int = None
-        t = self.cfg.steps_per_env
+        t = self.algo.steps_per_env
         new = self.buffer.rows(self._held, self.buffer.num_steps)  # this rollout's steps
         trained = self.buffer.rows(0, t)  # the steps PPO trains on (their r_int is complete)
         t0 = time.perf_counter()
@@ -281,7 +296,7 @@ class Trainer:
             out.update({f"curiosity/{k}": v for k, v in self.curiosity.update(self.iteration).items()})
             out["reward/int"] = float(r_int.mean())
         t1 = time.perf_counter()
-        if self.cfg.ppo.anneal_lr:
+        if self.algo.ppo.anneal_lr:
             self.ppo.set_learning_rate(1.0 - self.iteration / self.cfg.num_iterations)
         batch = self._advantages(r_int, trained)
         out.update(self.ppo.update(batch, self.generator))
@@ -293,12 +308,15 @@ class Trainer:
         out["time/curiosity_s"] = t1 - t0
         return out
 
-    def iterate(self) -> dict[str, float]:
-        """One rollout and one update; returns every metric of the iteration (dict[str, float])."""
+    def iterate(self, on_steps: StepsHook | None = None) -> dict[str, float]:
+        """One rollout and one update; returns every metric of the iteration (dict[str, float]).
+        ``on_steps`` hears of the rollout's environment steps once it is collected."""
         t0 = time.perf_counter()
         steps = self.new_steps * self.buffer.num_envs * self._repeat
         metrics = self.collect()
         t1 = time.perf_counter()
+        if on_steps is not None:
+            on_steps(steps)
         metrics.update(self.learn())
         t2 = time.perf_counter()
         self.elapsed_s += t2 - t0
@@ -310,9 +328,18 @@ class Trainer:
 
     # ------------------------------------------------------------------------------------ policy use
     @torch.no_grad()
-    def act_deterministic(self, obs: Tensor) -> Tensor:
-        """The evaluation action (the Gaussian's mean) for raw observations (N, O)."""
-        return self.model.action_mean(self.obs_rms.normalize(obs.to(torch.float32)))
+    def act(self, obs: Tensor, deterministic: bool = True) -> Tensor:
+        """Actions (N, A) for raw observations (N, O): the Gaussian's mean (the evaluation action), or
+        a sample of the Gaussian (from torch's global generator, not the run's)."""
+        mean = self.model.action_mean(self.obs_rms.normalize(obs.to(torch.float32)))
+        return mean if deterministic else mean + torch.randn_like(mean) * self.model.log_std.exp()
+
+    def env_steps_after(self, iterations: int) -> int:
+        """`env_steps` once `iteration` reaches ``iterations``: T per copy and update, and the lookahead L
+        once more in the first rollout after a start or a resume."""
+        per_iteration = self.algo.steps_per_env * self.cfg.num_envs * self._repeat
+        first_extra = (self.new_steps - self.algo.steps_per_env) * self.cfg.num_envs * self._repeat
+        return self.env_steps + max(0, iterations - self.iteration) * per_iteration + first_extra
 
     # ------------------------------------------------------------------------------------ checkpoint
     def state_dict(self) -> dict[str, Any]:
@@ -351,7 +378,7 @@ class Trainer:
             self.curiosity.load_state_dict(state["curiosity"])
         self._obs = None
         self._held = 0
-        self._reset_seed = self.cfg.seed + 1_000_003 * self.iteration
+        self._reset_seed = episode_seed(self.cfg.seed, self.iteration)
 
 
 def _clone_info(info: dict[str, Any]) -> dict[str, Any]:
@@ -368,7 +395,7 @@ def _stack_into(out: Tensor, tensors: list[Tensor]) -> Tensor:
 
 def _store_block(
     buf: RolloutBuffer,
-    stats: EpisodeStats,
+    stats: EpisodeStatsBuffer,
     first_obs: Tensor,
     steps: list[tuple[Tensor, Tensor, Tensor, Tensor, Tensor, dict[str, Any]]],
 ) -> None:
@@ -392,7 +419,8 @@ def _store_block(
         torch.where(done.unsqueeze(-1), final, buf.next_obs, out=buf.next_obs)
     if not bool(torch.isfinite(buf.actions).all()):
         raise ValueError("the policy produced non-finite actions (NaN or inf) during the rollout")
-    # episode statistics: step 0 through EpisodeStats.record (it allocates its buffers), the rest at once
+    # episode statistics: step 0 through EpisodeStatsBuffer.record (it allocates its buffers), the rest
+    # at once
     stats.record(0, infos[0], done[0])
     assert stats.episode is not None and stats.done is not None and stats.terms is not None
     if len(steps) > 1:

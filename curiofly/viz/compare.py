@@ -54,7 +54,16 @@ def load_run(run_dir: str | Path) -> RunCurves:
     columns = read_metric_columns(metrics)
     if "env_steps" not in columns or not columns["env_steps"].size:
         raise ValueError(f"{metrics} has no iterations yet")
-    return RunCurves(path, str(cfg.get("algo", "?")), int(cfg.get("seed", 0)), columns["env_steps"], columns)
+    return RunCurves(path, algo_name(cfg), int(cfg.get("seed", 0)), columns["env_steps"], columns)
+
+
+def algo_name(config: dict) -> str:
+    """The ``--algo`` of a run from its config.json: 'ppo', 'ppo-icm', 'ppo-hcm' or 'sac' (schema 2)."""
+    algo = config.get("algo", {})
+    if not isinstance(algo, dict) or "kind" not in algo:
+        raise ValueError("config.json of another schema (curiofly 0.1?): no tagged 'algo' section")
+    curiosity = algo.get("curiosity")
+    return algo["kind"] + (f"-{curiosity['kind']}" if curiosity else "")
 
 
 def smooth(values: np.ndarray, window: int) -> np.ndarray:

@@ -12,25 +12,25 @@ import numpy as np
 import pytest
 import torch
 
-from curiofly.algos.sac import (
-    PPO_ONLY_COLUMNS,
-    SACConfig,
-    SACTrainConfig,
-    load_sac_for_eval,
-    load_sac_policy,
-    main,
-    task_base,
-)
+from curiofly.algos.sac import PPO_ONLY_COLUMNS, SACConfig
 from curiofly.algos.sb3_vec_env import SB3VecEnv
 from curiofly.config import HoverConfig
 from curiofly.envs import make_env
+from curiofly.runtime import episode_seed
 from curiofly.train import evaluate
 from curiofly.train.checkpoint import checkpoint_paths, load_checkpoint
-from curiofly.train.cli import TASK_PRESETS
 from curiofly.train.cli import main as train_cli
-from curiofly.train.config import PRESETS, OutputConfig, PPOConfig, TrainConfig
+from curiofly.train.cli import parse_config
+from curiofly.train.config import OutputConfig, PPOAlgo, PPOConfig, SACAlgo, TrainConfig
 from curiofly.train.logger import read_metrics
+from curiofly.train.presets import PRESETS, TASK_DEFAULT_PRESET, preset_config
 from curiofly.train.runner import train
+
+
+def main(argv):
+    """``curiofly train --algo sac ...`` (a resume takes the algorithm from the run)."""
+    return train_cli(argv if "--resume" in argv else ["--algo", "sac", *argv])
+
 
 SMOKE_FLAGS = [
     "--task", "hover",
@@ -68,7 +68,8 @@ def header(run) -> list[str]:
 
 def test_smoke_run_writes_the_ppo_run_folder(sac_run):
     cfg = json.loads((sac_run / "config.json").read_text())
-    assert cfg["algo"] == "sac" and cfg["task"] == "hover" and cfg["sac"]["batch_size"] == 64
+    assert cfg["algo"]["kind"] == "sac" and cfg["task"]["kind"] == "hover"
+    assert cfg["algo"]["sac"]["batch_size"] == 64
     rows = read_metrics(sac_run)
     assert [(r["iteration"], r["env_steps"]) for r in rows] == [(i, 512 * i) for i in range(1, 5)]
     assert all(r["episode/count"] > 0 and r["episode/return"] is not None for r in rows)
@@ -91,14 +92,13 @@ def test_smoke_run_writes_the_ppo_run_folder(sac_run):
 
 def test_metrics_have_every_ppo_column_in_ppo_order(sac_run, tmp_path):
     cfg = TrainConfig(
-        task="hover",
+        task=HoverConfig(),
         num_envs=4,
-        steps_per_env=16,
         total_steps=64,
         out=str(tmp_path),
         name="ppo",
         env_compile="off",
-        ppo=PPOConfig(epochs=1, minibatch_size=32),
+        algo=PPOAlgo(steps_per_env=16, ppo=PPOConfig(epochs=1, minibatch_size=32)),
         output=OutputConfig(tensorboard=False, progress=False, eval_episodes=0),
     )
     ppo_columns = header(train(cfg, echo=False).run_dir)
@@ -119,20 +119,20 @@ def test_curiofly_eval_json_of_the_run(sac_run, capsys):
     )
     assert reasons == pytest.approx(summary["crash_rate"]) and summary["obstacle_hit_rate"] == 0.0
     # the same numbers as evaluating the loaded policy directly on the same episodes
-    cfg, policy, _ = evaluate.load_run_policy(sac_run)
-    env = make_env("hover", 4, seed=cfg.seed + 1_000_003, config=cfg.task_config, compile=False)
-    direct = evaluate.evaluate_policy(policy, env, 4, seed=cfg.seed + 1_000_003).summary
+    cfg, policy, _ = evaluate.load_policy(sac_run)
+    env = make_env("hover", 4, seed=episode_seed(cfg.seed), config=cfg.task, compile=False)
+    direct = evaluate.evaluate_policy(policy, env, 4, seed=episode_seed(cfg.seed)).summary
     for key in ("success_rate", "crash_rate", "timeout_rate", "mean_return", "mean_length"):
         assert summary[key] == pytest.approx(direct[key]), key
 
 
 def test_numpy_policy_is_deterministic_and_matches_the_eval_policy(sac_run):
-    act = load_sac_policy(sac_run)
+    act = evaluate.load_numpy_policy(sac_run)
     obs = np.random.default_rng(0).normal(size=(3, 38)).astype(np.float32)
     a = act(obs)
     assert a.shape == (3, 4) and np.all(np.abs(a) <= 1) and np.array_equal(a, act(obs))
     assert act(obs[0]).shape == (4,)
-    _, policy, _ = load_sac_for_eval(sac_run)
+    _, policy, _ = evaluate.load_policy(sac_run)
     np.testing.assert_allclose(policy(torch.from_numpy(obs)).numpy(), a, atol=1e-6)
     env = make_env("hover", num_envs=2, compile=False)
     result = evaluate.evaluate_policy(
@@ -157,6 +157,27 @@ def test_resume_continues_the_step_count_and_the_replay_buffer(sac_run, tmp_path
     assert json.loads((run / "config.json").read_text())["total_steps"] == 3072
 
 
+def test_sigterm_stops_a_sac_run_after_the_window_with_a_checkpoint(tmp_path, monkeypatch):
+    """The one run loop's clean stop, for SAC: the window in flight ends, then a checkpoint."""
+    import os
+    import signal
+
+    from curiofly.algos.sac import SACAgent
+
+    original = SACAgent.iterate
+
+    def iterate(self, on_steps=None):
+        if self.iteration == 1:
+            os.kill(os.getpid(), signal.SIGTERM)  # arrives mid-window: the window still finishes
+        return original(self, on_steps)
+
+    monkeypatch.setattr(SACAgent, "iterate", iterate)
+    flags = [*SMOKE_FLAGS, "--out", str(tmp_path), "--name", "run", "--output.eval-episodes", "0"]
+    assert main([*flags, "--output.no-tensorboard"]) == 130
+    state = load_checkpoint(tmp_path / "run")
+    assert state["counters"]["iteration"] == 2 and state["counters"]["env_steps"] == 1024
+
+
 def test_vec_env_marks_time_limits_apart_from_crashes():
     venv = SB3VecEnv(make_env("hover", num_envs=2, config=HoverConfig(time_limit=5), compile=False))
     venv.seed(3)
@@ -179,10 +200,12 @@ def test_vec_env_marks_time_limits_apart_from_crashes():
 
 
 def test_cli_base_is_the_env_and_window_of_the_tasks_ppo_preset():
-    for task, preset in TASK_PRESETS.items():
-        base, ppo = task_base(task), PRESETS[preset]
-        assert base.task_config == ppo.task_config and base.window_steps == ppo.rollout_size
-        assert base.sac == SACConfig() and base.num_envs == 1
+    for task, preset in TASK_DEFAULT_PRESET.items():
+        base, ppo = parse_config(["--algo", "sac", "--task", task]), preset_config(preset, "ppo", task)
+        assert base.task == ppo.task and base.algo.window_steps == ppo.num_envs * ppo.algo.steps_per_env
+        assert base.algo.sac == SACConfig() and base.num_envs == 1 and base.preset == preset
+        assert base.sim == ppo.sim and base.vehicle == ppo.vehicle
+    assert PRESETS["hover-demo"].task == "hover"
 
 
 def test_invalid_settings_name_the_field(tmp_path):
@@ -191,7 +214,7 @@ def test_invalid_settings_name_the_field(tmp_path):
     with pytest.raises(ValueError, match="SACConfig.ent_coef"):
         SACConfig(ent_coef="lots")
     with pytest.raises(ValueError, match="window_steps"):
-        SACTrainConfig(num_envs=3, window_steps=1000)
+        TrainConfig(algo=SACAlgo(window_steps=1000), num_envs=3)
     assert main(["--resume", str(tmp_path / "nothing")]) == 2
 
 

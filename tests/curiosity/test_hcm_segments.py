@@ -9,7 +9,6 @@ from curiofly.curiosity.segments import (
     covered_steps,
     curiosity_states,
     gather_windows,
-    split_windows,
     spread,
     spread_kernel,
     valid_centres,
@@ -96,14 +95,10 @@ def test_curiosity_states_pick_position_and_rotation_and_round() -> None:
     torch.testing.assert_close(raw[1, 2], torch.tensor([0.123456, 9.123456]))
 
 
-def test_gather_and_split_windows() -> None:
+def test_gather_windows() -> None:
     n, d = 2, 12
     seq = torch.arange(2 * 7 * (d + 2), dtype=torch.float32).view(2, 7, d + 2)  # (N, S, D + 2)
     windows = gather_windows(seq, torch.tensor([1, 0]), torch.tensor([3, 0]), 2 * n)
     assert windows.shape == (2, 2 * n, d + 2) and windows.is_contiguous()
     torch.testing.assert_close(windows[0], seq[1, 3:7])
-    batch = split_windows(windows, n, reward_offset=n // 2, state_dim=d)
-    torch.testing.assert_close(batch.back[1], seq[0, 0:2, :d])
-    torch.testing.assert_close(batch.fwd[1], seq[0, 2:4, :d])
-    torch.testing.assert_close(batch.reward[0], seq[1, 4:6, d])  # the authors' Γ: t - n/2 ... t + n/2 - 1
-    assert batch.waypoints.shape == (2, 9)
+    torch.testing.assert_close(windows[1], seq[0, 0:4])

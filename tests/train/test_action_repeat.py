@@ -6,19 +6,20 @@ import pytest
 
 from curiofly.config import HoverConfig
 from curiofly.curiosity import HCMConfig, hcm_config_for_repeat, make_curiosity
-from curiofly.train.config import OutputConfig, PPOConfig, TrainConfig
+from curiofly.train.config import OutputConfig, PPOConfig
 from curiofly.train.trainer import Trainer
+from tests.train.configs import make_config
 
 
 def test_budget_counts_environment_steps() -> None:
-    cfg = TrainConfig(
+    cfg = make_config(
         task="hover", num_envs=4, steps_per_env=8, total_steps=640, hover=HoverConfig(action_repeat=2)
     )
-    assert cfg.rollout_env_steps == 64 and cfg.num_iterations == 10  # 640 / (4 x 8 x 2), not 640 / 32
+    assert cfg.iteration_env_steps == 64 and cfg.num_iterations == 10  # 640 / (4 x 8 x 2), not 640 / 32
 
 
 def test_trainer_counts_two_environment_steps_per_agent_step() -> None:
-    cfg = TrainConfig(
+    cfg = make_config(
         task="hover", num_envs=2, steps_per_env=8, total_steps=64, env_compile="off",
         hover=HoverConfig(action_repeat=2), ppo=PPOConfig(epochs=1, minibatch_size=8),
         output=OutputConfig(tensorboard=False, progress=False, eval_episodes=0),

@@ -33,11 +33,21 @@ def test_resume_without_a_checkpoint(ppo_run, capsys) -> None:
     assert "no checkpoint" in capsys.readouterr().err
 
 
-def test_resume_with_another_algo_names_the_value_head_mismatch(ppo_run, capsys) -> None:
+def test_resume_with_another_algo_is_refused(ppo_run, capsys) -> None:
     resume = ["train", "--resume", str(ppo_run), "--algo", "ppo-hcm", "--hcm.segment-length", "4"]
     assert curiofly(resume) == 2
     err = capsys.readouterr().err
-    assert "value heads" in err and "--algo" in err
+    assert "--algo ppo" in err and "keeps its --algo" in err
+
+
+def test_loading_a_checkpoint_with_other_value_heads_names_the_mismatch(ppo_run, fake_env_cls) -> None:
+    from curiofly.bench.train import ZeroCuriosity
+    from curiofly.train.cli import resume_config
+    from curiofly.train.trainer import Trainer
+
+    two_heads = Trainer(resume_config(str(ppo_run)), env=fake_env_cls(4), curiosity=ZeroCuriosity())
+    with pytest.raises(ValueError, match="value heads.*--algo"):
+        two_heads.load_state_dict(ckpt.load_checkpoint(ppo_run))
 
 
 def test_resume_from_a_checkpoint_of_another_format(ppo_run, capsys) -> None:
@@ -59,10 +69,8 @@ def test_unknown_preset(tmp_path, capsys) -> None:
 
 
 def test_unknown_algo(tmp_path, capsys) -> None:
-    with pytest.raises(SystemExit) as stop:  # tyro rejects a value outside the Literal
-        train(tmp_path, "--algo", "ppo-xyz")
-    assert stop.value.code == 2
-    assert "ppo-xyz" in capsys.readouterr().err
+    assert train(tmp_path, "--algo", "ppo-xyz") == 2
+    assert "--algo must be one of" in capsys.readouterr().err
 
 
 @pytest.mark.parametrize("argv", [["fly"], ["bench"], ["bench", "nothing"], ["validate", "chemistry"]])

@@ -2,13 +2,14 @@
 
 import torch
 
+from curiofly.storage.episode_stats import EpisodeStatsBuffer
 from curiofly.train.config import OutputConfig, PPOConfig, TrainConfig
-from curiofly.train.episode_stats import EpisodeStats
 from curiofly.train.trainer import Trainer
+from tests.train.configs import make_config
 
 
 def _config() -> TrainConfig:
-    return TrainConfig(
+    return make_config(
         num_envs=3,
         steps_per_env=40,
         total_steps=3 * 40 * 2,
@@ -33,7 +34,7 @@ def test_block_writes_equal_a_stepwise_replay(fake_env_cls):
     for k, v in state.items():
         setattr(replay, k, v.clone())
     replay.gen.set_state(gen_state)
-    stats = EpisodeStats(40, 3)
+    stats = EpisodeStatsBuffer(40, 3)
     obs = obs0
     for t in range(40):
         assert torch.equal(buf.obs[t], obs), t

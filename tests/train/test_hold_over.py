@@ -9,6 +9,7 @@ from curiofly.bench.train import ZeroCuriosity
 from curiofly.curiosity.base import CuriosityBlock
 from curiofly.train.config import OutputConfig, PPOConfig, TrainConfig
 from curiofly.train.trainer import Trainer
+from tests.train.configs import make_config
 
 T, L, N = 12, 5, 3
 
@@ -23,7 +24,7 @@ def config(**kw) -> TrainConfig:
         output=OutputConfig(tensorboard=False, progress=False, eval_episodes=0),
     )
     base.update(kw)
-    return TrainConfig(**base)
+    return make_config(**base)
 
 
 class LateCuriosity(ZeroCuriosity):

@@ -1,17 +1,19 @@
-"""The README's main job learns: PPO on Hover reaches >= 80 % deterministic success (about 10 minutes)."""
+"""The README's main job learns: PPO on Hover reaches >= 80 % deterministic success (docs/performance.md
+has the time it takes)."""
 
 import dataclasses
 
 import pytest
 
-from curiofly.train.config import PRESETS, OutputConfig
+from curiofly.train.config import OutputConfig
+from curiofly.train.presets import preset_config
 from curiofly.train.runner import train
 
 
 @pytest.mark.slow
 def test_hover_demo_reaches_80_percent_success(tmp_path):
     cfg = dataclasses.replace(
-        PRESETS["hover-demo"],
+        preset_config("hover-demo", "ppo"),
         out=str(tmp_path),
         name="hover",
         output=OutputConfig(progress=False, tensorboard=False, checkpoint_every=100, eval_episodes=50),

@@ -7,13 +7,13 @@ import numpy as np
 import pytest
 import torch
 
-from curiofly.train.episode_stats import EpisodeStats
+from curiofly.storage.episode_stats import EpisodeStatsBuffer
 from curiofly.train.evaluate import evaluate_policy
 from curiofly.train.logger import MetricsLogger, read_metrics
 
 
 def test_episode_means_only_over_finished_episodes():
-    stats = EpisodeStats(2, 2)
+    stats = EpisodeStatsBuffer(2, 2)
     for t, done in enumerate(([True, False], [False, True])):
         d = torch.tensor(done)
         info = {

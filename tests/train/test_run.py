@@ -8,22 +8,29 @@ import signal
 import pytest
 import torch
 
+from curiofly.config import HoverConfig
 from curiofly.train import checkpoint as ckpt
-from curiofly.train.config import OutputConfig, PPOConfig, TrainConfig, config_from_dict, config_to_dict
+from curiofly.train.config import (
+    OutputConfig,
+    PPOAlgo,
+    PPOConfig,
+    TrainConfig,
+    config_from_dict,
+    config_to_dict,
+)
 from curiofly.train.logger import read_metrics
 from curiofly.train.runner import train
 from curiofly.train.trainer import Trainer
 
 
-def tiny(tmp_path, **kw) -> TrainConfig:
+def tiny(tmp_path, curiosity=None, **kw) -> TrainConfig:
     base = dict(
-        task="hover",
+        task=HoverConfig(),
         num_envs=4,
-        steps_per_env=16,
         total_steps=64 * 3,
         out=str(tmp_path),
         name="run",
-        ppo=PPOConfig(epochs=1, minibatch_size=32),
+        algo=PPOAlgo(curiosity, steps_per_env=16, ppo=PPOConfig(epochs=1, minibatch_size=32)),
         env_compile="off",
         output=OutputConfig(
             tensorboard=False, progress=False, eval_episodes=4, checkpoint_every=2, visitation_every=2
@@ -34,7 +41,7 @@ def tiny(tmp_path, **kw) -> TrainConfig:
 
 
 def test_config_round_trips_through_json():
-    cfg = TrainConfig(task="hover", ppo=PPOConfig(lr=1e-3, grad_clip="global"))
+    cfg = TrainConfig(task=HoverConfig(), algo=PPOAlgo(ppo=PPOConfig(lr=1e-3, grad_clip="global")))
     again = config_from_dict(TrainConfig, json.loads(json.dumps(config_to_dict(cfg))))
     assert again == cfg
 
@@ -78,7 +85,7 @@ def test_checkpoint_round_trip_gives_identical_actions(tmp_path, fake_env_cls):
     b = Trainer(TrainConfig(**{**cfg.__dict__, "seed": 7}), env=fake_env_cls(4))
     b.load_state_dict(ckpt.load_checkpoint(path))
     obs = torch.randn(16, 38) * 3
-    assert torch.equal(a.act_deterministic(obs), b.act_deterministic(obs))
+    assert torch.equal(a.act(obs), b.act(obs))
     mean = a.model.action_mean(a.obs_rms.normalize(obs))
     sa, _ = a.model.sample(mean, a.generator)
     sb, _ = b.model.sample(mean, b.generator)
@@ -100,11 +107,11 @@ def test_resume_continues_from_the_last_checkpoint(tmp_path, patch_build_env):
         tmp_path, output=OutputConfig(tensorboard=False, progress=False, eval_episodes=0, checkpoint_every=2)
     )
     first = train(cfg, echo=False)
-    assert first.trainer.iteration == 3
+    assert first.agent.iteration == 3
     resumed = train(
         TrainConfig(**{**cfg.__dict__, "resume": str(first.run_dir), "total_steps": 64 * 5}), echo=False
     )
-    assert resumed.trainer.iteration == 5 and resumed.trainer.env_steps == 64 * 5
+    assert resumed.agent.iteration == 5 and resumed.agent.env_steps == 64 * 5
     assert [r["iteration"] for r in read_metrics(first.run_dir)] == [1, 2, 3, 4, 5]
 
 
@@ -154,10 +161,10 @@ def test_interrupt_writes_a_checkpoint_to_resume_from(tmp_path, patch_build_env,
     cfg = tiny(tmp_path, total_steps=64 * 6)
     original = Trainer.iterate
 
-    def iterate(self):
+    def iterate(self, on_steps=None):
         if self.iteration == 4:
             raise KeyboardInterrupt
-        return original(self)
+        return original(self, on_steps)
 
     monkeypatch.setattr(Trainer, "iterate", iterate)
     with pytest.raises(KeyboardInterrupt):
@@ -166,7 +173,7 @@ def test_interrupt_writes_a_checkpoint_to_resume_from(tmp_path, patch_build_env,
     assert ckpt.latest_checkpoint(run).name == "ckpt_0000004.pt"
     monkeypatch.setattr(Trainer, "iterate", original)
     done = train(TrainConfig(**{**cfg.__dict__, "resume": str(run)}), echo=False)
-    assert done.trainer.iteration == 6 and [r["iteration"] for r in read_metrics(run)] == [1, 2, 3, 4, 5, 6]
+    assert done.agent.iteration == 6 and [r["iteration"] for r in read_metrics(run)] == [1, 2, 3, 4, 5, 6]
 
 
 def test_smoke_overview_figure_of_a_run_folder(tmp_path) -> None:
@@ -196,10 +203,10 @@ def test_sigterm_stops_after_the_iteration_with_a_checkpoint(tmp_path, patch_bui
     cfg = tiny(tmp_path, total_steps=64 * 6)
     original = Trainer.iterate
 
-    def iterate(self):
+    def iterate(self, on_steps=None):
         if self.iteration == 2:
             os.kill(os.getpid(), signal.SIGTERM)  # arrives mid-iteration: the iteration still finishes
-        return original(self)
+        return original(self, on_steps)
 
     monkeypatch.setattr(Trainer, "iterate", iterate)
     before = signal.getsignal(signal.SIGTERM)
@@ -212,12 +219,11 @@ def test_sigterm_stops_after_the_iteration_with_a_checkpoint(tmp_path, patch_bui
 def test_ppo_hcm_run_checkpoints_the_module_and_resumes(tmp_path, patch_build_env):
     """`--algo ppo-hcm` end to end: r_int logged, HCM state in the checkpoint, resume restores it."""
     from curiofly.curiosity import HCMConfig
-    from curiofly.train.cli import CURIOSITY
 
     hcm = HCMConfig(segment_length=4, ensemble_size=2, hidden=16, batch_size=8, train_steps=2,
                     cross_episodes=True, compute_dtype="float32")  # fmt: skip
-    cfg = tiny(tmp_path, algo="ppo-hcm", hcm=hcm, total_steps=64 * 4)
-    first = train(cfg, curiosity=CURIOSITY["ppo-hcm"](cfg), echo=False)
+    cfg = tiny(tmp_path, curiosity=hcm, total_steps=64 * 4)
+    first = train(cfg, echo=False)
     rows = list(csv.DictReader(open(first.run_dir / "metrics.csv")))
     assert float(rows[-1]["reward/int"]) > 0 and float(rows[-1]["curiosity/buffer_segments"]) > 0
     assert rows[0]["ppo/explained_var_int"] != ""
@@ -225,7 +231,7 @@ def test_ppo_hcm_run_checkpoints_the_module_and_resumes(tmp_path, patch_build_en
     assert saved["kind"] == "hcm" and saved["updates_trained"] == 2  # updates 0 and 2 of 4 (train_every 2)
 
     more = TrainConfig(**{**cfg.__dict__, "resume": str(first.run_dir), "total_steps": 64 * 6})
-    resumed = train(more, curiosity=CURIOSITY["ppo-hcm"](more), echo=False)
-    module = resumed.trainer.curiosity
-    assert resumed.trainer.iteration == 6 and module.updates_trained == 3  # and update 4 after resuming
+    resumed = train(more, echo=False)
+    module = resumed.agent.curiosity
+    assert resumed.agent.iteration == 6 and module.updates_trained == 3  # and update 4 after resuming
     assert len(module.buffer) > saved["buffer"]["count"]

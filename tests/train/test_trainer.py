@@ -8,6 +8,7 @@ import torch
 from curiofly.curiosity.base import CuriosityBlock, CuriosityModule
 from curiofly.train.config import OutputConfig, PPOConfig, TrainConfig
 from curiofly.train.trainer import Trainer
+from tests.train.configs import make_config
 
 
 def tiny_config(**kw) -> TrainConfig:
@@ -20,7 +21,7 @@ def tiny_config(**kw) -> TrainConfig:
         output=OutputConfig(tensorboard=False, progress=False, eval_episodes=4, checkpoint_every=2),
     )
     base.update(kw)
-    return TrainConfig(**base)
+    return make_config(**base)
 
 
 class RecordingCuriosity(CuriosityModule):

@@ -20,6 +20,7 @@ from curiofly.bench.train import ZeroCuriosity
 from curiofly.curiosity.base import CuriosityBlock
 from curiofly.train.config import OutputConfig, PPOConfig, TrainConfig
 from curiofly.train.trainer import Trainer
+from tests.train.configs import make_config
 
 T, N = 12, 2
 GAMMA, LAM = 0.9, 0.8
@@ -98,7 +99,7 @@ def config(**kw) -> TrainConfig:
         output=OutputConfig(tensorboard=False, progress=False, eval_episodes=0),
     )
     base.update(kw)
-    return TrainConfig(**base)
+    return make_config(**base)
 
 
 def reference(trainer: Trainer, env: ScriptedEnv, r_int: torch.Tensor | None, first: int = 0, rms=None):

@@ -1,5 +1,8 @@
 """Per-iteration means of the episode metrics (SPEC §3) and the reward terms, gathered on the device.
 
+`EpisodeStatsBuffer` stores what the env reports per step (its ``info["episode"]`` fields, the
+`curiofly.envs.core.EpisodeStats` of each step) for one rollout or metrics window.
+
 Every step's ``info["episode"]`` and ``info["reward_terms"]`` are stacked into (T, N, M) buffers; the
 means over finished episodes (and over all steps, for the reward terms) come out in one host sync at
 the end of the rollout.
@@ -12,7 +15,7 @@ from typing import Any
 import torch
 from torch import Tensor
 
-__all__ = ["EPISODE_METRIC_NAMES", "EpisodeStats"]
+__all__ = ["EPISODE_METRIC_NAMES", "EpisodeStatsBuffer"]
 
 # env key -> metric name ("failed fly" is the paper's name for a crash)
 EPISODE_METRIC_NAMES: dict[str, str] = {
@@ -33,7 +36,7 @@ EPISODE_METRIC_NAMES: dict[str, str] = {
 _SKIPPED = ("done", "crash_reason")
 
 
-class EpisodeStats:
+class EpisodeStatsBuffer:
     """Buffers for one rollout of episode metrics and reward terms.
 
     Args:

@@ -1,0 +1,63 @@
+"""The contract between the run loop and an algorithm: `Agent`.
+
+The run loop (`curiofly.train.runner.train`) drives any algorithm through it: it calls `Agent.iterate`
+until the budget is spent, logs the metrics dict each call returns, saves the env's visitation grid and
+checkpoints `Agent.state_dict` (resuming through `Agent.load_state_dict`). PPO's `Trainer`
+(`curiofly.train.trainer`) and the SB3 SAC agent (`curiofly.algos.sac.SACAgent`) implement it; an
+algorithm never imports the run loop.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import Any, Protocol, runtime_checkable
+
+from torch import Tensor
+
+from curiofly.envs.contract import BatchedEnv
+
+__all__ = ["Agent", "StepsHook"]
+
+StepsHook = Callable[[int], None]
+"""Called with a count of environment steps as an iteration takes them (the progress bar)."""
+
+
+@runtime_checkable
+class Agent(Protocol):
+    """One algorithm training on one batched env, one iteration (a PPO update, a SAC window) at a time.
+
+    Attributes:
+        env: the training env (the run loop saves and clears its ``visitation`` grid, if it has one).
+        iteration: iterations done.
+        env_steps: environment steps taken in training.
+        episodes: training episodes finished.
+        elapsed_s: wall time spent in iterations (accumulates over resumes).
+    """
+
+    env: BatchedEnv
+    iteration: int
+    env_steps: int
+    episodes: int
+    elapsed_s: float
+
+    def iterate(self, on_steps: StepsHook | None = None) -> dict[str, float]:
+        """One iteration; returns its metrics. ``on_steps`` is told the environment steps as they are
+        taken (in total the iteration's steps)."""
+        ...
+
+    def act(self, obs: Tensor, deterministic: bool = True) -> Tensor:
+        """Actions (N, A) for raw observations (N, O): the evaluation action when deterministic."""
+        ...
+
+    def env_steps_after(self, iterations: int) -> int:
+        """The value of `env_steps` once `iteration` reaches ``iterations`` (the progress bar's total)."""
+        ...
+
+    def state_dict(self) -> dict[str, Any]:
+        """Everything needed to continue training, with ``counters`` {iteration, env_steps, episodes,
+        elapsed_s}."""
+        ...
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        """Restore a `state_dict`; the env restarts from fresh episodes."""
+        ...

@@ -1,0 +1,28 @@
+"""The batched task env contract: what the run loop and the algorithms rely on of ``make_env``'s env."""
+
+from __future__ import annotations
+
+from typing import Any, Protocol
+
+import torch
+from torch import Tensor
+
+__all__ = ["BatchedEnv"]
+
+
+class BatchedEnv(Protocol):
+    """N copies of a task stepped as one batch on one torch device (``curiofly.envs.make_env``).
+
+    ``step`` returns obs (N, O), reward (N,), terminated (N,), truncated (N,) and an info dict with
+    ``final_obs`` (N, O), ``episode`` and ``reward_terms``; a copy whose episode ended is already reset.
+    """
+
+    num_envs: int
+    obs_dim: int
+    act_dim: int
+    device: torch.device
+    dtype: torch.dtype
+
+    def reset(self, seed: int | None = None) -> tuple[Tensor, dict[str, Any]]: ...
+
+    def step(self, actions: Tensor) -> tuple[Tensor, Tensor, Tensor, Tensor, dict[str, Any]]: ...

@@ -1,0 +1,172 @@
+"""The named base configurations of ``curiofly train --preset NAME`` (and of a bare ``--task``).
+
+A `Preset` gives a value for every component that any algorithm and task take; `preset_config` picks
+the ones a run needs into its typed `TrainConfig`. SAC takes only the preset's environment (task, sim,
+vehicle) and its rollout size as the metrics window, so SAC trains on the env PPO's preset builds and
+logs on the same step grid; its hyperparameters stay SB3's and it runs the paper's single env.
+
+>>> cfg = preset_config("authors", "ppo-hcm", "l2fc")
+>>> cfg.algo_name, cfg.task.hold_steps, preset_config("authors", "sac", "l2fc").task.hold_steps
+('ppo-hcm', 100, 200)
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass, field
+from typing import Any, Literal
+
+from curiofly.algos.ppo_config import PPOConfig
+from curiofly.algos.sac_config import SACAlgo, SACConfig
+from curiofly.config import HoverConfig, L2FCConfig, SimConfig, VehicleConfig
+from curiofly.curiosity.config import HCMConfig, ICMConfig
+from curiofly.nets.config import NetConfig
+from curiofly.train.config import OutputConfig, PPOAlgo, TrainConfig
+
+__all__ = ["ALGOS", "PRESETS", "TASKS", "TASK_DEFAULT_PRESET", "Preset", "preset_config"]
+
+ALGOS = ("ppo", "ppo-icm", "ppo-hcm", "sac")
+"""The values of ``--algo``."""
+TASKS = ("l2fc", "hover")
+"""The values of ``--task``."""
+
+
+@dataclass(frozen=True)
+class Preset:
+    """A named base configuration: the value of every component, for whichever algorithm and task."""
+
+    task: Literal["l2fc", "hover"] = "l2fc"
+    """The task when --task is not given."""
+    total_steps: int = 20_000_000
+    """Environment steps of a PPO run."""
+    num_envs: int = 16
+    """N copies of a PPO run (SAC: 1)."""
+    steps_per_env: int = 1024
+    """PPO's T; N * T is also SAC's metrics window."""
+    horizon_reset: bool = False
+    """PPO's horizon reset (`PPOAlgo.horizon_reset`)."""
+    ppo: PPOConfig = field(default_factory=PPOConfig)
+    net: NetConfig = field(default_factory=NetConfig)
+    icm: ICMConfig = field(default_factory=ICMConfig)
+    hcm: HCMConfig = field(default_factory=HCMConfig)
+    sac: SACConfig = field(default_factory=SACConfig)
+    l2fc: L2FCConfig = field(default_factory=L2FCConfig)
+    hover: HoverConfig = field(default_factory=HoverConfig)
+    sim: SimConfig = field(default_factory=SimConfig)
+    vehicle: VehicleConfig = field(default_factory=VehicleConfig)
+    output: OutputConfig = field(default_factory=OutputConfig)
+    """A PPO run's outputs (SAC: the defaults)."""
+    hold_steps: tuple[tuple[str, int], ...] = ()
+    """(algo, success hold) pairs where the algorithm's hold differs from the task config's."""
+
+
+# Named base configurations. "paper" is SPEC §5 as written (the L2FC defaults). "hover-demo" is the
+# README's main job: PPO that learns Hover on a 2-core CPU in about 10 minutes. With the paper's values PPO
+# on Hover learns to survive but never succeeds: the velocity reward (+0.3 |v| + 0.06 |w|, the authors'
+# sign) pays for bobbing and drifting rather than holding still; at gamma = 0.99 hovering for ever is worth
+# ~10 / (1 - gamma) = 1000, more than the +500 that ends the episode, so success is avoided (and a lower
+# gamma makes the slow xy corrections not worth their tilt penalty); and a fixed sigma = 1 is too noisy to
+# hold a +-0.25 m box. The changes, each one flag: no velocity reward and a success reward of 1500 (Hover's
+# task config), a learned log-std starting at sigma = 0.37, and 5 epochs over 16 x 256 rollouts (cheaper,
+# more frequent updates). gamma, lambda, clip, entropy, lr and the gradient clip stay the paper's.
+HOVER_DEMO = Preset(
+    task="hover",
+    total_steps=3_000_000,
+    steps_per_env=256,
+    ppo=PPOConfig(epochs=5),
+    net=NetConfig(learn_log_std=True, log_std_init=-1.0),
+    hover=HoverConfig(reward_lin_vel_weight=0.0, reward_ang_vel_weight=0.0, success_reward=1500.0),
+    output=OutputConfig(checkpoint_every=50, visitation_every=50, eval_episodes=50),
+)
+
+# "authors": the paper's comparison as the authors' code ran it (SPEC §10, docs/paper-vs-code.md), every
+# switch at once. Task side (also SAC's): action repeat 2, actions rounded to 0.01, positions truncated to
+# cm for reward and termination, their bearing and unwrapped yaw error, the signed yaw check, -10/+500
+# replacing only r_pos + r_att (the rest taken at the next start), the never-restarted success counter,
+# the unchecked first obstacle, the leaky obstacle accumulator; and the vehicle Gazebo flew (0.731 kg with
+# RotorS's IMU link, basic.world's 10 ms physics step, so the 10 ms motor lag). Learner side: ONE env and
+# 512 agent steps per update (the authors' last setting; 1024 env steps with the repeat, still > 2n = 200
+# for HCM), the horizon reset at every rollout start (so no episode reaches the 3000-step time limit:
+# their episodes ended only with the rollout), delta = r on success; HCM with n = 100 agent steps (200
+# environment steps), segments crossing resets and no carry-over (their segments lived inside one
+# rollout, so no complete bonus either), the first network of each kind setting the
+# bonus, the unweighted L_I + L_F bonus, their Gamma, float32, trained in line ('exact'); the authors'
+# ICM. Already the defaults: sigma fixed at 1, the per-tensor gradient clip 0.05, training every 2 updates,
+# inputs rounded to 2 decimals, the 1/n spread, alpha 2.4 (= their 12 / 5 on the first networks).
+_AUTHORS_TASK: dict[str, Any] = {
+    "action_repeat": 2,
+    "action_resolution": 0.01,
+    "position_truncation": 0.01,
+    "yaw_target": "authors",
+    "success_yaw_signed": True,
+    "terminal_reward": "authors",
+    "hold_across_episodes": True,
+}
+AUTHORS = Preset(
+    num_envs=1,
+    steps_per_env=512,
+    horizon_reset=True,
+    ppo=PPOConfig(success_delta="authors"),
+    hcm=HCMConfig(
+        segment_length=200,  # environment steps: their n = 100 counted agent steps, at repeat 2
+        cross_episodes=True,
+        carry_over=False,
+        complete_bonus=False,  # within one rollout, a rollout's last steps miss their future bonus
+        ensemble_average="first",
+        bonus_form="code",
+        reward_segment="code",
+        compute_dtype="float32",
+        background_training="exact",
+    ),
+    icm=ICMConfig(variant="authors"),
+    l2fc=L2FCConfig(**_AUTHORS_TASK, obstacle_check_first=False, obstacle_accumulator="leaky"),
+    hover=HoverConfig(**_AUTHORS_TASK),
+    sim=SimConfig(motor_substeps=1),
+    vehicle=VehicleConfig(mass=0.731),
+    hold_steps=(("ppo-hcm", 100),),  # the authors' PPO+HCM runs held 100 steps, the others 200
+)
+"""The 'authors' preset: the paper's comparison as the authors' code ran it."""
+
+PRESETS: dict[str, Preset] = {
+    "paper": Preset(),
+    "authors": AUTHORS,
+    "hover-demo": HOVER_DEMO,
+}
+"""--preset NAME -> its `Preset`."""
+
+TASK_DEFAULT_PRESET = {"l2fc": "paper", "hover": "hover-demo"}
+"""The preset of a run that names a task but no --preset."""
+
+
+def preset_config(name: str, algo: str = "ppo", task: str | None = None) -> TrainConfig:
+    """The typed run config of preset ``name`` for ``algo`` on ``task`` (None: the preset's task).
+
+    Raises:
+        ValueError: for an unknown preset, algorithm or task.
+    """
+    if name not in PRESETS:
+        raise ValueError(f"--preset must be one of {sorted(PRESETS)}, got {name!r}")
+    if algo not in ALGOS:
+        raise ValueError(f"--algo must be one of {list(ALGOS)}, got {algo!r}")
+    p = PRESETS[name]
+    task = task or p.task
+    if task not in TASKS:
+        raise ValueError(f"--task must be one of {list(TASKS)}, got {task!r}")
+    task_config = p.l2fc if task == "l2fc" else p.hover
+    hold = dict(p.hold_steps).get(algo)
+    if hold is not None:
+        task_config = dataclasses.replace(task_config, hold_steps=hold)
+    env = {"task": task_config, "sim": p.sim, "vehicle": p.vehicle, "preset": name}
+    if algo == "sac":
+        return TrainConfig(
+            algo=SACAlgo(window_steps=p.num_envs * p.steps_per_env, sac=p.sac), num_envs=1, **env
+        )
+    curiosity = {"ppo": None, "ppo-icm": p.icm, "ppo-hcm": p.hcm}[algo]
+    ppo = PPOAlgo(
+        curiosity=curiosity,
+        steps_per_env=p.steps_per_env,
+        horizon_reset=p.horizon_reset,
+        ppo=p.ppo,
+        net=p.net,
+    )
+    return TrainConfig(algo=ppo, total_steps=p.total_steps, num_envs=p.num_envs, output=p.output, **env)
