@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Literal
+from typing import Literal, NamedTuple
 
 __all__ = ["MotorLayerConfig", "SimConfig", "VehicleConfig", "check_int", "check_positive", "check_range"]
 
@@ -182,7 +182,17 @@ class MotorLayerConfig:
 # Task environments (SPEC §3): L2FC and Hover. Appended section, owned by the task-env code (curiofly/envs).
 # ----------------------------------------------------------------------------------------------------------
 
-__all__ += ["HoverConfig", "L2FCConfig", "TaskConfig"]
+__all__ += ["HoverConfig", "L2FCConfig", "ObstacleSpec", "TaskConfig"]
+
+
+class ObstacleSpec(NamedTuple):
+    """What the step core, the reward and the renderer read of a task's obstacles (`obstacle_spec`)."""
+
+    count: int  # obstacles placed, 1..3
+    radius: float  # m
+    reward_weight: float  # r_obs = weight D / mean(D)
+    mean_floor: float  # floor of mean(D)
+    leaky: bool  # the authors' never-cleared accumulator
 
 
 def _check_choice(obj: object, name: str, allowed: tuple[str, ...]) -> None:
@@ -318,6 +328,11 @@ class TaskConfig:
         """Number of obstacles (0 for tasks without obstacles)."""
         return 0
 
+    @property
+    def obstacle_spec(self) -> ObstacleSpec | None:
+        """The task's obstacles, or None for a task without any."""
+        return None
+
     def __post_init__(self) -> None:
         finite = all(isinstance(g, (int, float)) and math.isfinite(g) for g in self.goal)
         if len(self.goal) != 3 or not finite:
@@ -443,6 +458,19 @@ class L2FCConfig(TaskConfig):
     def num_obstacles(self) -> int:
         """Number of obstacles."""
         return self.obstacles
+
+    @property
+    def obstacle_spec(self) -> ObstacleSpec | None:
+        """The obstacles' settings (None with ``obstacles`` 0)."""
+        if not self.obstacles:
+            return None
+        return ObstacleSpec(
+            self.obstacles,
+            self.obstacle_radius,
+            self.reward_obstacle_weight,
+            self.reward_obstacle_mean_floor,
+            self.obstacle_accumulator == "leaky",
+        )
 
     def __post_init__(self) -> None:
         super().__post_init__()

@@ -208,7 +208,7 @@ MUTATIONS: tuple[Mutation, ...] = (
     Mutation(
         "ppo-anneal-ignores-the-flag",
         TRAINER,
-        "if self.cfg.ppo.anneal_lr:",
+        "if self.algo.ppo.anneal_lr:",
         "if True:",
         "the learning rates decay even with anneal_lr off (the paper: constant)",
         (T_ADV,),

@@ -7,7 +7,7 @@ loss gives every gradient, since the three networks share no parameters.
 
 from __future__ import annotations
 
-from typing import Any
+from typing import Any, NamedTuple
 
 import torch
 from torch import Tensor, nn
@@ -23,7 +23,29 @@ from curiofly.storage.rollout import (
     pack_batch,
 )
 
-__all__ = ["PPO", "clip_grad_per_tensor_", "clipped_surrogate", "explained_variance", "ppo_loss"]
+__all__ = ["PPO", "LossStats", "clip_grad_per_tensor_", "clipped_surrogate", "explained_variance", "ppo_loss"]
+
+
+class LossStats(NamedTuple):
+    """A minibatch's (or the update's mean) loss statistics.
+
+    On the device they travel packed as one (5 + H + 1,) vector in this field order (`ppo_loss` and the
+    fused step return the first 5 + H entries; the update appends the gradient norm), so that an update
+    sums them without a host sync; `unpack` names them.
+    """
+
+    policy: float  # L^CLIP
+    entropy: float  # S of the Gaussian
+    approx_kl: float  # Schulman's k3 estimate of KL(pi_old || pi)
+    clip_frac: float  # fraction of samples whose ratio left [1 - eps, 1 + eps]
+    total: float  # the minimised loss
+    value: tuple[float, ...]  # (H,) squared-error loss of each value head
+    grad_norm: float  # gradient norm before clipping
+
+    @classmethod
+    def unpack(cls, vector: list[float]) -> LossStats:
+        """Name the entries of a packed (5 + H + 1,) vector."""
+        return cls(*vector[:5], value=tuple(vector[5:-1]), grad_norm=vector[-1])
 
 
 def clipped_surrogate(logp_new: Tensor, logp_old: Tensor, advantages: Tensor, clip_eps: float) -> Tensor:
@@ -47,8 +69,7 @@ def ppo_loss(model: ActorCritic, mb: Minibatch, cfg: PPOConfig) -> tuple[Tensor,
     curiosity head's own squared error).
 
     Returns:
-        (loss scalar, stats (5 + H,): policy loss, entropy, approx KL, clip fraction, total loss,
-        value loss of each head).
+        (loss scalar, stats (5 + H,): the `LossStats` fields but the gradient norm, packed).
     """
     mean, values = model(mb.obs)  # (b, A), (b, H)
     logp = model.log_prob(mean, mb.actions)  # (b,)
@@ -216,22 +237,22 @@ class PPO:
                 totals[:-1] += stats
                 totals[-1] += grad_norm
                 count += 1
-        means = (totals / max(count, 1)).tolist()
+        means = LossStats.unpack((totals / max(count, 1)).tolist())
         ev = explained_variance(batch.values_old, batch.returns).tolist()
         out = {
-            "loss/policy": means[0],
-            "loss/entropy": means[1],
-            "ppo/approx_kl": means[2],
-            "ppo/clip_frac": means[3],
-            "loss/total": means[4],
-            "loss/value": means[5],
-            "ppo/grad_norm": means[-1],
+            "loss/policy": means.policy,
+            "loss/entropy": means.entropy,
+            "ppo/approx_kl": means.approx_kl,
+            "ppo/clip_frac": means.clip_frac,
+            "loss/total": means.total,
+            "loss/value": means.value[0],
+            "ppo/grad_norm": means.grad_norm,
             "ppo/explained_var": ev[0],
             "ppo/std": float(self.model.log_std.detach().exp().mean()),
             "ppo/minibatches": float(count),
         }
         if heads == 2:
-            out["loss/value_int"] = means[6]
+            out["loss/value_int"] = means.value[1]
             out["ppo/explained_var_int"] = ev[1]
         return out
 

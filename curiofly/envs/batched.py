@@ -250,7 +250,8 @@ class BatchedQuadEnv:
         state, obs = unpack_fresh(grounded_rows(rows, self.config, ground_z), old.resets + 1)
         if self.config.hold_across_episodes:
             state = state._replace(hold=old.hold)
-        if getattr(self.config, "obstacle_accumulator", "episode") == "leaky":
+        obstacles = self.config.obstacle_spec
+        if obstacles is not None and obstacles.leaky:
             state = state._replace(obstacle_leak=old.obstacle_leak)
         self._refill_used(state.resets)
         self.state = state

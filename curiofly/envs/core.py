@@ -240,15 +240,17 @@ def build_step_core(cfg: TaskConfig, vehicle: VehicleConfig, sim: SimConfig, geo
     gain = mcfg.filter_gain(sim.dt)
     repeat = cfg.action_repeat
     n_obs = cfg.num_obstacles
-    hit_distance = getattr(cfg, "obstacle_radius", 0.0) + vehicle.collision_radius
-    mean_floor = getattr(cfg, "reward_obstacle_mean_floor", 1e-6)
+    obstacles = cfg.obstacle_spec
+    hit_distance = (obstacles.radius if obstacles else 0.0) + vehicle.collision_radius
+    mean_floor = obstacles.mean_floor if obstacles else 1e-6
     cells = cfg.visitation_cells
     half, cell = cfg.visitation_half_width, cfg.visitation_cell
     rest_height = vehicle.ground_rest_height
     # The authors' variants (SPEC §10), each settled here so the step has no run-time switch.
     act_res, pos_trunc = cfg.action_resolution, cfg.position_truncation
     wrap_yaw = cfg.yaw_target == "atan2"
-    leaky = getattr(cfg, "obstacle_accumulator", "episode") == "leaky"
+    leaky = bool(obstacles and obstacles.leaky)
+    obstacle_weight = obstacles.reward_weight if obstacles else 0.0
     authors_terminal = cfg.terminal_reward == "authors"
 
     def start_terms(rows: Tensor) -> tuple[Tensor, Tensor, Tensor]:
@@ -306,7 +308,7 @@ def build_step_core(cfg: TaskConfig, vehicle: VehicleConfig, sim: SimConfig, geo
                 at_start = start_kept + start_obs_reward
                 if leaky:  # the authors' accumulator took the start's D on the terminal step
                     num_s, mean_s, leak_s = _leaky_obstacle_mean(state.obstacle_leak, start_d, mean_floor)
-                    at_start = start_kept + getattr(cfg, "reward_obstacle_weight", 0.0) * num_s / mean_s
+                    at_start = start_kept + obstacle_weight * num_s / mean_s
                     leak = _select(term, leak_s, leak)
                 r = torch.where(
                     crashed,

@@ -82,9 +82,9 @@ def reward_terms(
     r_att = -(roll.abs() + pitch.abs() + abs_yaw) * to_deg / cfg.reward_att_deg_divisor
     r_yaw = -cfg.reward_yaw_weight * abs_yaw
     r_vel = cfg.reward_lin_vel_weight * vel.norm(dim=-1) + cfg.reward_ang_vel_weight * omega.norm(dim=-1)
-    if cfg.num_obstacles > 0:
-        weight = getattr(cfg, "reward_obstacle_weight", 0.0)
-        r_obs = weight * obstacle_dist_sum / obstacle_dist_mean
+    obstacles = cfg.obstacle_spec
+    if obstacles is not None:
+        r_obs = obstacles.reward_weight * obstacle_dist_sum / obstacle_dist_mean
     else:
         r_obs = torch.zeros_like(r_pos)
     return RewardTerms(r_pos, r_att, r_yaw, r_vel, r_obs)

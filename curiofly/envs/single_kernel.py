@@ -59,10 +59,8 @@ def params(
     the means of a^k and a^2k, up and down, over the motor steps of each rigid-body substep
     (`curiofly.dynamics.rotors.lagged_rotor_means`)."""
     m = cfg.motor
-    # the landing-gear rest height is a task field here, a vehicle field in later configs
-    rest = getattr(cfg, "ground_rest_height", None)
-    if rest is None:
-        rest = getattr(vehicle, "ground_rest_height", 0.0)
+    rest = vehicle.ground_rest_height
+    obstacles = cfg.obstacle_spec
     p = np.zeros(_NUM_FLOAT)
     p[MASS], p[IXX], p[IYY], p[IZZ] = vehicle.mass, *vehicle.inertia
     p[ARM], p[ROTOR_H] = vehicle.arm_length, vehicle.rotor_height
@@ -81,12 +79,12 @@ def params(
     p[POS_LIMIT_XY], p[POS_LIMIT_Z] = cfg.reward_pos_limit_xy, cfg.reward_pos_limit_z
     p[ATT_DIV], p[YAW_W] = cfg.reward_att_deg_divisor, cfg.reward_yaw_weight
     p[LIN_W], p[ANG_W] = cfg.reward_lin_vel_weight, cfg.reward_ang_vel_weight
-    p[OBS_W] = getattr(cfg, "reward_obstacle_weight", 0.0)
-    p[MEAN_FLOOR] = getattr(cfg, "reward_obstacle_mean_floor", 1e-6)
+    p[OBS_W] = obstacles.reward_weight if obstacles else 0.0
+    p[MEAN_FLOOR] = obstacles.mean_floor if obstacles else 1e-6
     p[CRASH_R], p[SUCCESS_R] = cfg.crash_reward, cfg.success_reward
     p[MAX_ALT], p[ARENA], p[MAX_TILT] = cfg.max_altitude, cfg.arena_half_width, math.radians(cfg.max_tilt_deg)
     p[TILT_ALT], p[GROUND_ALT] = cfg.tilt_check_altitude, cfg.ground_altitude
-    p[HIT] = getattr(cfg, "obstacle_radius", 0.0) + vehicle.collision_radius
+    p[HIT] = (obstacles.radius if obstacles else 0.0) + vehicle.collision_radius
     p[SUCC_XY], p[SUCC_Z], p[SUCC_YAW] = (
         cfg.success_half_width_xy,
         cfg.success_half_height,

@@ -120,7 +120,7 @@ class QuadVectorEnv(VectorEnv):
             goal=cfg.goal,
             arena_half_width=cfg.arena_half_width,
             max_altitude=cfg.max_altitude,
-            obstacle_radius=getattr(cfg, "obstacle_radius", 0.25),
+            obstacle_radius=cfg.obstacle_spec.radius if cfg.obstacle_spec else 0.0,
             vehicle_radius=self.env.vehicle.collision_radius,
             success_half_width=cfg.success_half_width_xy,
         )
