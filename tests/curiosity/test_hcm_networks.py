@@ -1,4 +1,5 @@
-"""The stacked HCM ensemble equals independent plain PyTorch networks, member by member."""
+"""The stacked HCM ensemble equals independent plain PyTorch networks, member by member (the reference is
+`curiofly.curiosity.hcm_reference`)."""
 
 from __future__ import annotations
 
@@ -13,7 +14,7 @@ from curiofly.curiosity.ensemble import (
     clip_grad_norm_per_member,
 )
 from curiofly.curiosity.hcm_nets import HCMNetworks
-from curiofly.curiosity.segments import waypoints
+from curiofly.curiosity.hcm_reference import ReferenceMember
 
 N_SEG, D, C, H = 6, 12, 8, 32
 
@@ -45,37 +46,8 @@ def _deconv(layer: EnsembleStridedConvTranspose1d, k: int) -> nn.ConvTranspose1d
 
 
 def _reference_losses(nets: HCMNetworks, k: int, windows: torch.Tensor, offset: int) -> list[torch.Tensor]:
-    """[L_I A, L_F A, L_I B, L_F B] of member k, each (B,), from nn.Conv1d / Linear / ConvTranspose1d."""
-    n = nets.n
-    w = windows.double()
-    back, fwd, gamma = w[:, :n, :D], w[:, n:, :D], w[:, offset : offset + n, D]
-    wp = waypoints(back, fwd)
-
-    def phi(conv: nn.Conv1d, seg: torch.Tensor) -> torch.Tensor:  # time-major flattening
-        return torch.relu(conv(seg.transpose(1, 2))).transpose(1, 2).reshape(seg.shape[0], -1)
-
-    def half_mse(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
-        return 0.5 * (a - b).pow(2).flatten(1).mean(1)
-
-    def heads(mlp, phi_back, phi_target):
-        ih, io = _linear(mlp.inverse_hidden, k), _linear(mlp.inverse_out, k)
-        fh, fo = _linear(mlp.forward_hidden, k), _linear(mlp.forward_out, k)
-        wp_hat = io(torch.relu(ih(torch.cat([phi_back, phi_target], 1))))
-        phi_hat = fo(torch.relu(fh(torch.cat([phi_back, wp], 1))))
-        return wp_hat, phi_hat
-
-    conv_a = _conv(nets.encoder_a, k)
-    phi_b, phi_f = phi(conv_a, back), phi(conv_a, fwd)
-    wp_hat, phi_hat = heads(nets.mlp_a, phi_b, phi_f)
-    decoded = _deconv(nets.decoder_a, k)(phi_hat.view(-1, n // 2, C).transpose(1, 2)).transpose(1, 2)
-    out = [half_mse(wp_hat, wp), half_mse(phi_hat, phi_f) + half_mse(decoded, fwd)]
-
-    phi_b = phi(_conv(nets.encoder_b, k), back)
-    phi_g = torch.relu(_linear(nets.reward_encoder_b, k)(gamma))
-    wp_hat, phi_hat = heads(nets.mlp_b, phi_b, phi_g)
-    decoded = torch.relu(_linear(nets.decoder_b, k)(phi_hat))
-    out += [half_mse(wp_hat, wp), half_mse(phi_hat, phi_g) + half_mse(decoded, gamma)]
-    return out
+    """[L_I A, L_F A, L_I B, L_F B] of member k, each (B,), from the plain reference networks."""
+    return list(ReferenceMember.from_stacked(nets, k).losses(windows.double(), offset))
 
 
 def _windows(shape: tuple[int, ...], n: int, seed: int) -> torch.Tensor:
