@@ -24,7 +24,7 @@ __all__ = ["Advantages", "combined_advantage", "compute_advantages", "gae", "td_
 class Advantages(NamedTuple):
     """Advantages and value targets of one rollout."""
 
-    policy: Tensor  # (T, N) advantage for the policy loss (combined TD error with two heads)
+    policy: Tensor  # (T, N) advantage for the policy loss: the sum of the heads' GAE
     per_head: Tensor  # (T, N, H) GAE of each head on its own reward
     returns: Tensor  # (T, N, H) value targets: per_head + values
 
@@ -119,8 +119,9 @@ def combined_advantage(
     """The policy's advantage from the combined TD error (SPEC §5, the paper's eq. 10 corrected).
 
     delta_t = (r_ext,t + r_int,t) + gamma (V(s_{t+1}) + V_C(s_{t+1})) (1 - terminated_t)
-    - (V(s_t) + V_C(s_t)), accumulated by GAE. Because GAE is linear in (r, V) for fixed masks this
-    equals the sum of the two heads' advantages; it is computed from the combined form on purpose.
+    - (V(s_t) + V_C(s_t)), accumulated by GAE. GAE is linear in (r, V) for fixed masks, so this equals
+    the sum of the two heads' advantages, which is what `compute_advantages` returns; this form is the
+    reference the tests hold it to (equal up to float rounding).
 
     Args:
         rewards_ext: (T, N) extrinsic reward.
@@ -166,18 +167,12 @@ def compute_advantages(
             advantage (the authors' success steps, ``PPOConfig.success_delta='authors'``).
 
     Returns:
-        `Advantages`; with H = 1 the policy advantage is head 0's GAE, with H = 2 `combined_advantage`.
+        `Advantages`; the policy advantage is the sum of the heads' GAE (with H = 2 the paper's combined
+        advantage, `combined_advantage`, by linearity).
     """
     if rewards.dim() != 3 or rewards.shape[-1] not in (1, 2):
         raise ValueError(
             f"compute_advantages: rewards must be (T, N, H) with H in (1, 2), got {rewards.shape}"
         )
     per_head = gae(rewards, values, next_values, terminated, truncated, gamma, lam, reward_only)  # (T, N, H)
-    if rewards.shape[-1] == 1:
-        policy = per_head[..., 0]
-    else:
-        policy = combined_advantage(
-            rewards[..., 0], rewards[..., 1], values, next_values, terminated, truncated, gamma, lam,
-            reward_only,
-        )  # fmt: skip
-    return Advantages(policy=policy, per_head=per_head, returns=per_head + values)
+    return Advantages(policy=per_head.sum(-1), per_head=per_head, returns=per_head + values)

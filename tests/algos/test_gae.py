@@ -91,6 +91,23 @@ def test_curiosity_head_and_combined_advantage():
     assert direct[:, 0].tolist() == pytest.approx([2.5, 0.0, 3.8125, 7.25])
 
 
+@pytest.mark.parametrize("authors", [False, True])
+def test_sum_of_the_heads_equals_the_combined_form(authors: bool) -> None:
+    """The policy advantage is one GAE per head plus a sum; by linearity it is the combined TD error's
+    GAE (`combined_advantage`), here on random rollouts with crashes, successes and truncations."""
+    gen = torch.Generator().manual_seed(0)
+    t, n = 64, 8
+    r = torch.randn(t, n, 2, generator=gen, dtype=torch.float64)
+    v, nv = (torch.randn(t, n, 2, generator=gen, dtype=torch.float64) for _ in range(2))
+    term = torch.rand(t, n, generator=gen) < 0.05
+    trunc = (torch.rand(t, n, generator=gen) < 0.05) & ~term
+    only = term & (torch.rand(t, n, generator=gen) < 0.5) if authors else None
+    out = compute_advantages(r, v, nv, term, trunc, 0.99, 0.95, reward_only=only)
+    combined = combined_advantage(r[..., 0], r[..., 1], v, nv, term, trunc, 0.99, 0.95, reward_only=only)
+    torch.testing.assert_close(out.policy, combined, rtol=1e-12, atol=1e-12)
+    torch.testing.assert_close(out.policy, out.per_head.sum(-1), rtol=0, atol=0)
+
+
 def test_one_head_policy_advantage_is_extrinsic_gae():
     out = compute_advantages(
         _col(R_EXT)[..., None],
