@@ -17,13 +17,13 @@ $(STAMP): pyproject.toml
 	$(VENV)/bin/python -m pip install --quiet -e '.[dev]'
 	touch $(STAMP)
 
-# The main job: the paper's PPO+HCM on L2FC (preset 'paper', 1.5M env steps, 10-15 min on 2 cores:
-# the run loop on one core, HCM's training on the other), then an evaluation of the deterministic policy
+# The main job: the paper's PPO+HCM on L2FC (preset 'paper', 1.5M env steps; its measured time is in
+# README.md: the run loop on one core, HCM's training on the other), then an evaluation of the deterministic policy
 # and where the run folder, metrics and figures are.
 demo: $(STAMP)
 	$(VENV)/bin/curiofly train --algo ppo-hcm --task l2fc --total-steps 1500000 --out runs
 
-# A shorter job that ends in successes: PPO learns Hover (preset 'hover-demo', 3M steps, ~8 min).
+# A shorter job that ends in successes: PPO learns Hover (preset 'hover-demo', 3M steps; time: README.md).
 demo-hover: $(STAMP)
 	$(VENV)/bin/curiofly train --algo ppo --task hover --out runs
 

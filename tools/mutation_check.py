@@ -62,7 +62,7 @@ T_PPO = "tests/algos/test_ppo.py"
 T_GAE = "tests/algos/test_gae.py"
 T_HCM_REF = "tests/curiosity/test_hcm_reference.py"
 T_HCM = "tests/curiosity/test_hcm.py"
-T_CLI = "tests/train/test_cli_errors.py"
+T_CLI = "tests/cli/test_cli_errors.py"
 T_HOLD = "tests/train/test_hold_over.py"
 T_HCM_COMPLETE = "tests/curiosity/test_hcm_complete.py"
 

@@ -53,8 +53,8 @@ class PPOConfig:
     (same loss, same gradients, several times faster on a CPU); False: `ppo_loss` + autograd, the
     reference it is tested against."""
     compile_update: bool = False
-    """torch.compile the fused minibatch step (with fused_update): measured 5-7 % faster updates on a
-    2-core CPU, after a compile of ~20 s at the start of the run (cached on disk for later runs)."""
+    """torch.compile the fused minibatch step (with fused_update): somewhat faster updates after a
+    compile at the start of the run, cached on disk for later runs (figures: docs/performance.md)."""
 
     def __post_init__(self) -> None:
         for name in ("gamma", "gae_lambda"):

@@ -164,8 +164,8 @@ class HCMConfig:
     a copy of the networks from before it, and their segments join the buffer when it ends (the
     training's data is the same as in 'off'). With train_every = 2 every other block is thus scored
     by networks one training older; with train_every = 1 it equals 'exact'. On a 2-core CPU with one
-    torch thread each, 'overlap' runs the whole training beside the run loop: the paper's PPO+HCM
-    measured 1.05k ('off'), 1.44k ('exact') and about 2k ('overlap') env-steps/s. The train_* metrics
+    torch thread each, 'overlap' runs the whole training beside the run loop (the measured rates of the
+    three modes: docs/performance.md, "Figures by setting"). The train_* metrics
     of a training arrive with the next update() ('exact') or the next training's update() ('overlap').
     (A config.json of an older run may hold false / true here: read as 'off' / 'exact'.)"""
     learning_rate: float = 1e-4
@@ -178,9 +178,8 @@ class HCMConfig:
     compute_dtype: ComputeDtype = "auto"
     """Matmul precision of the inverse/forward/reward networks: 'float32'; 'bfloat16' autocast (the
     convolutions and reconstruction terms that touch raw positions, and all losses, stay float32);
-    'auto' = bfloat16 on a CPU with native bfloat16 (AMX / AVX512-BF16), else float32. On this
-    project's 2-core Sapphire Rapids, bfloat16 made the paper's training ~1.6x and the bonus ~2x faster,
-    with bonuses within 1e-4 (relative) of float32."""
+    'auto' = bfloat16 on a CPU with native bfloat16 (AMX / AVX512-BF16), else float32. Bonuses stay
+    within 1e-4 (relative) of float32; the speed-up: docs/performance.md, "Figures by setting"."""
     inference_chunk: int = 512
     """Segments per forward pass when computing the bonus of a block (bounds temporary memory)."""
     state_indices: tuple[int, ...] = HCM_STATE_INDICES

@@ -1,7 +1,7 @@
 """Which dtype the networks' big matmuls run in: float32, or bfloat16 where the hardware has it.
 
 'auto' picks bfloat16 on a CPU with AMX or AVX512-BF16 (Intel Sapphire Rapids and later, AMD Zen 4 and
-later: about 5x the float32 matmul rate on this project's 2-core CPU) and on a CUDA device that supports
+later: several times the float32 matmul rate, docs/performance.md) and on a CUDA device that supports
 it; float32 elsewhere (a CPU without them emulates bfloat16, slower than float32). Weights, optimiser
 state, losses and the gradient clip stay float32 either way (`curiofly.algos.ppo_fused`).
 """

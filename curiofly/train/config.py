@@ -147,7 +147,7 @@ class TrainConfig:
     times slower; on an idle machine --threads 2 speeds the update's matmuls up."""
     env_compile: Literal["on", "off", "auto"] = "on"
     """torch.compile the env's step core: 'on' (several times faster steps at small N, after a one-off
-    compile of 30-60 s on CPU), 'off', or 'auto' (the env's rule: on from 256 copies)."""
+    compile at the start; docs/performance.md), 'off', or 'auto' (the env's rule: on from 256 copies)."""
     flush_denormal: bool = True
     """Flush denormal floats to zero on CPU (saturated tanh units otherwise slow backward passes 10x+)."""
     output: OutputConfig = field(default_factory=OutputConfig)

@@ -61,7 +61,7 @@ class Preset:
 
 
 # Named base configurations. "paper" is SPEC §5 as written (the L2FC defaults). "hover-demo" is the
-# README's main job: PPO that learns Hover on a 2-core CPU in about 10 minutes. With the paper's values PPO
+# README's shorter job: PPO that learns Hover on a 2-core CPU (its time: README). With the paper's values PPO
 # on Hover learns to survive but never succeeds: the velocity reward (+0.3 |v| + 0.06 |w|, the authors'
 # sign) pays for bobbing and drifting rather than holding still; at gamma = 0.99 hovering for ever is worth
 # ~10 / (1 - gamma) = 1000, more than the +500 that ends the episode, so success is avoided (and a lower
