@@ -188,7 +188,7 @@ __all__ += ["HoverConfig", "L2FCConfig", "ObstacleSpec", "TaskConfig"]
 class ObstacleSpec(NamedTuple):
     """What the step core, the reward and the renderer read of a task's obstacles (`obstacle_spec`)."""
 
-    count: int  # obstacles placed, 1..3
+    number: int  # obstacles placed, 1..3
     radius: float  # m
     reward_weight: float  # r_obs = weight D / mean(D)
     mean_floor: float  # floor of mean(D)

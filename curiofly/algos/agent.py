@@ -36,9 +36,13 @@ class Agent(Protocol):
 
     env: BatchedEnv
     iteration: int
-    env_steps: int
     episodes: int
     elapsed_s: float
+
+    @property
+    def env_steps(self) -> int:
+        """Environment steps taken in training."""
+        ...
 
     def iterate(self, on_steps: StepsHook | None = None) -> dict[str, float]:
         """One iteration; returns its metrics. ``on_steps`` is told the environment steps as they are

@@ -45,7 +45,8 @@ class LossStats(NamedTuple):
     @classmethod
     def unpack(cls, vector: list[float]) -> LossStats:
         """Name the entries of a packed (5 + H + 1,) vector."""
-        return cls(*vector[:5], value=tuple(vector[5:-1]), grad_norm=vector[-1])
+        policy, entropy, approx_kl, clip_frac, total = vector[:5]
+        return cls(policy, entropy, approx_kl, clip_frac, total, tuple(vector[5:-1]), vector[-1])
 
 
 def clipped_surrogate(logp_new: Tensor, logp_old: Tensor, advantages: Tensor, clip_eps: float) -> Tensor:

@@ -29,6 +29,7 @@ from __future__ import annotations
 import torch
 from torch import Tensor, nn
 
+from curiofly.curiosity.ensemble import EnsembleLinear, EnsembleStridedConv1d, EnsembleStridedConvTranspose1d
 from curiofly.curiosity.hcm_nets import WAYPOINT_DIM, HCMNetworks, SubmoduleMLP
 from curiofly.curiosity.segments import waypoints
 
@@ -48,7 +49,7 @@ class ReferenceSubmodule(nn.Module):
         self.kind, self.n, self.channels = kind, n, channels
         features = channels * (n // 2)
         self.encoder = nn.Conv1d(state_dim, channels, 2, stride=2)
-        self.reward_encoder = nn.Linear(n, features) if kind == "b" else None
+        self.reward_encoder: nn.Linear | None = nn.Linear(n, features) if kind == "b" else None
         self.inverse = nn.Sequential(
             nn.Linear(2 * features, hidden), nn.ReLU(), nn.Linear(hidden, WAYPOINT_DIM)
         )
@@ -105,34 +106,43 @@ class ReferenceMember(nn.Module):
         reference computes in double precision)."""
         hidden = nets.mlp_a.inverse_hidden.weight.shape[2]
         member = cls(nets.n, nets.state_dim, nets.channels, hidden).double()
+        a, b = member.a, member.b
+        assert isinstance(a.decoder, nn.ConvTranspose1d) and isinstance(b.decoder, nn.Linear)
+        assert b.reward_encoder is not None
         with torch.no_grad():
-            for ref, stacked in ((member.a, nets), (member.b, nets)):
-                kind = ref.kind
-                conv = stacked.encoder_a if kind == "a" else stacked.encoder_b
-                c_in, c_out = conv.c_in, conv.linear.weight.shape[2]
-                # stacked[k, tap * c_in + c, o] = weight[o, c, tap]
-                ref.encoder.weight.copy_(conv.linear.weight[k].view(2, c_in, c_out).permute(2, 1, 0))
-                ref.encoder.bias.copy_(conv.linear.bias[k, 0])
-                _copy_mlp(ref, stacked.mlp_a if kind == "a" else stacked.mlp_b, k)
-                if kind == "a":
-                    dec = stacked.decoder_a  # stacked[k, i, tap * c_out + c] = weight[i, c, tap]
-                    ref.decoder.weight.copy_(
-                        dec.weight[k].view(dec.weight.shape[1], 2, dec.c_out).permute(0, 2, 1)
-                    )
-                    ref.decoder.bias.copy_(dec.bias[k, 0, 0])
-                else:
-                    _copy_linear(ref.reward_encoder, stacked.reward_encoder_b, k)  # type: ignore[arg-type]
-                    _copy_linear(ref.decoder, stacked.decoder_b, k)  # type: ignore[arg-type]
+            _copy_conv(a.encoder, nets.encoder_a, k)
+            _copy_conv(b.encoder, nets.encoder_b, k)
+            _copy_mlp(a, nets.mlp_a, k)
+            _copy_mlp(b, nets.mlp_b, k)
+            _copy_deconv(a.decoder, nets.decoder_a, k)
+            _copy_linear(b.reward_encoder, nets.reward_encoder_b, k)
+            _copy_linear(b.decoder, nets.decoder_b, k)
         return member
 
 
-def _copy_linear(ref: nn.Linear, stacked: nn.Module, k: int) -> None:
-    ref.weight.copy_(stacked.weight[k].t())  # type: ignore[index]  # stacked (K, in, out)
-    ref.bias.copy_(stacked.bias[k, 0])  # type: ignore[index]
+def _copy_linear(ref: nn.Linear, stacked: EnsembleLinear, k: int) -> None:
+    ref.weight.copy_(stacked.weight[k].t())  # stacked (K, in, out)
+    ref.bias.copy_(stacked.bias[k, 0])
+
+
+def _copy_conv(ref: nn.Conv1d, stacked: EnsembleStridedConv1d, k: int) -> None:
+    c_in, c_out = stacked.c_in, stacked.linear.weight.shape[2]
+    # stacked[k, tap * c_in + c, o] = weight[o, c, tap]
+    ref.weight.copy_(stacked.linear.weight[k].view(2, c_in, c_out).permute(2, 1, 0))
+    assert ref.bias is not None
+    ref.bias.copy_(stacked.linear.bias[k, 0])
+
+
+def _copy_deconv(ref: nn.ConvTranspose1d, stacked: EnsembleStridedConvTranspose1d, k: int) -> None:
+    # stacked[k, i, tap * c_out + c] = weight[i, c, tap]
+    ref.weight.copy_(stacked.weight[k].view(stacked.weight.shape[1], 2, stacked.c_out).permute(0, 2, 1))
+    assert ref.bias is not None
+    ref.bias.copy_(stacked.bias[k, 0, 0])
 
 
 def _copy_mlp(ref: ReferenceSubmodule, mlp: SubmoduleMLP, k: int) -> None:
-    _copy_linear(ref.inverse[0], mlp.inverse_hidden, k)  # type: ignore[arg-type]
-    _copy_linear(ref.inverse[2], mlp.inverse_out, k)  # type: ignore[arg-type]
-    _copy_linear(ref.forward_model[0], mlp.forward_hidden, k)  # type: ignore[arg-type]
-    _copy_linear(ref.forward_model[2], mlp.forward_out, k)  # type: ignore[arg-type]
+    layers = (ref.inverse[0], ref.inverse[2], ref.forward_model[0], ref.forward_model[2])
+    stacked = (mlp.inverse_hidden, mlp.inverse_out, mlp.forward_hidden, mlp.forward_out)
+    for layer, source in zip(layers, stacked, strict=True):
+        assert isinstance(layer, nn.Linear)
+        _copy_linear(layer, source, k)

@@ -22,7 +22,7 @@ import dataclasses
 import inspect
 import sys
 import textwrap
-from functools import cache
+import typing
 from pathlib import Path
 from typing import Annotated, Any, Literal
 
@@ -70,7 +70,6 @@ def base_config(algo: str | None, task: str | None, preset: str | None, resume: 
 
 
 # ----------------------------------------------------------------------------- the generated flags
-@cache
 def _field_docs(cls: type) -> dict[str, str]:
     """The docstring under each field of dataclass ``cls`` (what tyro shows as a flag's help)."""
     tree = ast.parse(textwrap.dedent(inspect.getsource(cls)))
@@ -119,10 +118,7 @@ def _sections(cfg: TrainConfig) -> list[tuple[str, Any, Any, str]]:
     return rows
 
 
-@cache
 def _hints(cls: type) -> dict[str, Any]:
-    import typing
-
     return typing.get_type_hints(cls)
 
 

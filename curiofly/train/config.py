@@ -224,7 +224,7 @@ def config_to_dict(cfg: Any) -> dict[str, Any]:
             section = config_to_dict(value)
             out[f.name] = {"kind": KINDS[type(value)], **section} if type(value) in KINDS else section
         else:
-            out[f.name] = dataclasses.asdict(value) if dataclasses.is_dataclass(value) else value
+            out[f.name] = value
     return out
 
 

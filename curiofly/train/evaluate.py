@@ -364,9 +364,13 @@ def format_eval(summary: dict[str, float]) -> str:
 def main(argv: list[str] | None = None) -> int:
     """Entry point of ``curiofly eval``."""
     args = tyro.cli(EvalArgs, args=argv, prog="curiofly eval")
-    result, path = evaluate_run(
-        args.run, args.episodes, args.seed, args.num_envs, args.checkpoint, args.trajectories, args.device
-    )
+    try:
+        result, path = evaluate_run(
+            args.run, args.episodes, args.seed, args.num_envs, args.checkpoint, args.trajectories, args.device
+        )
+    except ValueError as err:  # as `curiofly train`: a message that says what to do, exit status 2
+        print(f"curiofly eval: error: {err}", file=sys.stderr)
+        return 2
     print(format_eval(result.summary))
     print(f"written: {path}", file=sys.stderr if args.json else sys.stdout)
     if args.json:

@@ -156,11 +156,9 @@ def preset_config(name: str, algo: str = "ppo", task: str | None = None) -> Trai
     hold = dict(p.hold_steps).get(algo)
     if hold is not None:
         task_config = dataclasses.replace(task_config, hold_steps=hold)
-    env = {"task": task_config, "sim": p.sim, "vehicle": p.vehicle, "preset": name}
     if algo == "sac":
-        return TrainConfig(
-            algo=SACAlgo(window_steps=p.num_envs * p.steps_per_env, sac=p.sac), num_envs=1, **env
-        )
+        sac = SACAlgo(window_steps=p.num_envs * p.steps_per_env, sac=p.sac)
+        return TrainConfig(task=task_config, algo=sac, preset=name, num_envs=1, sim=p.sim, vehicle=p.vehicle)
     curiosity = {"ppo": None, "ppo-icm": p.icm, "ppo-hcm": p.hcm}[algo]
     ppo = PPOAlgo(
         curiosity=curiosity,
@@ -169,4 +167,13 @@ def preset_config(name: str, algo: str = "ppo", task: str | None = None) -> Trai
         ppo=p.ppo,
         net=p.net,
     )
-    return TrainConfig(algo=ppo, total_steps=p.total_steps, num_envs=p.num_envs, output=p.output, **env)
+    return TrainConfig(
+        task=task_config,
+        algo=ppo,
+        preset=name,
+        total_steps=p.total_steps,
+        num_envs=p.num_envs,
+        output=p.output,
+        sim=p.sim,
+        vehicle=p.vehicle,
+    )

@@ -63,6 +63,14 @@ def test_resume_on_a_folder_without_config_json(tmp_path, capsys) -> None:
     assert "no config.json" in capsys.readouterr().err
 
 
+def test_eval_of_a_run_of_another_config_schema(ppo_run, capsys) -> None:
+    config = ppo_run / "config.json"
+    data = json.loads(config.read_text())
+    config.write_text(json.dumps({**data, "version": 1}))
+    assert curiofly(["eval", str(ppo_run)]) == 2
+    assert "schema version 1" in capsys.readouterr().err
+
+
 def test_unknown_preset(tmp_path, capsys) -> None:
     assert curiofly(["train", "--preset", "nonesuch", "--out", str(tmp_path)]) == 2
     assert "--preset must be one of" in capsys.readouterr().err
