@@ -17,7 +17,9 @@ KEYS = ["iteration", "env_steps", "wall_s", "episode/return", "episode/failed_fl
 
 def write_run(folder, algo: str, seed: int, returns: list[float], r_int: list[float] | None = None):
     folder.mkdir(parents=True)
-    (folder / "config.json").write_text(json.dumps({"algo": algo, "seed": seed}))
+    kind, _, curiosity = algo.partition("-")
+    section = {"kind": kind, "curiosity": {"kind": curiosity} if curiosity else None}
+    (folder / "config.json").write_text(json.dumps({"version": 2, "algo": section, "seed": seed}))
     with (folder / "metrics.csv").open("w", newline="") as f:
         writer = csv.DictWriter(f, KEYS)
         writer.writeheader()
