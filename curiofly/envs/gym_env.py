@@ -285,7 +285,7 @@ class QuadEnv(gym.Env[np.ndarray, np.ndarray]):
         """An RGB frame (height, width, 3) uint8 in ``rgb_array`` mode, else None."""
         if self.render_mode != "rgb_array":
             return None
-        from curiofly.envs.render import render_frame
+        from curiofly.envs.render import render_task_frame
 
         if self.env.state is None:
             self.reset()
@@ -296,20 +296,8 @@ class QuadEnv(gym.Env[np.ndarray, np.ndarray]):
             pos = state.vehicle.pos[0].cpu().numpy()
             yaw = float(euler_from_quat(state.vehicle.quat[:1])[2][0])
             obstacles = state.obstacles[0].cpu().numpy()
-        cfg = self.config
         trail = np.stack(self._trail) if self._trail else None
-        return render_frame(
-            pos=pos,
-            yaw=yaw,
-            obstacles=obstacles[: cfg.num_obstacles],
-            goal=cfg.goal,
-            arena_half_width=cfg.arena_half_width,
-            max_altitude=cfg.max_altitude,
-            obstacle_radius=cfg.obstacle_spec.radius if cfg.obstacle_spec else 0.0,
-            vehicle_radius=self.env.vehicle.collision_radius,
-            success_half_width=cfg.success_half_width_xy,
-            trail=trail,
-        )
+        return render_task_frame(self.config, self.env.vehicle, pos, yaw, obstacles, trail)
 
     def close(self) -> None:
         self._trail.clear()

@@ -11,7 +11,34 @@ from collections.abc import Sequence
 
 import numpy as np
 
-__all__ = ["render_frame"]
+from curiofly.config import TaskConfig, VehicleConfig
+
+__all__ = ["render_frame", "render_task_frame"]
+
+
+def render_task_frame(
+    task: TaskConfig,
+    vehicle: VehicleConfig,
+    pos: Sequence[float] | np.ndarray,
+    yaw: float,
+    obstacles: np.ndarray,
+    trail: np.ndarray | None = None,
+) -> np.ndarray:
+    """`render_frame` of one copy of ``task``: its goal, arena, obstacles (the first ``num_obstacles``
+    rows of ``obstacles``) and success region, the vehicle's collision circle."""
+    spec = task.obstacle_spec
+    return render_frame(
+        pos=pos,
+        yaw=yaw,
+        obstacles=obstacles[: task.num_obstacles],
+        goal=task.goal,
+        arena_half_width=task.arena_half_width,
+        max_altitude=task.max_altitude,
+        obstacle_radius=spec.radius if spec else 0.0,
+        vehicle_radius=vehicle.collision_radius,
+        success_half_width=task.success_half_width_xy,
+        trail=trail,
+    )
 
 
 def render_frame(

@@ -104,27 +104,16 @@ class QuadVectorEnv(VectorEnv):
         if self.render_mode != "rgb_array":
             return None
         from curiofly.dynamics.rotations import euler_from_quat
-        from curiofly.envs.render import render_frame
+        from curiofly.envs.render import render_task_frame
 
         state = self.env.state
         if state is None:
             self.reset()
             state = self.env.state
         assert state is not None
-        cfg = self.config
         yaw = float(euler_from_quat(state.vehicle.quat[:1])[2][0])
-        frame = render_frame(
-            pos=_np(state.vehicle.pos[0]),
-            yaw=yaw,
-            obstacles=_np(state.obstacles[0, : cfg.num_obstacles]),
-            goal=cfg.goal,
-            arena_half_width=cfg.arena_half_width,
-            max_altitude=cfg.max_altitude,
-            obstacle_radius=cfg.obstacle_spec.radius if cfg.obstacle_spec else 0.0,
-            vehicle_radius=self.env.vehicle.collision_radius,
-            success_half_width=cfg.success_half_width_xy,
-        )
-        return (frame,)
+        pos, obstacles = _np(state.vehicle.pos[0]), _np(state.obstacles[0])
+        return (render_task_frame(self.config, self.env.vehicle, pos, yaw, obstacles),)
 
 
 class L2FCVectorEnv(QuadVectorEnv):
