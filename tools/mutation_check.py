@@ -62,7 +62,7 @@ T_PPO = "tests/algos/test_ppo.py"
 T_GAE = "tests/algos/test_gae.py"
 T_HCM_REF = "tests/curiosity/test_hcm_reference.py"
 T_HCM = "tests/curiosity/test_hcm.py"
-T_CLI = "tests/train/test_cli_errors.py"
+T_CLI = "tests/cli/test_cli_errors.py"
 T_HOLD = "tests/train/test_hold_over.py"
 T_HCM_COMPLETE = "tests/curiosity/test_hcm_complete.py"
 
@@ -208,7 +208,7 @@ MUTATIONS: tuple[Mutation, ...] = (
     Mutation(
         "ppo-anneal-ignores-the-flag",
         TRAINER,
-        "if self.cfg.ppo.anneal_lr:",
+        "if self.algo.ppo.anneal_lr:",
         "if True:",
         "the learning rates decay even with anneal_lr off (the paper: constant)",
         (T_ADV,),
@@ -343,7 +343,7 @@ MUTATIONS: tuple[Mutation, ...] = (
         'if state["num_value_heads"] != self.num_value_heads:',
         "if False:",
         "resume with another --algo is not named as a value-head mismatch",
-        (f"{T_CLI}::test_resume_with_another_algo_names_the_value_head_mismatch",),
+        (f"{T_CLI}::test_loading_a_checkpoint_with_other_value_heads_names_the_mismatch",),
     ),
     Mutation(
         "checkpoint-format-unchecked",

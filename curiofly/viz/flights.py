@@ -57,10 +57,11 @@ class FlightScene:
 
     @classmethod
     def from_config(cls, cfg: Any, label: str = "") -> FlightScene:
-        """The scene of a run's config (`TrainConfig` or SAC's), with ``label`` as the title."""
-        task = cfg.task_config
+        """The scene of a run's `TrainConfig`, with ``label`` as the title."""
+        task = cfg.task
+        obstacles = task.obstacle_spec
         return cls(
-            obstacle_radius=float(getattr(task, "obstacle_radius", cls.obstacle_radius)),
+            obstacle_radius=float(obstacles.radius if obstacles else cls.obstacle_radius),
             collision_radius=float(cfg.vehicle.collision_radius),
             arena_half_width=float(task.arena_half_width),
             goal_half_width=float(task.success_half_width_xy),
@@ -85,17 +86,17 @@ def collect_flights(
     Returns:
         (trajectories as in ``EvalResult.trajectories``, the scene of the run's task).
     """
-    from curiofly.train.evaluate import build_eval_env, eval_seed, evaluate_policy, load_run_policy
+    from curiofly.train.evaluate import build_eval_env, eval_seed, evaluate_policy, load_policy
 
     if episodes < 1:
         raise ValueError(f"episodes must be >= 1, got {episodes}")
-    cfg, policy, state = load_run_policy(run, checkpoint, device)
+    cfg, policy, state = load_policy(run, checkpoint, device)
     seed = eval_seed(cfg, seed)
     env = build_eval_env(cfg, episodes, seed)
-    task = cfg.task_config
+    task = cfg.task
     result = evaluate_policy(policy, env, episodes, episodes, seed, task.goal, task.yaw_freeze_half_width)
     counters = state.get("counters", {})
-    label = f"{Path(run).resolve().name}: {cfg.algo} on {cfg.task}"
+    label = f"{Path(run).resolve().name}: {cfg.algo_name} on {cfg.task_name}"
     if "iteration" in counters:
         label += f", iteration {int(counters['iteration'])}"
     if "env_steps" in counters:
