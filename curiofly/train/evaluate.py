@@ -214,8 +214,8 @@ def _trajectories(
 
 def _outcome_array(key: str, values: Tensor) -> np.ndarray:
     """(k,) outcome of each trajectory: the crash-reason code as int64, the flags as bool."""
-    values = values.cpu().numpy()
-    return values.astype(np.int64) if key == "crash_reason" else values.astype(bool)
+    array = values.cpu().numpy()
+    return array.astype(np.int64) if key == "crash_reason" else array.astype(bool)
 
 
 def load_policy(run: str | Path, checkpoint: str = "", device: str = "") -> tuple[TrainConfig, Any, dict]:

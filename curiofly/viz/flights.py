@@ -222,7 +222,7 @@ def draw_flights(
 
         # The path, coloured by time.
         seg = np.stack([pos[:-1], pos[1:]], 1)  # (n - 1, 2, 3)
-        line = LineCollection(seg[..., :2], cmap=cmap, norm=norm, lw=2.2, zorder=4)
+        line = LineCollection(list(seg[..., :2]), cmap=cmap, norm=norm, lw=2.2, zorder=4)
         line.set_array(times[:-1])
         top.add_collection(line)
         line3 = Line3DCollection(seg, cmap=cmap, norm=norm, lw=2.0)
