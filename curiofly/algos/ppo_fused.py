@@ -15,13 +15,17 @@ in the cache when the backward reads them. Stacking the three networks into one 
 measured too and is slower on a 2-core CPU with 2 MB of L2 per core: (3, 512, 256) float32 activations
 no longer fit, and every elementwise pass then streams from L3.
 
-With ``matmul_dtype=torch.bfloat16`` the second layer's three matmuls (90 % of the FLOPs) run in
-bfloat16 (AMX / avx512_bf16) with float32 accumulation; everything else -- weights, biases, tanh, the
-loss, the gradients handed back, the clip and Adam -- stays float32.
+With ``matmul_dtype=torch.bfloat16``, `fused_loss_and_grads_lowp`: every hidden-layer matmul (forward,
+input gradient, weight gradient: all but the tiny output layers) multiplies bfloat16 operands with
+float32 accumulation (AMX / avx512_bf16), the biases folded into the matmuls through a ones column, the
+first layer's tanh fused into its matmul (oneDNN post-op); the master weights, h2, the output layers,
+the loss, the gradients handed back, the clip and Adam stay float32.
 
 The gradient of each parameter tensor is handed back separately, so the per-tensor clip and the two
 Adams of `PPO` run unchanged. `tests/algos/test_ppo_fused.py` checks losses and gradients against
-`ppo_loss` + autograd on a fixed batch: float32 to 1e-5 relative, bfloat16 to 2e-2.
+`ppo_loss` + autograd on fixed batches: float32 to 1e-5 relative; bfloat16 against float32 autograd
+to 5e-2 (measured <= 2e-2 where no ratio sits at the clip boundary), and against autograd through the
+same bfloat16 forward to 1e-2.
 
 torch.minimum's gradient splits ties between its arguments; the surrogate's two terms tie exactly when
 the ratio is inside the clip range (both paths then give A) or A = 0, so d min / d ratio = A where
@@ -37,12 +41,56 @@ from torch import Tensor, nn
 
 from curiofly.nets.actor_critic import ActorCritic
 
-__all__ = ["FusedPPOStep", "fused_loss_and_grads"]
+__all__ = ["FusedPPOStep", "fused_loss_and_grads", "fused_loss_and_grads_lowp", "mkldnn_epilogues_available"]
 
 _LOG_SQRT_2PI = 0.5 * math.log(2.0 * math.pi)
 
 NetWeights = tuple[Tensor, Tensor, Tensor, Tensor]
 """One network's upper layers: W2 (Hd, Hd + O - S) in the matmul dtype, b2 (Hd,), Wo (P, Hd), bo (P,)."""
+
+
+def _surrogate(
+    mean: Tensor,
+    actions: Tensor,
+    logp_old: Tensor,
+    adv: Tensor,
+    log_std: Tensor,
+    clip_eps: float,
+    ent_coef: float,
+) -> tuple[tuple[Tensor, Tensor, Tensor], Tensor, Tensor]:
+    """The clipped surrogate of `ppo_loss` and its gradients: ((policy loss, ratio, log-ratio),
+    dL/dmean (b, A) float32, dL/dlog_std (A,) including the entropy bonus's -ent_coef)."""
+    b, act_dim = mean.shape
+    inv_std = torch.exp(-log_std)
+    zs = (actions - mean) * inv_std  # (b, A)
+    logp = -0.5 * zs.square().sum(1) - (log_std.sum() + act_dim * _LOG_SQRT_2PI)
+    log_ratio = logp - logp_old
+    ratio = torch.exp(log_ratio)
+    unclipped = ratio * adv
+    clipped = ratio.clamp(1.0 - clip_eps, 1.0 + clip_eps) * adv
+    policy_loss = -torch.minimum(unclipped, clipped).mean()
+    g_logp = torch.where(unclipped <= clipped, unclipped, 0.0) * (-1.0 / b)  # dL/dlogp = dL/dr * r
+    g_mean = (g_logp.unsqueeze(1) * zs) * inv_std  # dlogp/dmean = z / sigma
+    g_log_std = (g_logp.unsqueeze(1) * (zs.square() - 1.0)).sum(0) - ent_coef  # dlogp/dlogstd = z^2 - 1
+    return (policy_loss, ratio, log_ratio), g_mean, g_log_std
+
+
+def _stats(
+    policy: tuple[Tensor, Tensor, Tensor],
+    value_losses: list[Tensor],
+    log_std: Tensor,
+    clip_eps: float,
+    ent_coef: float,
+    vf_coef: float,
+) -> Tensor:
+    """`ppo_loss`'s statistics (5 + H,) from the surrogate's terms and the heads' squared errors."""
+    policy_loss, ratio, log_ratio = policy
+    vl = torch.stack(value_losses)  # (H,)
+    entropy = (log_std + 0.5 + _LOG_SQRT_2PI).sum()
+    loss = policy_loss - ent_coef * entropy + vf_coef * vl.sum()
+    approx_kl = ((ratio - 1.0) - log_ratio).mean()
+    clip_frac = ((ratio - 1.0).abs() > clip_eps).float().mean()
+    return torch.cat((torch.stack((policy_loss, entropy, approx_kl, clip_frac, loss)), vl))
 
 
 def _forward(h1: Tensor, x2: Tensor, w: NetWeights) -> tuple[Tensor, Tensor, Tensor]:
@@ -108,17 +156,7 @@ def fused_loss_and_grads(
 
     # policy: forward, surrogate, backward (ppo_loss's clipped_surrogate and log_prob)
     z, h2, mean = _forward(h1s[0], x2, nets[0])
-    inv_std = torch.exp(-log_std)
-    zs = (actions - mean) * inv_std  # (b, A)
-    logp = -0.5 * zs.square().sum(1) - (log_std.sum() + act_dim * _LOG_SQRT_2PI)
-    log_ratio = logp - logp_old
-    ratio = torch.exp(log_ratio)
-    unclipped = ratio * adv
-    clipped = ratio.clamp(1.0 - clip_eps, 1.0 + clip_eps) * adv
-    policy_loss = -torch.minimum(unclipped, clipped).mean()
-    g_logp = torch.where(unclipped <= clipped, unclipped, 0.0) * (-1.0 / b)  # dL/dlogp = dL/dr * r
-    g_mean = (g_logp.unsqueeze(1) * zs) * inv_std  # dlogp/dmean = z / sigma
-    g_log_std = (g_logp.unsqueeze(1) * (zs.square() - 1.0)).sum(0) - ent_coef  # dlogp/dlogstd = z^2 - 1
+    policy, g_mean, g_log_std = _surrogate(mean, actions, logp_old, adv, log_std, clip_eps, ent_coef)
     grads = _backward(h1s[0], z, h2, nets[0], g_mean, x1)
 
     # value heads: each squared error and its backward
@@ -128,29 +166,137 @@ def fused_loss_and_grads(
         err = v - returns[:, i - 1 : i]  # (b, 1)
         value_losses.append(err.square().mean())
         grads += _backward(h1s[i], z, h2, nets[i], err * (2.0 * vf_coef / b), x1)
+    stats = _stats(policy, value_losses, log_std, clip_eps, ent_coef, vf_coef)
+    return stats, grads, g_log_std
 
-    vl = torch.stack(value_losses)  # (H,)
-    entropy = (log_std + 0.5 + _LOG_SQRT_2PI).sum()
-    loss = policy_loss - ent_coef * entropy + vf_coef * vl.sum()
-    approx_kl = ((ratio - 1.0) - log_ratio).mean()
-    clip_frac = ((ratio - 1.0).abs() > clip_eps).float().mean()
-    stats = torch.cat((torch.stack((policy_loss, entropy, approx_kl, clip_frac, loss)), vl))
+
+def mkldnn_epilogues_available(device: str | torch.device = "cpu") -> bool:
+    """True where oneDNN's linear with a fused tanh (``torch.ops.mkldnn._linear_pointwise``) runs bfloat16
+    on ``device``: CPU builds with oneDNN enabled (torch 2.13.0+cpu has it). Elsewhere (CUDA, builds
+    without oneDNN, ``torch.backends.mkldnn.enabled = False``) `fused_loss_and_grads_lowp` runs a plain
+    matmul and tanh instead."""
+    if torch.device(device).type != "cpu" or not torch.backends.mkldnn.is_available():
+        return False
+    if not torch.backends.mkldnn.enabled or not hasattr(torch.ops.mkldnn, "_linear_pointwise"):
+        return False
+    try:  # the op exists but may refuse bfloat16 (a CPU without bf16 support in this build)
+        x, w = torch.ones(2, 2, dtype=torch.bfloat16), torch.ones(2, 2, dtype=torch.bfloat16)
+        y = torch.ops.mkldnn._linear_pointwise(x, w, None, "tanh", [], "")
+    except (RuntimeError, NotImplementedError):
+        return False
+    return bool(torch.allclose(y.float(), torch.full((2, 2), math.tanh(2.0)), rtol=2e-2))
+
+
+def fused_loss_and_grads_lowp(
+    rows: Tensor,
+    xa: Tensor,
+    zs: Tensor,
+    w1a: Tensor,
+    w2a: list[Tensor],
+    outs: list[tuple[Tensor, Tensor]],
+    log_std: Tensor,
+    split: int,
+    obs_dim: int,
+    act_dim: int,
+    clip_eps: float,
+    ent_coef: float,
+    vf_coef: float,
+    epilogues: bool,
+) -> tuple[Tensor, list[Tensor], Tensor]:
+    """`fused_loss_and_grads` with every hidden-layer matmul in a low-precision dtype (bfloat16).
+
+    The inputs of the two hidden layers live in preallocated buffers in the matmul dtype with a ones
+    column: ``xa`` = [x1 | 1 | 0...] (b, Fa) and, per network, ``zs[i]`` = [h1 | x2 | 1 | 0...] (b, Fz);
+    the ones fold the biases into the matmuls, so the bias gradients come out of the weight-gradient
+    matmuls (no sums, no bias passes):
+
+        forward   h1 = tanh(xa W1a')  (all networks, one matmul, tanh fused)
+                  h2 = tanh(z W2a')  float32 tanh;  out = h2 Wo' + bo  float32
+        backward  g_a2 = (g_out Wo) (1 - h2^2);  [dW2 | db2] = g_a2' z
+                  g_a1 = (g_a2 W2[:, :Hd]) (1 - h1^2);  [dW1 | db1]' = xa' g_a1
+
+    Memory traffic, not arithmetic, sets the elementwise cost here (a minibatch's activations, and
+    Adam's pass over the weights between minibatches, overflow the 2 MB L2): hence bfloat16 wherever a
+    value is only a matmul operand, and float32 only for h2 (the output layer and tanh').
+    oneDNN's tanh post-op pays on the first layer (one call for all networks, bfloat16 out, instead of
+    a float32 (b, K Hd) pre-activation, a tanh pass and a cast); on the second layer a float32 tanh
+    after the matmul measured faster than the post-op plus a cast, and a fused (g_a2 W2) * (1 - h1^2)
+    (oneDNN's binary post-op) slower than a matmul and ``tanh_backward``, which needs no 1 - h1^2 pass.
+
+    Args:
+        rows: (b, O + A + 2 + H) packed minibatch, as `fused_loss_and_grads`.
+        xa: (b, Fa) buffer: column S is 1, columns > S zero; columns :S are written here.
+        zs: (K, b, Fz) buffer: column Hd + O - S is 1, later ones zero; the rest written here.
+        w1a: (K Hd, Fa) the K networks' first layers [W1 | b1 | 0] in the matmul dtype.
+        w2a: per network [W2 | b2 | 0] (Hd, Fz) in the matmul dtype.
+        outs: per network (Wo (P, Hd), bo (P,)) float32.
+        log_std, split, act_dim, clip_eps, ent_coef, vf_coef: as `fused_loss_and_grads`; obs_dim: O.
+        epilogues: the first layer through oneDNN's fused tanh (`mkldnn_epilogues_available`); False:
+            a plain matmul and tanh (the same arithmetic up to rounding).
+
+    Returns:
+        stats (5 + H,); per network the gradients [dW1 | db1 | .]' (Fa, Hd) and [dW2 | db2 | .] (Hd, Fz)
+        in the matmul dtype, then dWo, dbo float32; and dL/dlog_std (A,).
+    """
+    b = rows.shape[0]
+    k = len(outs)
+    hidden = outs[0][0].shape[1]
+    actions = rows[:, obs_dim : obs_dim + act_dim]  # (b, A)
+    logp_old = rows[:, obs_dim + act_dim]  # (b,)
+    adv = rows[:, obs_dim + act_dim + 1]  # (b,)
+    returns = rows[:, obs_dim + act_dim + 2 :]  # (b, H)
+    dtype = xa.dtype
+    xa[:, :split].copy_(rows[:, :split])  # cast into the buffers (ones columns untouched)
+    zs[:, :, hidden : hidden + obs_dim - split].copy_(rows[:, split:obs_dim])  # x2 of every network
+    if epilogues:
+        h1 = torch.ops.mkldnn._linear_pointwise(xa, w1a, None, "tanh", [], "")  # (b, K Hd)
+    else:
+        h1 = torch.tanh(torch.mm(xa, w1a.t()).float()).to(dtype)
+    zs[:, :, :hidden].copy_(h1.view(b, k, hidden).transpose(0, 1))
+    grads: list[Tensor] = []
+    value_losses: list[Tensor] = []
+    g_log_std = log_std
+    policy = None
+    for i in range(k):
+        z = zs[i]
+        wo, bo = outs[i]
+        h2 = torch.mm(z, w2a[i].t()).float().tanh_()  # (b, Hd) float32
+        out = torch.addmm(bo, h2, wo.t())  # (b, P)
+        if i == 0:
+            policy, g_out, g_log_std = _surrogate(out, actions, logp_old, adv, log_std, clip_eps, ent_coef)
+            g_h2 = g_out @ wo  # (b, Hd)
+        else:
+            err = out - returns[:, i - 1 : i]  # (b, 1)
+            value_losses.append(err.square().mean())
+            g_out = err * (2.0 * vf_coef / b)
+            g_h2 = g_out * wo  # P = 1: an outer product
+        g_a2 = torch.ops.aten.tanh_backward(g_h2, h2).to(dtype)  # (b, Hd)
+        g_a1 = torch.ops.aten.tanh_backward(torch.mm(g_a2, w2a[i][:, :hidden]), z[:, :hidden])  # (b, Hd)
+        grads += [xa.t() @ g_a1, g_a2.t() @ z, g_out.t() @ h2, g_out.sum(0)]
+    assert policy is not None
+    stats = _stats(policy, value_losses, log_std, clip_eps, ent_coef, vf_coef)
     return stats, grads, g_log_std
 
 
 class FusedPPOStep:
-    """Runs `fused_loss_and_grads` on an `ActorCritic` and sets every parameter's ``.grad``.
+    """Runs `fused_loss_and_grads` (float32) or `fused_loss_and_grads_lowp` (bfloat16) on an
+    `ActorCritic` and sets every parameter's ``.grad``.
 
     The modules keep their float32 parameters (the master weights the optimisers update); this object
-    holds the stacked copy of the first layers and (bfloat16) copies of the second layers, refreshed in
-    one operation per minibatch.
+    holds the stacked (and low-precision) copies of the layers the kernels read, refreshed in one
+    operation per minibatch. In low precision the hidden layers' gradients come back in the matmul dtype
+    and one more operation casts them into float32 gradient tensors that this object owns and reuses
+    (``.grad`` of W1, b1, W2, b2 is overwritten by the next call).
 
     Args:
         model: the networks.
-        matmul_dtype: dtype of the second layer's matmuls (torch.float32 or torch.bfloat16).
+        matmul_dtype: dtype of the hidden layers' matmuls (torch.float32 or torch.bfloat16).
         clip_eps, ent_coef, vf_coef: PPO's constants.
         compile: torch.compile the loss-and-gradient function (one shape; a last minibatch of another
-            size runs eager).
+            size runs eager). Inductor cannot lower oneDNN's post-op call, so compiling turns
+            ``epilogues`` off (and measured slower than eager in low precision).
+        epilogues: low precision only: oneDNN's fused tanh on the first layer (None: where
+            `mkldnn_epilogues_available`).
 
     >>> model = ActorCritic(num_value_heads=2)
     >>> step = FusedPPOStep(model, torch.float32, 0.2, 0.01, 1.0)
@@ -167,48 +313,106 @@ class FusedPPOStep:
         ent_coef: float,
         vf_coef: float,
         compile: bool = False,
+        epilogues: bool | None = None,
     ) -> None:
         nets = [model.policy, model.value] + ([model.value_int] if model.value_int is not None else [])
         self.model = model
-        first = [net.first for net in nets]
-        self.w1 = torch.cat([layer.weight.detach() for layer in first])  # (K Hd, S) stacked copy
-        self.b1 = torch.cat([layer.bias.detach() for layer in first])  # (K Hd,)
-        self._first_src = [t for layer in first for t in (layer.weight, layer.bias)]
-        hidden = first[0].weight.shape[0]
-        self._first_dst = [
-            t for pair in zip(self.w1.split(hidden), self.b1.split(hidden), strict=True) for t in pair
-        ]
-        self._second = [net.second.weight for net in nets]
-        self._lower_dtype = matmul_dtype != torch.float32
-        self._second_mm = (
-            [torch.empty_like(w, dtype=matmul_dtype) for w in self._second] if self._lower_dtype else []
-        )
         self.params = [p for net in nets for p in net.parameters()]  # W1, b1, W2, b2, Wo, bo of each
         self.upper_params = [p for net in nets for p in
                              (net.second.weight, net.second.bias, net.out.weight, net.out.bias)]  # fmt: skip
-        self._src = self._first_src + (self._second if self._lower_dtype else [])
-        self._dst = self._first_dst + self._second_mm
-        self.consts = (model.policy.split, model.act_dim, float(clip_eps), float(ent_coef), float(vf_coef))
-        self._compiled = torch.compile(fused_loss_and_grads, dynamic=False) if compile else None
+        self._lower_dtype = matmul_dtype != torch.float32
+        split, hidden = model.policy.split, nets[0].first.weight.shape[0]
+        first = [net.first for net in nets]
+        if self._lower_dtype:
+            self._init_lowp(nets, matmul_dtype, epilogues, compile)
+            fn = fused_loss_and_grads_lowp
+            self.consts: tuple = (split, model.obs_dim, model.act_dim, float(clip_eps), float(ent_coef),
+                                  float(vf_coef), self.epilogues)  # fmt: skip
+        else:
+            self.w1 = torch.cat([layer.weight.detach() for layer in first])  # (K Hd, S) stacked copy
+            self.b1 = torch.cat([layer.bias.detach() for layer in first])  # (K Hd,)
+            self._src = [t for layer in first for t in (layer.weight, layer.bias)]
+            self._dst = [
+                t for pair in zip(self.w1.split(hidden), self.b1.split(hidden), strict=True) for t in pair
+            ]
+            fn = fused_loss_and_grads  # type: ignore[assignment]
+            self.consts = (split, model.act_dim, float(clip_eps), float(ent_coef), float(vf_coef))
+            self.epilogues = False
+        self._fn = fn
+        self._compiled = torch.compile(fn, dynamic=False) if compile else None
         self._compiled_rows: int | None = None
+
+    def _init_lowp(self, nets: list, dtype: torch.dtype, epilogues: bool | None, compile: bool) -> None:
+        model = self.model
+        device = model.log_std.device
+        if epilogues is None:
+            epilogues = mkldnn_epilogues_available(device) and not compile
+        self.epilogues = bool(epilogues)
+        split, obs_dim = model.policy.split, model.obs_dim
+        hidden, k = nets[0].first.weight.shape[0], len(nets)
+        self._fa = -(-(split + 1) // 8) * 8  # [x1 | 1 | zero padding], a multiple of 8 wide
+        self._fz = -(-(hidden + obs_dim - split + 1) // 8) * 8  # [h1 | x2 | 1 | zero padding]
+        self.w1a = torch.zeros(k * hidden, self._fa, dtype=dtype, device=device)
+        self.w2a = [torch.zeros(hidden, self._fz, dtype=dtype, device=device) for _ in nets]
+        self._src, self._dst = [], []
+        self._grads: list[Tensor] = []  # the float32 .grad of W1, b1, W2, b2 per network
+        width2 = hidden + obs_dim - split
+        for i, net in enumerate(nets):
+            rows = slice(i * hidden, (i + 1) * hidden)
+            w1, b1, w2, b2 = net.first.weight, net.first.bias, net.second.weight, net.second.bias
+            self._src += [w1, b1, w2, b2]
+            self._dst += [self.w1a[rows, :split], self.w1a[rows, split], self.w2a[i][:, :width2],
+                          self.w2a[i][:, width2]]  # fmt: skip
+            self._grads += [
+                torch.zeros_like(p, memory_format=torch.contiguous_format) for p in (w1, b1, w2, b2)
+            ]
+        self._outs = [(net.out.weight, net.out.bias) for net in nets]
+        self._bufs: dict[int, tuple[Tensor, Tensor]] = {}
+
+    def _buffers(self, rows: int) -> tuple[Tensor, Tensor]:
+        """The (b, Fa) and (K, b, Fz) input buffers of `fused_loss_and_grads_lowp` for ``rows`` rows."""
+        bufs = self._bufs.get(rows)
+        if bufs is None:
+            split, obs_dim, k = self.model.policy.split, self.model.obs_dim, len(self._outs)
+            xa = self.w1a.new_zeros(rows, self._fa)
+            xa[:, split] = 1.0
+            zs = self.w1a.new_zeros(k, rows, self._fz)
+            zs[:, :, self.w2a[0].shape[0] + obs_dim - split] = 1.0
+            bufs = self._bufs[rows] = (xa, zs)
+        return bufs
 
     @torch.no_grad()
     def __call__(self, rows: Tensor) -> Tensor:
         """One minibatch (b, F); returns the (5 + H,) statistics of `ppo_loss` and sets the ``.grad``s."""
         torch._foreach_copy_(self._dst, self._src)  # 1 op: float32 masters -> stacked / bf16 copies
-        up = self.upper_params
-        second = self._second_mm if self._lower_dtype else self._second
-        nets = [(second[i], up[j + 1], up[j + 2], up[j + 3]) for i, j in enumerate(range(0, len(up), 4))]
-        fn = fused_loss_and_grads
+        fn = self._fn
         if self._compiled is not None:
             if self._compiled_rows is None:
                 self._compiled_rows = rows.shape[0]
             if rows.shape[0] == self._compiled_rows:
                 fn = self._compiled  # type: ignore[assignment]
         log_std = self.model.log_std
-        stats, grads, g_log_std = fn(rows, self.w1, self.b1, nets, log_std, *self.consts)
-        for param, grad in zip(self.params, grads, strict=True):
-            param.grad = grad
+        if self._lower_dtype:
+            xa, zs = self._buffers(rows.shape[0])
+            stats, grads, g_log_std = fn(rows, xa, zs, self.w1a, self.w2a, self._outs, log_std,
+                                         *self.consts)  # fmt: skip
+            split, width2 = self.model.policy.split, self._grads[2].shape[1]
+            src = []
+            for j in range(0, len(grads), 4):
+                g1, g2 = grads[j], grads[j + 1]
+                src += [g1[:split].t(), g1[split], g2[:, :width2], g2[:, width2]]
+            torch._foreach_copy_(self._grads, src)  # 1 op: the matmul dtype -> float32 .grad
+            params = self.params
+            for n in range(len(self._outs)):
+                for q, g in zip(params[6 * n : 6 * n + 4], self._grads[4 * n : 4 * n + 4], strict=True):
+                    q.grad = g
+                params[6 * n + 4].grad, params[6 * n + 5].grad = grads[4 * n + 2], grads[4 * n + 3]
+        else:
+            up = self.upper_params
+            nets = [(up[j], up[j + 1], up[j + 2], up[j + 3]) for j in range(0, len(up), 4)]
+            stats, grads, g_log_std = fn(rows, self.w1, self.b1, nets, log_std, *self.consts)
+            for param, grad in zip(self.params, grads, strict=True):
+                param.grad = grad
         if isinstance(log_std, nn.Parameter):
             log_std.grad = g_log_std
         return stats

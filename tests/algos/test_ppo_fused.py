@@ -1,12 +1,20 @@
 """The hand-written backward of `curiofly.algos.ppo_fused` against `ppo_loss` + autograd.
 
-Tolerances on a fixed batch, relative per parameter tensor: float32 matmuls against float32 autograd
-1e-5 (the same arithmetic in another order); bfloat16 second-layer matmuls against autograd through the
-same bfloat16 forward 1e-2 (measured about 5e-3: the backward's products are rounded to bfloat16 here,
-to float32 there); bfloat16 against float32 autograd 5e-2 (measured 2e-2) on a batch of ratios near 1,
-as in the first
-epoch (with ratios spread across the clip boundary, the rounded forward moves a few of them across it and
-the log-std's gradient, a sum with cancellation, then differs by up to 50 %).
+Tolerances on a fixed batch, relative per parameter tensor (and on the statistics):
+
+- float32 fused against float32 autograd: 1e-5 (the same arithmetic in another order).
+- bfloat16 fused (`fused_loss_and_grads_lowp`, with and without oneDNN's fused tanh) against autograd
+  through the same bfloat16 forward (the modules' forward rewritten to round where the fast path rounds:
+  bf16 inputs, weights and biases of both hidden layers, h1 rounded to bf16, float32 h2 and output
+  layers): 1e-2 (measured <= 5e-3 without oneDNN's tanh, where the forwards agree bit for bit; with it,
+  whose tanh differs from torch's by up to one bfloat16 ulp, <= 8e-3), on a batch whose ratios lie on
+  both sides of the clip range but none near its boundary (where a 1-ulp change of the forward moves a
+  sample across it: with ratios spread through it, 2 of 384 cross and the policy's gradients differ by
+  up to 10 %).
+- bfloat16 fused against float32 autograd: 5e-2 (measured <= 2e-2) on a batch of ratios near 1, as in
+  the first epoch (with ratios spread across the clip boundary, the rounded forward moves a few of them
+  across it and the policy's gradients, sums with cancellation, then differ by up to 20 %: a property
+  of bfloat16, which the old bf16 path shared at up to 30 %).
 """
 
 import dataclasses
@@ -14,10 +22,13 @@ import math
 
 import pytest
 import torch
+import torch.nn.functional as F
 
 from curiofly.algos.ppo import PPO, ppo_loss
-from curiofly.algos.ppo_fused import FusedPPOStep
+from curiofly.algos.ppo_fused import FusedPPOStep, mkldnn_epilogues_available
 from curiofly.nets.actor_critic import ActorCritic
+from curiofly.nets.precision import bf16_matmul_supported
+from curiofly.nets.split_mlp import SplitInputMLP
 from curiofly.storage.rollout import Minibatch, TrainBatch, pack_batch
 from curiofly.train.config import PPOConfig
 
@@ -31,47 +42,124 @@ def _model(heads: int, learn: bool, mm: torch.dtype | None, seed: int = 0) -> Ac
     return model
 
 
-def _batch(model: ActorCritic, b: int = 384, seed: int = 1, spread: float = 0.3) -> TrainBatch:
+def _batch(
+    model: ActorCritic, b: int = 384, seed: int = 1, spread: float = 0.3, away: bool = False
+) -> TrainBatch:
+    """A fixed batch; ``away``: log-ratios in {-spread, 0, spread} +- 0.05, none near the clip boundary
+    (so that a forward rounded differently moves no ratio across it)."""
     g = torch.Generator().manual_seed(seed)
     obs = torch.randn(b, 38, generator=g).clamp(-5, 5)
     actions = torch.randn(b, 4, generator=g)
     with torch.no_grad():
         logp = model.log_prob(model.action_mean(obs), actions)
     heads = model.num_value_heads
+    if away:
+        shift = spread * torch.randint(-1, 2, (b,), generator=g) + 0.05 * torch.randn(b, generator=g)
+    else:
+        shift = spread * torch.randn(b, generator=g)  # ratios on both sides of the clip range
     return TrainBatch(
         obs=obs,
         actions=actions,
-        logp_old=logp + spread * torch.randn(b, generator=g),  # ratios on both sides of the clip range
+        logp_old=logp + shift,
         advantages=torch.randn(b, generator=g),
         returns=torch.randn(b, heads, generator=g),
         values_old=torch.zeros(b, heads),
     )
 
 
-@pytest.mark.parametrize("heads,learn", [(1, False), (2, True)])
-@pytest.mark.parametrize(
-    "mm,ref_mm,tol,spread",
-    [(None, None, 1e-5, 0.3), (torch.bfloat16, torch.bfloat16, 1e-2, 0.3), (torch.bfloat16, None, 5e-2, 0.0)],
-)
-def test_fused_losses_and_gradients_match_autograd(heads, learn, mm, ref_mm, tol, spread):
+def _bf16_forward(self: SplitInputMLP, obs: torch.Tensor) -> torch.Tensor:
+    """SplitInputMLP.forward rounded where `fused_loss_and_grads_lowp` rounds (autograd's reference)."""
+    bf = torch.bfloat16
+    head, tail = obs[:, : self.split].to(bf), obs[:, self.split :].to(bf)
+    a1 = F.linear(head, self.first.weight.to(bf), self.first.bias.to(bf))
+    h1 = torch.tanh(a1.float()).to(bf)
+    a2 = F.linear(torch.cat((h1, tail), 1), self.second.weight.to(bf), self.second.bias.to(bf))
+    return F.linear(torch.tanh(a2.float()), self.out.weight, self.out.bias)
+
+
+def _compare(
+    heads, learn, mm, tol, spread, epilogues=None, bf16_reference=False, monkeypatch=None, away=False
+):
     cfg = PPOConfig()
-    reference = _model(heads, learn, ref_mm)  # autograd through the modules: the reference
+    reference = _model(heads, learn, None)  # autograd through the modules: the reference
     model = _model(heads, learn, mm)
-    batch = _batch(reference, spread=spread)
+    batch = _batch(reference, spread=spread, away=away)
     mb = Minibatch(batch.obs, batch.actions, batch.logp_old, batch.advantages, batch.returns)
+    if bf16_reference:
+        monkeypatch.setattr(SplitInputMLP, "forward", _bf16_forward)
     loss, stats_ref = ppo_loss(reference, mb, cfg)
     loss.backward()
     clip_frac = stats_ref[3].item()
     assert 0.1 < clip_frac < 0.9 or spread == 0.0  # both branches of the clipped surrogate are exercised
-    stats = FusedPPOStep(model, mm or torch.float32, cfg.clip_eps, cfg.ent_coef, cfg.vf_coef)(
-        pack_batch(batch)
+    step = FusedPPOStep(
+        model, mm or torch.float32, cfg.clip_eps, cfg.ent_coef, cfg.vf_coef, epilogues=epilogues
     )
+    stats = step(pack_batch(batch))
     assert stats.shape == stats_ref.shape
     assert torch.allclose(stats, stats_ref.detach(), rtol=tol, atol=tol * stats_ref.abs().max().item())
     names = [n for n, _ in reference.named_parameters()]
     for name, p, q in zip(names, model.parameters(), reference.parameters(), strict=True):
+        assert p.grad is not None and p.grad.dtype == torch.float32 and p.grad.shape == p.shape, name
         rel = ((p.grad - q.grad).norm() / q.grad.norm()).item()
         assert rel < tol, f"{name}: relative gradient error {rel:.2e} > {tol}"
+    return step
+
+
+@pytest.mark.parametrize("heads,learn", [(1, False), (2, True)])
+def test_float32_fused_matches_autograd(heads, learn):
+    _compare(heads, learn, None, 1e-5, 0.3)
+
+
+needs_bf16 = pytest.mark.skipif(not bf16_matmul_supported(), reason="no native bfloat16 matmuls here")
+
+
+@needs_bf16
+@pytest.mark.parametrize("heads,learn", [(1, False), (2, True)])
+@pytest.mark.parametrize("epilogues", [True, False])
+def test_bf16_fused_matches_autograd_through_the_same_rounding(heads, learn, epilogues, monkeypatch):
+    if epilogues and not mkldnn_epilogues_available():
+        pytest.skip("no oneDNN post-ops in this build")
+    step = _compare(heads, learn, torch.bfloat16, 1e-2, 0.5, epilogues, bf16_reference=True,
+                    monkeypatch=monkeypatch, away=True)  # fmt: skip
+    assert step.epilogues == epilogues
+
+
+@needs_bf16
+@pytest.mark.parametrize("heads,learn", [(1, False), (2, True)])
+@pytest.mark.parametrize("epilogues", [True, False])
+def test_bf16_fused_matches_float32_autograd(heads, learn, epilogues):
+    if epilogues and not mkldnn_epilogues_available():
+        pytest.skip("no oneDNN post-ops in this build")
+    _compare(heads, learn, torch.bfloat16, 5e-2, 0.0, epilogues)
+
+
+def test_epilogues_detection_and_fallback(monkeypatch):
+    if bf16_matmul_supported():  # the shipped torch (2.13.0+cpu) has oneDNN's post-ops
+        assert mkldnn_epilogues_available()
+    assert not mkldnn_epilogues_available("cuda")
+    monkeypatch.setattr(torch.backends.mkldnn, "enabled", False)
+    assert not mkldnn_epilogues_available()
+    model = _model(1, False, torch.bfloat16)
+    assert not FusedPPOStep(model, torch.bfloat16, 0.2, 0.0, 1.0).epilogues
+    assert not FusedPPOStep(model, torch.bfloat16, 0.2, 0.0, 1.0, compile=True).epilogues
+
+
+@needs_bf16
+def test_bf16_update_follows_the_float32_update():
+    """Two epochs of the bf16 fused update (buffers and .grad tensors reused across minibatches) against
+    the float32 autograd update: the same statistics within bf16's rounding, parameters within a few
+    Adam steps' worth."""
+    cfg = PPOConfig(epochs=2, minibatch_size=96)
+    models = [_model(2, True, mm) for mm in (None, torch.bfloat16)]
+    batch = _batch(models[0], spread=0.0)
+    outs = []
+    for model, fused in zip(models, (False, True), strict=True):
+        ppo = PPO(model, dataclasses.replace(cfg, fused_update=fused))
+        outs.append(ppo.update(batch, torch.Generator().manual_seed(3)))
+    for p, q in zip(models[0].parameters(), models[1].parameters(), strict=True):
+        assert (p - q).abs().max().item() < 4 * cfg.lr * 8  # 8 minibatches of at most ~lr each
+    for key in ("loss/policy", "loss/total", "loss/value", "loss/value_int", "ppo/approx_kl"):
+        assert math.isclose(outs[0][key], outs[1][key], rel_tol=5e-2, abs_tol=1e-4), key
 
 
 def test_fused_update_follows_the_reference_update():
