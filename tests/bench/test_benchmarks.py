@@ -31,6 +31,25 @@ TINY_ARGS = {
     ],  # fmt: skip
     "sim_accuracy_speed.py": ["--num-envs", "4", "--count", "1", "--steps", "3", "--eager", "--only", "1"],
     "sac_scaling.py": ["--task", "hover", "--grid", "2:1", "--steps", "8", "--json"],
+    "ppo_update_ab.py": [
+        "--task",
+        "hover",
+        "--num-envs",
+        "2",
+        "--steps-per-env",
+        "64",
+        "--iterations",
+        "1",
+        "--epochs",
+        "1",
+        "--minibatch-size",
+        "64",
+        "--step-reps",
+        "1",
+        "--env-compile",
+        "off",
+        "--json",
+    ],  # fmt: skip
 }
 
 
