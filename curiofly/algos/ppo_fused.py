@@ -35,6 +35,7 @@ r A <= clip(r) A and 0 elsewhere is autograd's value.
 from __future__ import annotations
 
 import math
+from typing import NamedTuple
 
 import torch
 from torch import Tensor, nn
@@ -187,13 +188,38 @@ def mkldnn_epilogues_available(device: str | torch.device = "cpu") -> bool:
     return bool(torch.allclose(y.float(), torch.full((2, 2), math.tanh(2.0)), rtol=2e-2))
 
 
+class LowpBuffers(NamedTuple):
+    """`fused_loss_and_grads_lowp`'s inputs for one minibatch size, in the matmul dtype, with the views
+    it writes through: ``xa`` = [x1 | 1 | 0...] (b, Fa) and ``zs`` = per network [h1 | x2 | 1 | 0...]
+    (K, b, Fz)."""
+
+    xa: Tensor  # (b, Fa)
+    xa_x1: Tensor  # xa[:, :S]
+    xa_t: Tensor  # xa' (Fa, b)
+    zs_h1: Tensor  # zs[:, :, :Hd] (K, b, Hd)
+    zs_x2: Tensor  # zs[:, :, Hd : Hd + O - S]
+    z: list[Tensor]  # zs[i] (b, Fz)
+    z_h1: list[Tensor]  # zs[i][:, :Hd]
+
+
+class LowpState(NamedTuple):
+    """`fused_loss_and_grads_lowp`'s weights (low-precision copies, refreshed from the float32 masters
+    every minibatch) and the buffers its gradients are written to."""
+
+    w1a: Tensor  # (K Hd, Fa): [W1 | b1 | 0] of every network
+    w2a_t: list[Tensor]  # per network [W2 | b2 | 0]' (Fz, Hd), a view of a (Hd, Fz) buffer
+    w2a_h1: list[Tensor]  # per network W2[:, :Hd] (Hd, Hd), a view of the same buffer
+    outs: list[tuple[Tensor, Tensor, Tensor]]  # per network Wo (P, Hd), Wo' and bo (P,): float32 masters
+    g1: list[Tensor]  # per network [dW1 | db1 | .]' (Fa, Hd), the matmul dtype
+    g2: list[Tensor]  # per network [dW2 | db2 | .] (Hd, Fz), the matmul dtype
+    gwo: list[Tensor]  # per network dWo (P, Hd) float32
+    gbo: list[Tensor]  # per network dbo (P,) float32
+
+
 def fused_loss_and_grads_lowp(
     rows: Tensor,
-    xa: Tensor,
-    zs: Tensor,
-    w1a: Tensor,
-    w2a: list[Tensor],
-    outs: list[tuple[Tensor, Tensor]],
+    bufs: LowpBuffers,
+    st: LowpState,
     log_std: Tensor,
     split: int,
     obs_dim: int,
@@ -202,7 +228,7 @@ def fused_loss_and_grads_lowp(
     ent_coef: float,
     vf_coef: float,
     epilogues: bool,
-) -> tuple[Tensor, list[Tensor], Tensor]:
+) -> tuple[Tensor, Tensor]:
     """`fused_loss_and_grads` with every hidden-layer matmul in a low-precision dtype (bfloat16).
 
     The inputs of the two hidden layers live in preallocated buffers in the matmul dtype with a ones
@@ -225,57 +251,58 @@ def fused_loss_and_grads_lowp(
 
     Args:
         rows: (b, O + A + 2 + H) packed minibatch, as `fused_loss_and_grads`.
-        xa: (b, Fa) buffer: column S is 1, columns > S zero; columns :S are written here.
-        zs: (K, b, Fz) buffer: column Hd + O - S is 1, later ones zero; the rest written here.
-        w1a: (K Hd, Fa) the K networks' first layers [W1 | b1 | 0] in the matmul dtype.
-        w2a: per network [W2 | b2 | 0] (Hd, Fz) in the matmul dtype.
-        outs: per network (Wo (P, Hd), bo (P,)) float32.
+        bufs: the minibatch-size buffers (`LowpBuffers`): ``xa``, ``zs`` and their views.
+        st: the weights and the gradient buffers (`LowpState`).
         log_std, split, act_dim, clip_eps, ent_coef, vf_coef: as `fused_loss_and_grads`; obs_dim: O.
         epilogues: the first layer through oneDNN's fused tanh (`mkldnn_epilogues_available`); False:
             a plain matmul and tanh (the same arithmetic up to rounding).
 
     Returns:
-        stats (5 + H,); per network the gradients [dW1 | db1 | .]' (Fa, Hd) and [dW2 | db2 | .] (Hd, Fz)
-        in the matmul dtype, then dWo, dbo float32; and dL/dlog_std (A,).
+        stats (5 + H,) and dL/dlog_std (A,); the gradients are written into ``st``: per network
+        [dW1 | db1 | .]' (Fa, Hd) and [dW2 | db2 | .] (Hd, Fz) in the matmul dtype, dWo and dbo float32.
+        Every view, weight and output buffer is built once (`FusedPPOStep`): at these sizes each slicing
+        or allocation costs about as much as a small elementwise pass.
     """
     b = rows.shape[0]
-    k = len(outs)
-    hidden = outs[0][0].shape[1]
+    k = len(st.outs)
+    hidden = st.outs[0][0].shape[1]
+    dtype = bufs.xa.dtype
     actions = rows[:, obs_dim : obs_dim + act_dim]  # (b, A)
     logp_old = rows[:, obs_dim + act_dim]  # (b,)
     adv = rows[:, obs_dim + act_dim + 1]  # (b,)
     returns = rows[:, obs_dim + act_dim + 2 :]  # (b, H)
-    dtype = xa.dtype
-    xa[:, :split].copy_(rows[:, :split])  # cast into the buffers (ones columns untouched)
-    zs[:, :, hidden : hidden + obs_dim - split].copy_(rows[:, split:obs_dim])  # x2 of every network
+    bufs.xa_x1.copy_(rows[:, :split])  # cast into the buffers (ones columns untouched)
+    bufs.zs_x2.copy_(rows[:, split:obs_dim])  # x2 of every network
     if epilogues:
-        h1 = torch.ops.mkldnn._linear_pointwise(xa, w1a, None, "tanh", [], "")  # (b, K Hd)
+        h1 = torch.ops.mkldnn._linear_pointwise(bufs.xa, st.w1a, None, "tanh", [], "")  # (b, K Hd)
     else:
-        h1 = torch.tanh(torch.mm(xa, w1a.t()).float()).to(dtype)
-    zs[:, :, :hidden].copy_(h1.view(b, k, hidden).transpose(0, 1))
-    grads: list[Tensor] = []
+        h1 = torch.tanh(torch.mm(bufs.xa, st.w1a.t()).float()).to(dtype)
+    bufs.zs_h1.copy_(h1.view(b, k, hidden).transpose(0, 1))
     value_losses: list[Tensor] = []
     g_log_std = log_std
     policy = None
     for i in range(k):
-        z = zs[i]
-        wo, bo = outs[i]
-        h2 = torch.mm(z, w2a[i].t()).float().tanh_()  # (b, Hd) float32
-        out = torch.addmm(bo, h2, wo.t())  # (b, P)
+        z = bufs.z[i]
+        wo, wo_t, bo = st.outs[i]
+        h2 = torch.mm(z, st.w2a_t[i]).float().tanh_()  # (b, Hd) float32
+        out = torch.addmm(bo, h2, wo_t)  # (b, P)
         if i == 0:
             policy, g_out, g_log_std = _surrogate(out, actions, logp_old, adv, log_std, clip_eps, ent_coef)
-            g_h2 = g_out @ wo  # (b, Hd)
+            g_h2 = torch.mm(g_out, wo)  # (b, Hd)
         else:
             err = out - returns[:, i - 1 : i]  # (b, 1)
             value_losses.append(err.square().mean())
             g_out = err * (2.0 * vf_coef / b)
             g_h2 = g_out * wo  # P = 1: an outer product
         g_a2 = torch.ops.aten.tanh_backward(g_h2, h2).to(dtype)  # (b, Hd)
-        g_a1 = torch.ops.aten.tanh_backward(torch.mm(g_a2, w2a[i][:, :hidden]), z[:, :hidden])  # (b, Hd)
-        grads += [xa.t() @ g_a1, g_a2.t() @ z, g_out.t() @ h2, g_out.sum(0)]
+        g_a1 = torch.ops.aten.tanh_backward(torch.mm(g_a2, st.w2a_h1[i]), bufs.z_h1[i])  # (b, Hd)
+        torch.mm(bufs.xa_t, g_a1, out=st.g1[i])
+        torch.mm(g_a2.t(), z, out=st.g2[i])
+        g_out_t = g_out.t()
+        torch.mm(g_out_t, h2, out=st.gwo[i])
+        torch.sum(g_out_t, 1, out=st.gbo[i])
     assert policy is not None
-    stats = _stats(policy, value_losses, log_std, clip_eps, ent_coef, vf_coef)
-    return stats, grads, g_log_std
+    return _stats(policy, value_losses, log_std, clip_eps, ent_coef, vf_coef), g_log_std
 
 
 class FusedPPOStep:
@@ -285,8 +312,8 @@ class FusedPPOStep:
     The modules keep their float32 parameters (the master weights the optimisers update); this object
     holds the stacked (and low-precision) copies of the layers the kernels read, refreshed in one
     operation per minibatch. In low precision the hidden layers' gradients come back in the matmul dtype
-    and one more operation casts them into float32 gradient tensors that this object owns and reuses
-    (``.grad`` of W1, b1, W2, b2 is overwritten by the next call).
+    and one more operation casts them into float32 gradient tensors; those, and the input buffers,
+    belong to this object and are reused: every ``.grad`` it sets is overwritten by the next call.
 
     Args:
         model: the networks.
@@ -352,33 +379,58 @@ class FusedPPOStep:
         hidden, k = nets[0].first.weight.shape[0], len(nets)
         self._fa = -(-(split + 1) // 8) * 8  # [x1 | 1 | zero padding], a multiple of 8 wide
         self._fz = -(-(hidden + obs_dim - split + 1) // 8) * 8  # [h1 | x2 | 1 | zero padding]
-        self.w1a = torch.zeros(k * hidden, self._fa, dtype=dtype, device=device)
-        self.w2a = [torch.zeros(hidden, self._fz, dtype=dtype, device=device) for _ in nets]
+        w1a = torch.zeros(k * hidden, self._fa, dtype=dtype, device=device)
+        w2a = [torch.zeros(hidden, self._fz, dtype=dtype, device=device) for _ in nets]
+        g1 = [torch.empty(self._fa, hidden, dtype=dtype, device=device) for _ in nets]
+        g2 = [torch.empty(hidden, self._fz, dtype=dtype, device=device) for _ in nets]
+        outs = [(net.out.weight, net.out.weight.t(), net.out.bias) for net in nets]
+        self._state = LowpState(
+            w1a=w1a,
+            w2a_t=[w.t() for w in w2a],
+            w2a_h1=[w[:, :hidden] for w in w2a],
+            outs=outs,
+            g1=g1,
+            g2=g2,
+            gwo=[torch.empty_like(net.out.weight) for net in nets],
+            gbo=[torch.empty_like(net.out.bias) for net in nets],
+        )
         self._src, self._dst = [], []
-        self._grads: list[Tensor] = []  # the float32 .grad of W1, b1, W2, b2 per network
+        self._grad_src: list[Tensor] = []  # views of g1, g2 -> the float32 .grad of W1, b1, W2, b2
+        grads: list[Tensor] = []
         width2 = hidden + obs_dim - split
         for i, net in enumerate(nets):
             rows = slice(i * hidden, (i + 1) * hidden)
             w1, b1, w2, b2 = net.first.weight, net.first.bias, net.second.weight, net.second.bias
             self._src += [w1, b1, w2, b2]
-            self._dst += [self.w1a[rows, :split], self.w1a[rows, split], self.w2a[i][:, :width2],
-                          self.w2a[i][:, width2]]  # fmt: skip
-            self._grads += [
-                torch.zeros_like(p, memory_format=torch.contiguous_format) for p in (w1, b1, w2, b2)
-            ]
-        self._outs = [(net.out.weight, net.out.bias) for net in nets]
-        self._bufs: dict[int, tuple[Tensor, Tensor]] = {}
+            self._dst += [w1a[rows, :split], w1a[rows, split], w2a[i][:, :width2], w2a[i][:, width2]]
+            self._grad_src += [g1[i][:split].t(), g1[i][split], g2[i][:, :width2], g2[i][:, width2]]
+            grads += [torch.zeros_like(p, memory_format=torch.contiguous_format) for p in (w1, b1, w2, b2)]
+            grads += [self._state.gwo[i], self._state.gbo[i]]
+        self._grads = grads[:]  # per network W1, b1, W2, b2, Wo, bo: what .grad is set to
+        self._grad_dst = [g for j, g in enumerate(grads) if j % 6 < 4]
+        self._bufs: dict[int, LowpBuffers] = {}
 
-    def _buffers(self, rows: int) -> tuple[Tensor, Tensor]:
-        """The (b, Fa) and (K, b, Fz) input buffers of `fused_loss_and_grads_lowp` for ``rows`` rows."""
+    def _buffers(self, rows: int) -> LowpBuffers:
+        """`fused_loss_and_grads_lowp`'s input buffers and their views for ``rows`` rows."""
         bufs = self._bufs.get(rows)
         if bufs is None:
-            split, obs_dim, k = self.model.policy.split, self.model.obs_dim, len(self._outs)
-            xa = self.w1a.new_zeros(rows, self._fa)
+            split, obs_dim = self.model.policy.split, self.model.obs_dim
+            st = self._state
+            k, hidden = len(st.outs), st.w2a_h1[0].shape[0]
+            xa = st.w1a.new_zeros(rows, self._fa)
             xa[:, split] = 1.0
-            zs = self.w1a.new_zeros(k, rows, self._fz)
-            zs[:, :, self.w2a[0].shape[0] + obs_dim - split] = 1.0
-            bufs = self._bufs[rows] = (xa, zs)
+            zs = st.w1a.new_zeros(k, rows, self._fz)
+            zs[:, :, hidden + obs_dim - split] = 1.0
+            bufs = LowpBuffers(
+                xa=xa,
+                xa_x1=xa[:, :split],
+                xa_t=xa.t(),
+                zs_h1=zs[:, :, :hidden],
+                zs_x2=zs[:, :, hidden : hidden + obs_dim - split],
+                z=list(zs.unbind(0)),
+                z_h1=[z[:, :hidden] for z in zs.unbind(0)],
+            )
+            self._bufs[rows] = bufs
         return bufs
 
     @torch.no_grad()
@@ -393,26 +445,15 @@ class FusedPPOStep:
                 fn = self._compiled  # type: ignore[assignment]
         log_std = self.model.log_std
         if self._lower_dtype:
-            xa, zs = self._buffers(rows.shape[0])
-            stats, grads, g_log_std = fn(rows, xa, zs, self.w1a, self.w2a, self._outs, log_std,
-                                         *self.consts)  # fmt: skip
-            split, width2 = self.model.policy.split, self._grads[2].shape[1]
-            src = []
-            for j in range(0, len(grads), 4):
-                g1, g2 = grads[j], grads[j + 1]
-                src += [g1[:split].t(), g1[split], g2[:, :width2], g2[:, width2]]
-            torch._foreach_copy_(self._grads, src)  # 1 op: the matmul dtype -> float32 .grad
-            params = self.params
-            for n in range(len(self._outs)):
-                for q, g in zip(params[6 * n : 6 * n + 4], self._grads[4 * n : 4 * n + 4], strict=True):
-                    q.grad = g
-                params[6 * n + 4].grad, params[6 * n + 5].grad = grads[4 * n + 2], grads[4 * n + 3]
+            stats, g_log_std = fn(rows, self._buffers(rows.shape[0]), self._state, log_std, *self.consts)
+            torch._foreach_copy_(self._grad_dst, self._grad_src)  # 1 op: the matmul dtype -> float32
+            grads = self._grads
         else:
             up = self.upper_params
             nets = [(up[j], up[j + 1], up[j + 2], up[j + 3]) for j in range(0, len(up), 4)]
             stats, grads, g_log_std = fn(rows, self.w1, self.b1, nets, log_std, *self.consts)
-            for param, grad in zip(self.params, grads, strict=True):
-                param.grad = grad
+        for param, grad in zip(self.params, grads, strict=True):
+            param.grad = grad
         if isinstance(log_std, nn.Parameter):
             log_std.grad = g_log_std
         return stats
