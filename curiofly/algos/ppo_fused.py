@@ -58,26 +58,30 @@ def _surrogate(
     log_std: Tensor,
     clip_eps: float,
     ent_coef: float,
-) -> tuple[tuple[Tensor, Tensor, Tensor], Tensor, Tensor]:
-    """The clipped surrogate of `ppo_loss` and its gradients: ((policy loss, ratio, log-ratio),
-    dL/dmean (b, A) float32, dL/dlog_std (A,) including the entropy bonus's -ent_coef)."""
+) -> tuple[tuple[Tensor, Tensor, Tensor, Tensor], Tensor, Tensor]:
+    """The clipped surrogate of `ppo_loss` and its gradients: ((policy loss, ratio - 1, log-ratio,
+    sum of log_std), dL/dmean (b, A) float32, dL/dlog_std (A,) including the entropy bonus's -ent_coef).
+
+    Written in few operations (each costs several microseconds at these sizes, more than its arithmetic).
+    """
     b, act_dim = mean.shape
     inv_std = torch.exp(-log_std)
-    zs = (actions - mean) * inv_std  # (b, A)
-    logp = -0.5 * zs.square().sum(1) - (log_std.sum() + act_dim * _LOG_SQRT_2PI)
-    log_ratio = logp - logp_old
+    zs = (actions - mean).mul_(inv_std)  # (b, A)
+    zs2 = zs.square()
+    log_std_sum = log_std.sum()
+    log_ratio = zs2.sum(1).mul_(-0.5).sub_(logp_old).sub_(log_std_sum + act_dim * _LOG_SQRT_2PI)  # (b,)
     ratio = torch.exp(log_ratio)
     unclipped = ratio * adv
-    clipped = ratio.clamp(1.0 - clip_eps, 1.0 + clip_eps) * adv
-    policy_loss = -torch.minimum(unclipped, clipped).mean()
-    g_logp = torch.where(unclipped <= clipped, unclipped, 0.0) * (-1.0 / b)  # dL/dlogp = dL/dr * r
-    g_mean = (g_logp.unsqueeze(1) * zs) * inv_std  # dlogp/dmean = z / sigma
-    g_log_std = (g_logp.unsqueeze(1) * (zs.square() - 1.0)).sum(0) - ent_coef  # dlogp/dlogstd = z^2 - 1
-    return (policy_loss, ratio, log_ratio), g_mean, g_log_std
+    clipped = ratio.clamp(1.0 - clip_eps, 1.0 + clip_eps).mul_(adv)
+    policy_loss = torch.minimum(unclipped, clipped).mean().neg_()
+    g_logp = unclipped.masked_fill_(unclipped > clipped, 0.0).mul_(-1.0 / b)  # dL/dlogp = dL/dr * r
+    g_mean = zs.mul_(inv_std).mul_(g_logp.unsqueeze(1))  # dlogp/dmean = z / sigma
+    g_log_std = torch.mv(zs2.sub_(1.0).t(), g_logp).sub_(ent_coef)  # dlogp/dlogstd = z^2 - 1
+    return (policy_loss, ratio.sub_(1.0), log_ratio, log_std_sum), g_mean, g_log_std
 
 
 def _stats(
-    policy: tuple[Tensor, Tensor, Tensor],
+    policy: tuple[Tensor, Tensor, Tensor, Tensor],
     value_losses: list[Tensor],
     log_std: Tensor,
     clip_eps: float,
@@ -85,13 +89,13 @@ def _stats(
     vf_coef: float,
 ) -> Tensor:
     """`ppo_loss`'s statistics (5 + H,) from the surrogate's terms and the heads' squared errors."""
-    policy_loss, ratio, log_ratio = policy
-    vl = torch.stack(value_losses)  # (H,)
-    entropy = (log_std + 0.5 + _LOG_SQRT_2PI).sum()
-    loss = policy_loss - ent_coef * entropy + vf_coef * vl.sum()
-    approx_kl = ((ratio - 1.0) - log_ratio).mean()
-    clip_frac = ((ratio - 1.0).abs() > clip_eps).float().mean()
-    return torch.cat((torch.stack((policy_loss, entropy, approx_kl, clip_frac, loss)), vl))
+    policy_loss, ratio_m1, log_ratio, log_std_sum = policy
+    entropy = log_std_sum + log_std.shape[0] * (0.5 + _LOG_SQRT_2PI)
+    vl_sum = value_losses[0] if len(value_losses) == 1 else sum(value_losses[1:], value_losses[0])
+    loss = policy_loss - ent_coef * entropy + vf_coef * vl_sum
+    approx_kl = (ratio_m1 - log_ratio).mean()
+    clip_frac = (ratio_m1.abs() > clip_eps).float().mean()
+    return torch.stack((policy_loss, entropy, approx_kl, clip_frac, loss, *value_losses))
 
 
 def _forward(h1: Tensor, x2: Tensor, w: NetWeights) -> tuple[Tensor, Tensor, Tensor]:
