@@ -50,21 +50,23 @@ def main(argv: list[str] | None = None) -> int:
 
     from curiofly.algos.ppo_fused import FusedPPOStep
     from curiofly.bench.train import matmul_peaks, update_flops
-    from curiofly.train.config import PRESETS
+    from curiofly.train.presets import preset_config
     from curiofly.train.trainer import Trainer
 
     torch.set_num_threads(1)
-    base = PRESETS["paper"]
-    cfg = dataclasses.replace(base, task=args.task, num_envs=args.num_envs, steps_per_env=args.steps_per_env,
-                              threads=1, env_compile=args.env_compile,
-                              ppo=dataclasses.replace(base.ppo, epochs=args.epochs,
-                                                      minibatch_size=args.minibatch_size))  # fmt: skip
+    base = preset_config("paper", "ppo", args.task)
+    p = base.algo
+    ppo_algo = dataclasses.replace(p, steps_per_env=args.steps_per_env,
+                                   ppo=dataclasses.replace(p.ppo, epochs=args.epochs,  # type: ignore[union-attr]
+                                                           minibatch_size=args.minibatch_size))  # fmt: skip
+    cfg = dataclasses.replace(base, algo=ppo_algo, num_envs=args.num_envs, threads=1,
+                              env_compile=args.env_compile)  # fmt: skip
     trainer = Trainer(cfg)
     ppo, model = trainer.ppo, trainer.model
     mm = model.policy.matmul_dtype or torch.float32
     new = ppo.fused
     assert new is not None, "the fused update is off in this configuration"
-    c = (cfg.ppo.clip_eps, cfg.ppo.ent_coef, cfg.ppo.vf_coef)
+    c = (ppo_algo.ppo.clip_eps, ppo_algo.ppo.ent_coef, ppo_algo.ppo.vf_coef)
     if args.baseline:
         old = _load(args.baseline).FusedPPOStep(model, mm, *c)
         old_name = os.path.basename(args.baseline)
@@ -106,7 +108,7 @@ def main(argv: list[str] | None = None) -> int:
     ppo.fused = new
     med = {k: {f: statistics.median(v) for f, v in d.items()} for k, d in times.items()}
     step = {k: statistics.median(v) for k, v in step_ms.items()}
-    flops = update_flops(cfg.rollout_size, cfg.ppo.epochs, model.num_value_heads)
+    flops = update_flops(cfg.iteration_env_steps, ppo_algo.ppo.epochs, model.num_value_heads)
     peaks = matmul_peaks()
     out = {
         "baseline": old_name,
@@ -119,7 +121,7 @@ def main(argv: list[str] | None = None) -> int:
         "step_ratio": step["baseline"] / step["new"],
         "update_ratio": med["baseline"]["update"] / med["new"]["update"],
         "total_ratio": med["baseline"]["total"] / med["new"]["total"],
-        "env_steps_per_cpu_s": {k: cfg.rollout_size / v["total"] for k, v in med.items()},
+        "env_steps_per_cpu_s": {k: cfg.iteration_env_steps / v["total"] for k, v in med.items()},
         "update_gflop_per_s": {k: flops / v["update"] / 1e9 for k, v in med.items()},
         "peak_gflop_per_s": peaks,
     }

@@ -35,7 +35,8 @@ r A <= clip(r) A and 0 elsewhere is autograd's value.
 from __future__ import annotations
 
 import math
-from typing import NamedTuple
+from collections.abc import Callable
+from typing import Any, NamedTuple
 
 import torch
 from torch import Tensor, nn
@@ -352,6 +353,8 @@ class FusedPPOStep:
         self.upper_params = [p for net in nets for p in
                              (net.second.weight, net.second.bias, net.out.weight, net.out.bias)]  # fmt: skip
         self._lower_dtype = matmul_dtype != torch.float32
+        self.epilogues = False  # the bf16 step's fused tanh (set by _init_lowp)
+        fn: Callable[..., Any]
         split, hidden = model.policy.split, nets[0].first.weight.shape[0]
         first = [net.first for net in nets]
         if self._lower_dtype:
@@ -366,10 +369,9 @@ class FusedPPOStep:
             self._dst = [
                 t for pair in zip(self.w1.split(hidden), self.b1.split(hidden), strict=True) for t in pair
             ]
-            fn = fused_loss_and_grads  # type: ignore[assignment]
+            fn = fused_loss_and_grads
             self.consts = (split, model.act_dim, float(clip_eps), float(ent_coef), float(vf_coef))
-            self.epilogues = False
-        self._fn = fn
+        self._fn: Callable[..., Any] = fn
         self._compiled = torch.compile(fn, dynamic=False) if compile else None
         self._compiled_rows: int | None = None
 
@@ -441,7 +443,7 @@ class FusedPPOStep:
     def __call__(self, rows: Tensor) -> Tensor:
         """One minibatch (b, F); returns the (5 + H,) statistics of `ppo_loss` and sets the ``.grad``s."""
         torch._foreach_copy_(self._dst, self._src)  # 1 op: float32 masters -> stacked / bf16 copies
-        fn = self._fn
+        fn: Callable[..., Any] = self._fn
         if self._compiled is not None:
             if self._compiled_rows is None:
                 self._compiled_rows = rows.shape[0]
