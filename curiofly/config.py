@@ -256,6 +256,11 @@ class TaskConfig:
     """r_vel includes +weight ||v|| (the authors' code rewards motion) [choice: as the code]."""
     reward_ang_vel_weight: float = 0.06
     """r_vel includes +weight ||omega||."""
+    reward_progress_weight: float = 0.0
+    """r_prog = weight (v . u), u the unit vector from the vehicle to the goal (v in m/s): the speed towards
+    the goal. Summed over an episode it is weight / dt times the distance gained, a potential-based
+    shaping (Ng et al. 1999) that pays for progress but not for lingering. 0 (default): the paper has no
+    such term (this project's shaping, docs/paper-vs-code.md)."""
     crash_reward: float = -10.0
     """Reward of a crash step; replaces the whole step reward (see ``terminal_reward``)."""
     success_reward: float = 500.0
@@ -350,7 +355,13 @@ class TaskConfig:
         )
         check_range(self, "spawn_yaw_half_range", 0.0, math.pi)
         check_range(self, "spawn_tilt_deg", 0.0, 90.0)
-        signed = ("reward_pos_scale", "reward_pos_outside", "reward_lin_vel_weight", "reward_ang_vel_weight")
+        signed = (
+            "reward_pos_scale",
+            "reward_pos_outside",
+            "reward_lin_vel_weight",
+            "reward_ang_vel_weight",
+            "reward_progress_weight",
+        )
         for name in (*signed, "crash_reward", "success_reward"):
             value = getattr(self, name)
             if not (isinstance(value, (int, float)) and math.isfinite(value)):
@@ -432,6 +443,13 @@ class L2FCConfig(TaskConfig):
     """r_obs = weight D / mean(D): D the sum of XY distances to the obstacles, the mean over the episode."""
     reward_obstacle_mean_floor: float = 1e-6
     """Floor of the running mean of D in r_obs."""
+    reward_near_weight: float = 0.0
+    """r_near = -weight sum_j max(0, 1 - c_j / reward_near_margin), c_j the clearance to obstacle j (XY
+    distance to its centre minus the hit distance, radius + vehicle collision radius): a penalty that
+    grows as the vehicle closes in on an obstacle, before the hit ends the episode. 0 (default): the paper
+    has no such term (this project's shaping, docs/paper-vs-code.md)."""
+    reward_near_margin: float = 1.0
+    """Clearance below which r_near starts, m."""
     obstacle_accumulator: Literal["episode", "leaky"] = "episode"
     """r_obs's accumulator. 'episode' (default): D is this step's sum of the three XY distances, its running
     mean restarts with every episode. 'leaky': the authors' accumulator, never cleared: D_t = d_1 + ... +
@@ -455,8 +473,9 @@ class L2FCConfig(TaskConfig):
             "obstacle_min_dist_spawn",
             "obstacle_min_dist_goal",
             "reward_obstacle_weight",
+            "reward_near_weight",
         )
-        check_positive(self, "reward_obstacle_mean_floor")
+        check_positive(self, "reward_obstacle_mean_floor", "reward_near_margin")
         if not self.spawn_inner_half_width < self.spawn_outer_half_width <= self.arena_half_width:
             raise ValueError(
                 "L2FCConfig.spawn_outer_half_width must be > spawn_inner_half_width "

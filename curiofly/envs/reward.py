@@ -17,7 +17,7 @@ from curiofly.config import TaskConfig
 
 __all__ = ["REWARD_TERMS", "RewardTerms", "position_score", "reward_terms"]
 
-REWARD_TERMS = ("r_pos", "r_att", "r_yaw", "r_vel", "r_obs")
+REWARD_TERMS = ("r_pos", "r_att", "r_yaw", "r_vel", "r_obs", "r_prog", "r_near")
 """Names of the reward terms, as in ``info["reward_terms"]``."""
 
 
@@ -29,10 +29,12 @@ class RewardTerms(NamedTuple):
     r_yaw: Tensor  # -|e_psi| (rad)
     r_vel: Tensor  # +0.3 ||v|| + 0.06 ||omega||
     r_obs: Tensor  # 0.01 D / mean(D); zero without obstacles
+    r_prog: Tensor  # shaping: weight * speed towards the goal (0 by default)
+    r_near: Tensor  # shaping: -weight * sum of obstacle proximities (0 by default)
 
     def total(self) -> Tensor:
-        """Sum of the five terms, (N,)."""
-        return self.r_pos + self.r_att + self.r_yaw + self.r_vel + self.r_obs
+        """Sum of the terms, (N,)."""
+        return self.r_pos + self.r_att + self.r_yaw + self.r_vel + self.r_obs + self.r_prog + self.r_near
 
 
 def position_score(error: Tensor, scale: float, norm: float, limit: float, outside: float) -> Tensor:
@@ -54,6 +56,8 @@ def reward_terms(
     obstacle_dist_sum: Tensor,
     obstacle_dist_mean: Tensor,
     cfg: TaskConfig,
+    obstacle_dist: Tensor | None = None,
+    hit_distance: float = 0.0,
 ) -> RewardTerms:
     """Evaluate the reward terms at one state.
 
@@ -66,6 +70,8 @@ def reward_terms(
         obstacle_dist_mean: (N,) running mean of D over the episode so far, floored (ignored without
             obstacles).
         cfg: the task's constants.
+        obstacle_dist: (N, M) XY distances to the obstacles' centres (for r_near; None: r_near = 0).
+        hit_distance: obstacle radius + vehicle collision radius, m (for r_near).
     """
     goal = cfg.goal
     err_x = (pos[:, 0] - goal[0]).abs()
@@ -87,4 +93,15 @@ def reward_terms(
         r_obs = weight * obstacle_dist_sum / obstacle_dist_mean
     else:
         r_obs = torch.zeros_like(r_pos)
-    return RewardTerms(r_pos, r_att, r_yaw, r_vel, r_obs)
+    r_prog = torch.zeros_like(r_pos)
+    if cfg.reward_progress_weight != 0.0:  # settled when the step is built: no cost when off
+        to_goal = pos.new_tensor(goal) - pos
+        unit = to_goal / to_goal.norm(dim=-1, keepdim=True).clamp(min=1e-3)
+        r_prog = cfg.reward_progress_weight * (vel * unit).sum(-1)
+    r_near = torch.zeros_like(r_pos)
+    near_weight = getattr(cfg, "reward_near_weight", 0.0)
+    if near_weight != 0.0 and obstacle_dist is not None and obstacle_dist.shape[-1] > 0:
+        clearance = obstacle_dist - hit_distance
+        closeness = (1.0 - clearance / cfg.reward_near_margin).clamp(min=0.0)  # type: ignore[attr-defined]
+        r_near = -near_weight * closeness.sum(-1)
+    return RewardTerms(r_pos, r_att, r_yaw, r_vel, r_obs, r_prog, r_near)

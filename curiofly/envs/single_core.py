@@ -266,7 +266,9 @@ class SingleCore:
         if not sk.kernel(*args, out):
             raise ValueError(f"action of shape (4,) must be finite, got {np.asarray(action).tolist()}")
         terminated, truncated = bool(out[sk.O_TERM]), bool(out[sk.O_TRUNC])
-        terms = dict(zip(REWARD_TERMS, out[sk.O_TERMS : sk.O_TERMS + 5].tolist(), strict=True))
+        # The kernel has the paper's five terms; the shaping terms are off whenever it runs.
+        terms = dict.fromkeys(REWARD_TERMS, 0.0)
+        terms.update(zip(REWARD_TERMS[:5], out[sk.O_TERMS : sk.O_TERMS + 5].tolist(), strict=True))
         episode = None
         if terminated or truncated:
             episode = {

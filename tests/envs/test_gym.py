@@ -11,7 +11,7 @@ from gymnasium.utils.env_checker import check_env as gym_check_env
 from gymnasium.vector import AutoresetMode, VectorEnv
 
 import curiofly.envs  # noqa: F401  (registers the ids)
-from curiofly.envs import BatchedQuadEnv
+from curiofly.envs import REWARD_TERMS, BatchedQuadEnv
 
 IDS = ["curiofly/L2FC-v0", "curiofly/Hover-v0"]
 
@@ -91,7 +91,7 @@ def test_single_env_episode_end_returns_the_last_observation() -> None:
         assert term == (k == 21)
     assert reward == -10.0 and info["episode"]["crash_reason"] == 4 and info["episode"]["length"] == 21
     assert obs[2] == pytest.approx(0.1, abs=0.01)  # still on the ground: the crash state, not a new spawn
-    assert set(info["reward_terms"]) == {"r_pos", "r_att", "r_yaw", "r_vel", "r_obs"}
+    assert set(info["reward_terms"]) == set(REWARD_TERMS)
 
 
 @pytest.mark.parametrize("env_id", IDS)
@@ -119,7 +119,7 @@ def test_make_vec_returns_the_batched_env_as_a_vector_env(env_id: str) -> None:
     assert reward.shape == term.shape == trunc.shape == (6,)
     assert term.dtype == np.bool_ and trunc.dtype == np.bool_
     assert info["final_obs"].shape == (6, 38) and info["_final_obs"].dtype == np.bool_
-    assert set(info["reward_terms"]) == {"r_pos", "r_att", "r_yaw", "r_vel", "r_obs"}
+    assert set(info["reward_terms"]) == set(REWARD_TERMS)
     with pytest.raises(ValueError, match=r"\(6, 4\)"):
         envs.step(np.zeros((5, 4), dtype=np.float32))
     envs.close()

@@ -10,7 +10,7 @@ import torch
 from curiofly.config import L2FCConfig
 from curiofly.dynamics.rotations import rotmat_from_euler
 from curiofly.envs.observation import relative_attitude
-from curiofly.envs.reward import position_score, reward_terms
+from curiofly.envs.reward import REWARD_TERMS, position_score, reward_terms
 
 from .conftest import place, quiet_l2fc
 
@@ -122,7 +122,8 @@ def test_env_reports_each_term_and_their_sum_at_a_constructed_state(make) -> Non
           heading_deg=0.0, obstacles=[(2.0, 0.0), (0.0, 3.0), (-4.0, 0.0)], step=0)  # fmt: skip
     obs, reward, term, trunc, info = env.step(torch.full((1, 4), 2 * u - 1))
     terms = info["reward_terms"]
-    assert set(terms) == {"r_pos", "r_att", "r_yaw", "r_vel", "r_obs"}
+    assert set(terms) == set(REWARD_TERMS)
+    assert terms["r_prog"].item() == 0.0 and terms["r_near"].item() == 0.0  # the shaping is off by default
     assert terms["r_pos"].item() == pytest.approx(10.0, abs=1e-3)
     assert terms["r_att"].item() == pytest.approx(0.0, abs=1e-3)
     assert terms["r_yaw"].item() == pytest.approx(0.0, abs=1e-4)
@@ -134,9 +135,47 @@ def test_env_reports_each_term_and_their_sum_at_a_constructed_state(make) -> Non
     assert info2["reward_terms"]["r_obs"].item() == pytest.approx(0.01, abs=1e-5)
 
 
+def test_env_shaping_terms_use_the_world_velocity_and_the_obstacle_clearance(make) -> None:
+    env = make(quiet_l2fc(reward_progress_weight=1.0, reward_near_weight=2.0, reward_near_margin=1.0))
+    # 4 m out on +x flying at 1 m/s towards the goal; one obstacle 0.5 m beyond the hit distance (0.65 m).
+    hover = env.vehicle.hover_rotor_speed
+    u = hover / 1000.0
+    place(env, pos=(4.0, 0.0, 1.5), vel=(-1.0, 0.0, 0.0), rotor_speed=hover, filtered=math.sqrt(u),
+          heading_deg=180.0, obstacles=[(4.0, 1.15), (-5.0, 5.0), (-6.0, -6.0)], step=0)  # fmt: skip
+    _, reward, _, _, info = env.step(torch.full((1, 4), 2 * u - 1))
+    terms = info["reward_terms"]
+    assert terms["r_prog"].item() == pytest.approx(1.0, abs=2e-2)  # 1 m/s towards the goal
+    assert terms["r_near"].item() == pytest.approx(-2.0 * 0.5, abs=2e-2)  # half-way into the margin
+    assert reward.item() == pytest.approx(sum(t.item() for t in terms.values()), abs=1e-4)
+
+
 def test_terminal_reward_replaces_all_terms(make) -> None:
     env = make(quiet_l2fc())
     place(env, pos=(0.0, 0.0, 5.5), heading_deg=0.0)  # above the 5 m ceiling: crash
     _, reward, term, _, info = env.step(torch.zeros(1, 4))
     assert term.item() and reward.item() == -10.0
     assert info["reward_terms"]["r_pos"].item() != 0.0  # the terms are still reported
+
+
+def test_progress_term_is_the_speed_towards_the_goal_times_its_weight() -> None:
+    cfg = L2FCConfig(reward_progress_weight=2.0)
+    pos = torch.tensor([[3.0, 4.0, 1.5], [3.0, 4.0, 1.5], [0.0, 0.0, 2.5]])
+    vel = torch.tensor([[-0.6, -0.8, 0.0], [0.8, -0.6, 0.0], [0.0, 0.0, -2.0]])  # towards, across, down
+    z3 = torch.zeros(3)
+    r = reward_terms(pos, z3, z3, z3, vel, torch.zeros(3, 3), z3 + 3, z3 + 3, cfg)
+    assert r.r_prog.tolist() == pytest.approx([2.0, 0.0, 4.0], abs=1e-6)
+    assert terms_at(vel=(1.0, 0.0, 0.0)).r_prog.item() == 0.0  # off by default
+
+
+def test_near_term_grows_linearly_inside_the_margin_and_sums_over_obstacles() -> None:
+    cfg = L2FCConfig(reward_near_weight=3.0, reward_near_margin=1.0)
+    hit = 0.65
+    dist = torch.tensor([[hit + 0.25, hit + 2.0, hit + 1.0], [hit + 0.5, hit + 0.5, 10.0]])
+    z2 = torch.zeros(2)
+    r = reward_terms(
+        torch.zeros(2, 3), z2, z2, z2, torch.zeros(2, 3), torch.zeros(2, 3), z2 + 3, z2 + 3, cfg, dist, hit
+    )
+    assert r.r_near.tolist() == pytest.approx([-3.0 * 0.75, -3.0 * (0.5 + 0.5)], abs=1e-6)
+    assert r.total().tolist() == pytest.approx(
+        [sum(getattr(r, k)[i].item() for k in r._fields) for i in range(2)], abs=1e-5
+    )

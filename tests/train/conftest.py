@@ -10,6 +10,8 @@ from __future__ import annotations
 import pytest
 import torch
 
+from curiofly.envs.reward import REWARD_TERMS
+
 GOAL = torch.tensor([0.0, 0.0, 1.5])
 
 
@@ -102,7 +104,7 @@ class FakeEnv:
             "dist_obstacles": final[:, 30],
         }
         zeros = torch.zeros(self.num_envs)
-        terms = {"r_pos": r_pos, "r_att": zeros, "r_yaw": zeros, "r_vel": zeros, "r_obs": zeros}
+        terms = {k: zeros for k in REWARD_TERMS} | {"r_pos": r_pos}
         ix = ((self.pos[:, :2] + 10) / 0.1).long().clamp(0, 199)
         self.visitation.index_put_(
             (ix[:, 0], ix[:, 1]), torch.ones(self.num_envs, dtype=torch.long), accumulate=True
