@@ -256,11 +256,17 @@ class TaskConfig:
     """r_vel includes +weight ||v|| (the authors' code rewards motion) [choice: as the code]."""
     reward_ang_vel_weight: float = 0.06
     """r_vel includes +weight ||omega||."""
-    reward_progress_weight: float = 0.0
-    """r_prog = weight (v . u), u the unit vector from the vehicle to the goal (v in m/s): the speed towards
-    the goal. Summed over an episode it is weight / dt times the distance gained, a potential-based
-    shaping (Ng et al. 1999) that pays for progress but not for lingering. 0 (default): the paper has no
-    such term (this project's shaping, docs/paper-vs-code.md)."""
+    reward_progress_xy_weight: float = 0.0
+    """r_prog includes weight (v_xy . u_xy), u_xy the horizontal unit vector from the vehicle to the goal
+    (v in m/s): the horizontal speed towards the goal. Summed over an episode it is weight / dt times
+    the horizontal distance gained, a potential-based shaping (Ng et al. 1999) that pays for progress
+    and not for lingering. 0 (default): the paper has no such term (this project's shaping, see
+    docs/paper-vs-code.md)."""
+    reward_progress_z_weight: float = 0.0
+    """r_prog includes weight v_z sign(goal z - z): the climb (or descent) towards the goal's altitude,
+    potential-based like the horizontal part. A ground spawn must climb at full throttle from its first
+    step to clear the ground rule (``grace_steps``); this term pays for the climb step by step. 0
+    (default): not in the paper."""
     crash_reward: float = -10.0
     """Reward of a crash step; replaces the whole step reward (see ``terminal_reward``)."""
     success_reward: float = 500.0
@@ -360,7 +366,8 @@ class TaskConfig:
             "reward_pos_outside",
             "reward_lin_vel_weight",
             "reward_ang_vel_weight",
-            "reward_progress_weight",
+            "reward_progress_xy_weight",
+            "reward_progress_z_weight",
         )
         for name in (*signed, "crash_reward", "success_reward"):
             value = getattr(self, name)

@@ -29,7 +29,7 @@ class RewardTerms(NamedTuple):
     r_yaw: Tensor  # -|e_psi| (rad)
     r_vel: Tensor  # +0.3 ||v|| + 0.06 ||omega||
     r_obs: Tensor  # 0.01 D / mean(D); zero without obstacles
-    r_prog: Tensor  # shaping: weight * speed towards the goal (0 by default)
+    r_prog: Tensor  # shaping: weighted horizontal and vertical speed towards the goal (0 by default)
     r_near: Tensor  # shaping: -weight * sum of obstacle proximities (0 by default)
 
     def total(self) -> Tensor:
@@ -94,10 +94,13 @@ def reward_terms(
     else:
         r_obs = torch.zeros_like(r_pos)
     r_prog = torch.zeros_like(r_pos)
-    if cfg.reward_progress_weight != 0.0:  # settled when the step is built: no cost when off
-        to_goal = pos.new_tensor(goal) - pos
+    w_xy, w_z = cfg.reward_progress_xy_weight, cfg.reward_progress_z_weight
+    if w_xy != 0.0:  # settled when the step is built: no cost when off
+        to_goal = pos.new_tensor(goal[:2]) - pos[:, :2]
         unit = to_goal / to_goal.norm(dim=-1, keepdim=True).clamp(min=1e-3)
-        r_prog = cfg.reward_progress_weight * (vel * unit).sum(-1)
+        r_prog = r_prog + w_xy * (vel[:, :2] * unit).sum(-1)
+    if w_z != 0.0:
+        r_prog = r_prog + w_z * vel[:, 2] * torch.sign(goal[2] - pos[:, 2])
     r_near = torch.zeros_like(r_pos)
     near_weight = getattr(cfg, "reward_near_weight", 0.0)
     if near_weight != 0.0 and obstacle_dist is not None and obstacle_dist.shape[-1] > 0:

@@ -136,7 +136,7 @@ def test_env_reports_each_term_and_their_sum_at_a_constructed_state(make) -> Non
 
 
 def test_env_shaping_terms_use_the_world_velocity_and_the_obstacle_clearance(make) -> None:
-    env = make(quiet_l2fc(reward_progress_weight=1.0, reward_near_weight=2.0, reward_near_margin=1.0))
+    env = make(quiet_l2fc(reward_progress_xy_weight=1.0, reward_near_weight=2.0, reward_near_margin=1.0))
     # 4 m out on +x flying at 1 m/s towards the goal; one obstacle 0.5 m beyond the hit distance (0.65 m).
     hover = env.vehicle.hover_rotor_speed
     u = hover / 1000.0
@@ -157,14 +157,16 @@ def test_terminal_reward_replaces_all_terms(make) -> None:
     assert info["reward_terms"]["r_pos"].item() != 0.0  # the terms are still reported
 
 
-def test_progress_term_is_the_speed_towards_the_goal_times_its_weight() -> None:
-    cfg = L2FCConfig(reward_progress_weight=2.0)
-    pos = torch.tensor([[3.0, 4.0, 1.5], [3.0, 4.0, 1.5], [0.0, 0.0, 2.5]])
-    vel = torch.tensor([[-0.6, -0.8, 0.0], [0.8, -0.6, 0.0], [0.0, 0.0, -2.0]])  # towards, across, down
-    z3 = torch.zeros(3)
-    r = reward_terms(pos, z3, z3, z3, vel, torch.zeros(3, 3), z3 + 3, z3 + 3, cfg)
-    assert r.r_prog.tolist() == pytest.approx([2.0, 0.0, 4.0], abs=1e-6)
-    assert terms_at(vel=(1.0, 0.0, 0.0)).r_prog.item() == 0.0  # off by default
+def test_progress_term_is_the_weighted_speed_towards_the_goal_horizontally_and_vertically() -> None:
+    cfg = L2FCConfig(reward_progress_xy_weight=2.0, reward_progress_z_weight=5.0)
+    pos = torch.tensor([[3.0, 4.0, 1.5], [3.0, 4.0, 1.5], [0.0, 0.0, 0.1], [1.0, 0.0, 2.5]])
+    vel = torch.tensor(
+        [[-0.6, -0.8, 0.0], [0.8, -0.6, 0.0], [0.0, 0.0, 0.5], [-1.0, 0.0, 0.5]]
+    )  # towards, across, climbing from the ground, towards in xy but climbing above the goal
+    z4 = torch.zeros(4)
+    r = reward_terms(pos, z4, z4, z4, vel, torch.zeros(4, 3), z4 + 3, z4 + 3, cfg)
+    assert r.r_prog.tolist() == pytest.approx([2.0, 0.0, 2.5, 2.0 - 2.5], abs=1e-6)
+    assert terms_at(vel=(1.0, 0.0, 1.0)).r_prog.item() == 0.0  # off by default
 
 
 def test_near_term_grows_linearly_inside_the_margin_and_sums_over_obstacles() -> None:
