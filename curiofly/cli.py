@@ -15,6 +15,7 @@ COMMANDS: dict[tuple[str, str], tuple[str, str]] = {
     ("bench", "sim"): ("curiofly.bench.sim", "env-steps/s of physics + motor layer"),
     ("bench", "env"): ("curiofly.bench.env", "env-steps/s of the full task env step"),
     ("bench", "train"): ("curiofly.bench.train", "end-to-end env-steps/s of training"),
+    ("export", ""): ("curiofly.export.cli", "write a run's trained policy as a model folder"),
     ("plot", "compare"): ("curiofly.viz.compare", "curves of several runs by algorithm (seed mean, min-max)"),
     ("plot", "flights"): ("curiofly.viz.flights", "flights of a run's policy, top view and 3-D (figure 5)"),
 }

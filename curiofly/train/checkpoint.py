@@ -88,6 +88,8 @@ def load_checkpoint(path: str | Path, map_location: str | torch.device = "cpu") 
     path = Path(path)
     if path.is_dir():
         found = latest_checkpoint(path)
+        if found is None and (path / "policy.pt").exists():  # a model folder (curiofly.export)
+            found = path / "policy.pt"
         if found is None:
             raise ValueError(
                 f"no checkpoint in {path / 'checkpoints'}: was the run started with this folder?"

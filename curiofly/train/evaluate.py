@@ -229,7 +229,12 @@ def load_policy(run: str | Path, checkpoint: str = "", device: str = "") -> tupl
     obs_dim = state["obs_rms"]["mean"].shape[0]
     act_dim = state["model"]["log_std"].shape[0]
     model = build_model(cfg, obs_dim, act_dim, state["num_value_heads"])
-    model.load_state_dict(state["model"])
+    if state.get("policy_only"):  # a model folder: the policy without its value heads
+        missing, unexpected = model.load_state_dict(state["model"], strict=False)
+        if unexpected or any(not k.startswith("value") for k in missing):
+            raise ValueError(f"{run}: policy weights do not match the config (missing {missing})")
+    else:
+        model.load_state_dict(state["model"])
     model.eval()
     rms = RunningMeanStd((obs_dim,), cfg.net.obs_clip, cfg.net.obs_var_floor).to(cfg.device)
     rms.load_state_dict(state["obs_rms"])

@@ -1,0 +1,56 @@
+"""A model folder holds the policy only and acts exactly as the run folder it came from."""
+
+from __future__ import annotations
+
+import pytest
+import torch
+
+from curiofly.cli import main as cli
+from curiofly.export.model_folder import MODEL_FILE
+from curiofly.train.evaluate import load_policy
+
+
+@pytest.fixture(scope="module")
+def ppo_run(tmp_path_factory):
+    """A real L2FC PPO run folder (one iteration, with its own end-of-training evaluation)."""
+    out = tmp_path_factory.mktemp("runs")
+    args = "train --algo ppo --task l2fc --total-steps 128 --num-envs 4 --steps-per-env 32 --ppo.epochs 1"
+    args += " --env-compile off --l2fc.time-limit 100 --output.eval-episodes 4 --output.no-progress"
+    args += " --output.no-tensorboard --name tiny --out"
+    assert cli(args.split() + [str(out)]) == 0
+    return out / "tiny"
+
+
+def test_the_model_folder_has_no_training_state_and_the_same_actions(ppo_run, tmp_path) -> None:
+    out = tmp_path / "model"
+    assert cli(["export", str(ppo_run), "--out", str(out)]) == 0
+    assert sorted(p.name for p in out.iterdir()) == ["config.json", "eval.json", MODEL_FILE]
+    state = torch.load(out / MODEL_FILE, weights_only=False)
+    assert state["policy_only"] and "optimizers" not in state and "rng" not in state
+    assert not any(k.startswith("value") for k in state["model"])
+    _, run_policy, _ = load_policy(ppo_run)
+    _, model_policy, _ = load_policy(out)
+    obs = torch.randn(64, 38) * 3
+    assert torch.equal(run_policy(obs), model_policy(obs))
+
+
+def test_eval_takes_a_model_folder(ppo_run, tmp_path, capsys) -> None:
+    out = tmp_path / "model"
+    assert cli(["export", str(ppo_run), "--out", str(out)]) == 0
+    assert cli(["eval", str(out), "--episodes", "2", "--json"]) == 0
+    assert '"success_rate"' in capsys.readouterr().out
+
+
+def test_export_replaces_an_existing_model_folder_whole(ppo_run, tmp_path) -> None:
+    out = tmp_path / "model"
+    out.mkdir()
+    (out / "stale.txt").write_text("from an earlier export")
+    assert cli(["export", str(ppo_run), "--out", str(out)]) == 0
+    assert not (out / "stale.txt").exists() and (out / MODEL_FILE).exists()
+    assert not any(p.name.endswith((".tmp", ".old")) for p in tmp_path.iterdir())
+
+
+def test_a_folder_that_is_not_a_run_exits_2_with_one_line(tmp_path, capsys) -> None:
+    assert cli(["export", str(tmp_path / "nothing"), "--out", str(tmp_path / "m")]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.startswith("curiofly export:") and "\n" not in err
