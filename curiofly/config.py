@@ -193,6 +193,8 @@ class ObstacleSpec(NamedTuple):
     reward_weight: float  # r_obs = weight D / mean(D)
     mean_floor: float  # floor of mean(D)
     leaky: bool  # the authors' never-cleared accumulator
+    near_weight: float = 0.0  # r_near = -weight sum_j max(0, 1 - clearance_j / margin)
+    near_margin: float = 1.0  # m
 
 
 def _check_choice(obj: object, name: str, allowed: tuple[str, ...]) -> None:
@@ -495,6 +497,8 @@ class L2FCConfig(TaskConfig):
             self.reward_obstacle_weight,
             self.reward_obstacle_mean_floor,
             self.obstacle_accumulator == "leaky",
+            self.reward_near_weight,
+            self.reward_near_margin,
         )
 
     def __post_init__(self) -> None:

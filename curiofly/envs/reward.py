@@ -102,9 +102,7 @@ def reward_terms(
     if w_z != 0.0:
         r_prog = r_prog + w_z * vel[:, 2] * torch.sign(goal[2] - pos[:, 2])
     r_near = torch.zeros_like(r_pos)
-    near_weight = getattr(cfg, "reward_near_weight", 0.0)
-    if near_weight != 0.0 and obstacle_dist is not None and obstacle_dist.shape[-1] > 0:
-        clearance = obstacle_dist - hit_distance
-        closeness = (1.0 - clearance / cfg.reward_near_margin).clamp(min=0.0)  # type: ignore[attr-defined]
-        r_near = -near_weight * closeness.sum(-1)
+    if obstacles is not None and obstacles.near_weight != 0.0 and obstacle_dist is not None:
+        closeness = (1.0 - (obstacle_dist - hit_distance) / obstacles.near_margin).clamp(min=0.0)
+        r_near = -obstacles.near_weight * closeness.sum(-1)
     return RewardTerms(r_pos, r_att, r_yaw, r_vel, r_obs, r_prog, r_near)

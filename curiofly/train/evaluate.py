@@ -242,7 +242,10 @@ def _ppo_policy(cfg: TrainConfig, state: dict[str, Any]) -> Callable[[Tensor], T
     if state.get("policy_only"):  # a model folder: the policy without its value heads
         missing, unexpected = model.load_state_dict(state["model"], strict=False)
         if unexpected or any(not k.startswith("value") for k in missing):
-            raise ValueError(f"{run}: policy weights do not match the config (missing {missing})")
+            raise ValueError(
+                f"model folder: the policy's weights do not match its config.json "
+                f"(missing {missing}, unexpected {unexpected})"
+            )
     else:
         model.load_state_dict(state["model"])
     model.eval()

@@ -54,3 +54,13 @@ def test_a_folder_that_is_not_a_run_exits_2_with_one_line(tmp_path, capsys) -> N
     assert cli(["export", str(tmp_path / "nothing"), "--out", str(tmp_path / "m")]) == 2
     err = capsys.readouterr().err.strip()
     assert err.startswith("curiofly export:") and "\n" not in err
+
+
+def test_a_model_folder_whose_weights_do_not_fit_its_config_is_refused(ppo_run, tmp_path) -> None:
+    out = tmp_path / "model"
+    assert cli(["export", str(ppo_run), "--out", str(out)]) == 0
+    state = torch.load(out / MODEL_FILE, weights_only=False)
+    state["model"]["policy.extra.weight"] = torch.zeros(1)
+    torch.save(state, out / MODEL_FILE)
+    with pytest.raises(ValueError, match="do not match its config"):
+        load_policy(out)
