@@ -155,7 +155,9 @@ def _description() -> str:
         f"({names}), else the task's preset (hover: 'hover-demo', l2fc: 'paper'), for --algo on --task; "
         "flags override it, and --help shows the flags of that selection (e.g. --algo ppo-hcm --help for "
         "--hcm.*). --preset authors runs the paper's comparison as the authors' code ran it (every switch "
-        "of docs/paper-vs-code.md at once; success hold 100 steps for ppo-hcm, 200 otherwise)."
+        "of docs/paper-vs-code.md at once; success hold 100 steps for ppo-hcm, 200 otherwise); --preset fast "
+        "keeps the task and changes the learner and the reward shaping so that the task is learned on a "
+        "CPU (docs/paper-vs-code.md, docs/results.md)."
     )
 
 

@@ -127,10 +127,43 @@ AUTHORS = Preset(
 )
 """The 'authors' preset: the paper's comparison as the authors' code ran it."""
 
+# "fast": a learner and a reward shaping that fly L2FC on a CPU (issue 12; the measurements behind each
+# change are in docs/results.md, the list of departures in docs/paper-vs-code.md). The task is SPEC's:
+# spawns, obstacles, dynamics, motor layer, 100 Hz, observation, crash rules and the success rule are
+# untouched, and evaluation scores the task's own success rule. Each change is one flag:
+# - a ground spawn (half of them) survives only at >= 90 % throttle on every motor from its first step
+#   (the 20-step grace period); the climb pays step by step (progress_z 5): ground crashes 50 % -> 1-3 %;
+# - the horizontal speed towards the goal pays (progress_xy 1) and closing in on an obstacle costs
+#   (near 2 within 1 m of the hit distance): potential-like terms that pay for progress, not lingering;
+# - success is worth 5,000, more than lingering near the goal at gamma = 0.99 (~10 / (1 - gamma)), and
+#   no velocity reward (which pays for bobbing);
+# - a learned state-independent log-std from sigma = 0.37 (the paper's fixed sigma = 1 on [-1, 1]
+#   actions is too loud for motor-level control);
+# - 64 x 256 rollouts (the paper's 16,384 steps per update) and 5 epochs: 3x cheaper updates.
+_FAST_SHAPING: dict[str, Any] = {
+    "reward_lin_vel_weight": 0.0,
+    "reward_ang_vel_weight": 0.0,
+    "success_reward": 5000.0,
+    "reward_progress_xy_weight": 1.0,
+    "reward_progress_z_weight": 5.0,
+}
+FAST = Preset(
+    total_steps=15_000_000,
+    num_envs=64,
+    steps_per_env=256,
+    ppo=PPOConfig(epochs=5),
+    net=NetConfig(learn_log_std=True, log_std_init=-1.0),
+    l2fc=L2FCConfig(**_FAST_SHAPING, reward_near_weight=2.0),
+    hover=HoverConfig(**_FAST_SHAPING),
+    output=OutputConfig(checkpoint_every=50, visitation_every=50, eval_episodes=100),
+)
+"""The 'fast' preset: a learner and reward shaping that fly L2FC on a CPU, for every algorithm."""
+
 PRESETS: dict[str, Preset] = {
     "paper": Preset(),
     "authors": AUTHORS,
     "hover-demo": HOVER_DEMO,
+    "fast": FAST,
 }
 """--preset NAME -> its `Preset`."""
 

@@ -1,0 +1,66 @@
+"""``--preset fast``: the task stays SPEC's, only the learner and the declared reward shaping change, and
+every algorithm runs with it."""
+
+from __future__ import annotations
+
+import csv
+import dataclasses
+import json
+from pathlib import Path
+
+import pytest
+
+from curiofly.config import HoverConfig, L2FCConfig, SimConfig, VehicleConfig
+from curiofly.train.cli import main as train_cli
+from curiofly.train.presets import FAST, PRESETS, preset_config
+
+from .test_authors_preset import SAC_TINY, TINY, TINY_CURIOSITY
+
+SHAPING_FIELDS = {
+    "reward_lin_vel_weight", "reward_ang_vel_weight", "success_reward", "crash_reward",
+    "reward_pos_scale", "reward_att_deg_divisor", "reward_yaw_weight",
+    "reward_progress_xy_weight", "reward_progress_z_weight", "reward_near_weight", "reward_near_margin",
+}  # fmt: skip
+"""The task fields a preset may change: the reward (issue 12). Everything else is the task itself."""
+
+DOC = Path(__file__).resolve().parents[2] / "docs" / "paper-vs-code.md"
+
+
+def _changed(a: object, b: object) -> set[str]:
+    return {f.name for f in dataclasses.fields(a) if getattr(a, f.name) != getattr(b, f.name)}  # type: ignore[arg-type]
+
+
+@pytest.mark.parametrize(("task", "default"), [("l2fc", L2FCConfig()), ("hover", HoverConfig())])
+def test_the_fast_preset_changes_only_the_reward_of_the_task(task, default):
+    changed = _changed(preset_config("fast", "ppo", task).task, default)
+    assert changed and changed <= SHAPING_FIELDS, changed - SHAPING_FIELDS
+    assert FAST.sim == SimConfig() and FAST.vehicle == VehicleConfig()
+
+
+def test_every_change_of_the_fast_preset_is_declared_in_the_paper_vs_code_doc():
+    paper, fast = PRESETS["paper"], FAST
+    names = _changed(fast.l2fc, paper.l2fc) | _changed(fast.hover, paper.hover)
+    names |= {f"ppo.{n}" for n in _changed(fast.ppo, paper.ppo)}
+    names |= {f"net.{n}" for n in _changed(fast.net, paper.net)}
+    names |= {n for n in ("num_envs", "steps_per_env") if getattr(fast, n) != getattr(paper, n)}
+    doc = DOC.read_text()
+    flags = {"--" + n.replace("_", "-") if "." in n else n for n in names}
+    missing = [n for n in names if n.split(".")[-1].replace("_", "-") not in doc and n not in doc]
+    assert not missing, f"not in docs/paper-vs-code.md: {missing} ({flags})"
+
+
+@pytest.mark.parametrize("algo", ["ppo", "ppo-hcm"])
+def test_short_run_with_the_fast_preset(tmp_path, algo):
+    args = ["--preset", "fast", "--algo", algo, *TINY, *TINY_CURIOSITY[algo], "--num-envs", "2"]
+    assert train_cli([*args, "--out", str(tmp_path), "--name", "run"]) == 0
+    saved = json.loads((tmp_path / "run" / "config.json").read_text())
+    assert saved["preset"] == "fast" and saved["task"]["reward_progress_z_weight"] == 5.0
+    rows = list(csv.DictReader(open(tmp_path / "run" / "metrics.csv")))
+    assert int(rows[-1]["env_steps"]) >= 128 and rows[-1]["reward/r_prog"] != ""  # HCM: + its lookahead
+
+
+def test_short_sac_run_with_the_fast_preset(tmp_path):
+    assert train_cli(["--algo", "sac", "--preset", "fast", *SAC_TINY, "--out", str(tmp_path),
+                      "--name", "run"]) == 0  # fmt: skip
+    saved = json.loads((tmp_path / "run" / "config.json").read_text())
+    assert saved["task"]["success_reward"] == 5000.0 and saved["task"]["reward_near_weight"] == 2.0
