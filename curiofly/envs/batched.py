@@ -85,7 +85,7 @@ class BatchedQuadEnv:
     torch.Size([2, 38])
     >>> obs, reward, terminated, truncated, info = env.step(torch.zeros(2, 4))
     >>> sorted(info["reward_terms"])
-    ['r_att', 'r_obs', 'r_pos', 'r_vel', 'r_yaw']
+    ['r_att', 'r_near', 'r_obs', 'r_pos', 'r_prog', 'r_vel', 'r_yaw']
     """
 
     obs_dim: int = OBS_DIM
@@ -287,7 +287,7 @@ class BatchedQuadEnv:
         Returns:
             obs (N, 38) -- a fresh start's observation for copies that ended --, reward (N,),
             terminated (N,) bool, truncated (N,) bool (time limit only; never both), and info with
-            ``final_obs`` (N, 38), ``reward_terms`` (five (N,) tensors) and ``episode`` (a dict of (N,)
+            ``final_obs`` (N, 38), ``reward_terms`` (one (N,) tensor per term) and ``episode`` (a dict of (N,)
             tensors, valid where ``episode["done"]``; see `EPISODE_KEYS`).
 
         Raises:

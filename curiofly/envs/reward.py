@@ -1,4 +1,5 @@
-"""The five reward terms of the L2FC and Hover tasks (SPEC §3), as pure functions of the state.
+"""The reward terms of the L2FC and Hover tasks (SPEC §3) and this project's two optional shaping terms
+(r_prog, r_near: 0 unless a preset turns them on), as pure functions of the state.
 
 r_ext = r_pos + r_att + r_yaw + r_vel + r_obs, replaced as a whole by the crash (-10) or success (+500)
 reward on a terminal step (the paper's equation; the authors' code still added three of the terms, taken

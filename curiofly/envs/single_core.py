@@ -135,7 +135,7 @@ class SingleStep(NamedTuple):
     reward: float
     terminated: bool
     truncated: bool
-    terms: dict[str, float]  # the five reward terms, summed over the action's sub-steps
+    terms: dict[str, float]  # every reward term, summed over the sub-steps (the shaping terms 0 here)
     episode: (
         dict[str, Any] | None
     )  # `curiofly.envs.EPISODE_KEYS` -> scalar where the episode ended, else None
