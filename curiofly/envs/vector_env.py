@@ -6,7 +6,8 @@ the returned observation is the new episode's first, the last one is in ``info["
 
 ``info`` (numpy, one row per copy): ``final_obs`` (N, 38) float32 with mask ``_final_obs`` (N,) bool;
 ``reward_terms`` (one (N,) array per term of `curiofly.envs.REWARD_TERMS`); ``episode`` (a dict of
-(N,) arrays, `curiofly.envs.EPISODE_KEYS`) with mask ``_episode``. Rows outside a mask repeat the current observation / hold stale statistics.
+(N,) arrays, `curiofly.envs.EPISODE_KEYS`) with mask ``_episode``. Rows outside a mask repeat the
+current observation / hold stale statistics.
 """
 
 from __future__ import annotations
