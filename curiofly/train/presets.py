@@ -135,23 +135,24 @@ AUTHORS = Preset(
 #   (the 20-step grace period); the climb pays step by step (progress_z 5): ground crashes 50 % -> 1-3 %;
 # - the horizontal speed towards the goal pays (progress_xy 1) and closing in on an obstacle costs
 #   (near 2 within 1 m of the hit distance): potential-like terms that pay for progress, not lingering;
-# - success is worth 5,000, more than lingering near the goal at gamma = 0.99 (~10 / (1 - gamma)), and
-#   no velocity reward (which pays for bobbing);
+# - success is worth 20,000, far more than lingering near the goal (~10 / (1 - gamma) = 2,000), and
+#   gamma = 0.995 lets it be seen from ~500 steps away (0.99: ~200); no velocity reward (which pays for
+#   bobbing);
 # - a learned state-independent log-std from sigma = 0.37 (the paper's fixed sigma = 1 on [-1, 1]
 #   actions is too loud for motor-level control);
 # - 64 x 256 rollouts (the paper's 16,384 steps per update) and 5 epochs: 3x cheaper updates.
 _FAST_SHAPING: dict[str, Any] = {
     "reward_lin_vel_weight": 0.0,
     "reward_ang_vel_weight": 0.0,
-    "success_reward": 5000.0,
+    "success_reward": 20000.0,
     "reward_progress_xy_weight": 1.0,
     "reward_progress_z_weight": 5.0,
 }
 FAST = Preset(
-    total_steps=15_000_000,
+    total_steps=20_000_000,
     num_envs=64,
     steps_per_env=256,
-    ppo=PPOConfig(epochs=5),
+    ppo=PPOConfig(epochs=5, gamma=0.995),
     net=NetConfig(learn_log_std=True, log_std_init=-1.0),
     l2fc=L2FCConfig(**_FAST_SHAPING, reward_near_weight=2.0),
     hover=HoverConfig(**_FAST_SHAPING),
