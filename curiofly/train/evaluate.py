@@ -253,6 +253,7 @@ def _ppo_policy(cfg: TrainConfig, state: dict[str, Any]) -> Callable[[Tensor], T
     rms = RunningMeanStd((obs_dim,), net.obs_clip, net.obs_var_floor).to(cfg.device)
     rms.load_state_dict(state["obs_rms"])
 
+    @torch.no_grad()
     def policy(obs: Tensor) -> Tensor:
         return model.action_mean(rms.normalize(obs.to(torch.float32)))
 

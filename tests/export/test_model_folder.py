@@ -64,3 +64,20 @@ def test_a_model_folder_whose_weights_do_not_fit_its_config_is_refused(ppo_run, 
     torch.save(state, out / MODEL_FILE)
     with pytest.raises(ValueError, match="do not match its config"):
         load_policy(out)
+
+
+def test_the_readme_snippet_flies_a_model_folder_in_the_gymnasium_env(ppo_run, tmp_path) -> None:
+    import gymnasium
+
+    from curiofly.train.evaluate import load_numpy_policy
+
+    out = tmp_path / "model"
+    assert cli(["export", str(ppo_run), "--out", str(out)]) == 0
+    act = load_numpy_policy(out)
+    env = gymnasium.make("curiofly/L2FC-v0", time_limit=50)
+    obs, _ = env.reset(seed=0)
+    for _ in range(60):
+        obs, _, terminated, truncated, info = env.step(act(obs))
+        if terminated or truncated:
+            break
+    assert terminated or truncated and "episode" in info
