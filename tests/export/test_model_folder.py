@@ -80,4 +80,4 @@ def test_the_readme_snippet_flies_a_model_folder_in_the_gymnasium_env(ppo_run, t
         obs, _, terminated, truncated, info = env.step(act(obs))
         if terminated or truncated:
             break
-    assert terminated or truncated and "episode" in info
+    assert (terminated or truncated) and "episode" in info
