@@ -140,7 +140,9 @@ AUTHORS = Preset(
 #   bobbing);
 # - a learned state-independent log-std from sigma = 0.37 (the paper's fixed sigma = 1 on [-1, 1]
 #   actions is too loud for motor-level control);
-# - 64 x 256 rollouts (the paper's 16,384 steps per update) and 5 epochs: 3x cheaper updates.
+# - 64 x 256 rollouts (the paper's 16,384 steps per update) and 5 epochs: 3x cheaper updates;
+# - HCM trains every 8 updates (paper: 2), so that its training (13 s of CPU each) stays in proportion to
+#   the 3x cheaper PPO update: PPO+HCM runs at ~6.7k env-steps/s instead of ~2.5k on 2 cores.
 _FAST_SHAPING: dict[str, Any] = {
     "reward_lin_vel_weight": 0.0,
     "reward_ang_vel_weight": 0.0,
@@ -154,6 +156,7 @@ FAST = Preset(
     steps_per_env=256,
     ppo=PPOConfig(epochs=5, gamma=0.995),
     net=NetConfig(learn_log_std=True, log_std_init=-1.0),
+    hcm=HCMConfig(train_every=8),
     l2fc=L2FCConfig(**_FAST_SHAPING, reward_near_weight=2.0),
     hover=HoverConfig(**_FAST_SHAPING),
     output=OutputConfig(checkpoint_every=50, visitation_every=50, eval_episodes=100),
