@@ -42,7 +42,9 @@ def test_every_change_of_the_fast_preset_is_declared_in_the_paper_vs_code_doc():
     names = _changed(fast.l2fc, paper.l2fc) | _changed(fast.hover, paper.hover)
     names |= {f"ppo.{n}" for n in _changed(fast.ppo, paper.ppo)}
     names |= {f"net.{n}" for n in _changed(fast.net, paper.net)}
-    names |= {f"hcm.{n}" for n in _changed(fast.hcm, paper.hcm)} | {f"icm.{n}" for n in _changed(fast.icm, paper.icm)}
+    names |= {f"hcm.{n}" for n in _changed(fast.hcm, paper.hcm)} | {
+        f"icm.{n}" for n in _changed(fast.icm, paper.icm)
+    }
     names |= {n for n in ("num_envs", "steps_per_env") if getattr(fast, n) != getattr(paper, n)}
     doc = DOC.read_text()
     flags = {"--" + n.replace("_", "-") if "." in n else n for n in names}
