@@ -4,7 +4,7 @@ PYTHON ?= python3
 VENV := .venv
 STAMP := $(VENV)/.installed
 
-.PHONY: demo demo-hover test lint setup
+.PHONY: demo demo-paper demo-hover test lint setup
 
 setup: $(STAMP)
 
@@ -17,10 +17,14 @@ $(STAMP): pyproject.toml
 	$(VENV)/bin/python -m pip install --quiet -e '.[dev]'
 	touch $(STAMP)
 
-# The main job: the paper's PPO+HCM on L2FC (preset 'paper', 1.5M env steps; its measured time is in
-# README.md: the run loop on one core, HCM's training on the other), then an evaluation of the deterministic policy
-# and where the run folder, metrics and figures are.
+# The main job: the paper's PPO+HCM on L2FC with the preset that learns it on a CPU ('fast': the task
+# unchanged, the learner and the reward shaping of docs/paper-vs-code.md), 6M env steps; then an
+# evaluation of the deterministic policy and where the run folder, metrics and figures are.
 demo: $(STAMP)
+	$(VENV)/bin/curiofly train --preset fast --algo ppo-hcm --task l2fc --total-steps 6000000 --out runs
+
+# The paper's preset itself at a small budget (it does not fly L2FC yet: docs/results.md).
+demo-paper: $(STAMP)
 	$(VENV)/bin/curiofly train --algo ppo-hcm --task l2fc --total-steps 1500000 --out runs
 
 # A shorter job that ends in successes: PPO learns Hover (preset 'hover-demo', 3M steps; time: README.md).

@@ -134,6 +134,8 @@ def format_summary(
     ]
     if (run_dir / "figures" / "overview.png").exists():
         out.append(f"  figure       {run_dir / 'figures' / 'overview.png'}  (curves + visitation)")
+    if (run_dir / "figures" / "flights.png").exists():
+        out.append(f"  flights      {run_dir / 'figures' / 'flights.png'}  (top view + 3-D, figure 5)")
     if eval_path is not None:
         out.append(f"  evaluation   {eval_path}")
     out += [f"  evaluate again: curiofly eval {run_dir}", line]

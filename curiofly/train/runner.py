@@ -219,6 +219,20 @@ def train(
     return RunResult(run_dir, agent, eval_summary, text)
 
 
+def _draw_eval_flights(run_dir: Path, trajectories: dict) -> None:
+    """figures/flights.png (and .pdf): the final evaluation's first flights, the paper's figure 5."""
+    try:
+        from curiofly.train.checkpoint import read_json
+        from curiofly.train.config import config_from_dict
+        from curiofly.viz.flights import FlightScene, draw_flights
+
+        cfg = config_from_dict(TrainConfig, read_json(run_dir / "config.json"))
+        label = f"{run_dir.name}: {cfg.algo_name} on {cfg.task_name}; final evaluation's first flights"
+        draw_flights(trajectories, run_dir / "figures" / "flights.png", FlightScene.from_config(cfg, label))
+    except (OSError, ValueError, RuntimeError) as err:  # a figure must not cost the finished run
+        print(f"curiofly train: warning: flights figure not written: {err}", file=sys.stderr)
+
+
 def finish_run(
     run_dir: Path,
     output: OutputConfig,
@@ -241,6 +255,12 @@ def finish_run(
         (evaluation summary or None, the summary text).
     """
     eval_summary, eval_path = None, None
+    try:
+        from curiofly.viz.run_figure import plot_run_overview
+
+        plot_run_overview(run_dir)
+    except (OSError, ValueError, RuntimeError) as err:  # a figure must not cost the finished run
+        print(f"curiofly train: warning: overview figure not written: {err}", file=sys.stderr)
     if output.eval_episodes > 0:
         from curiofly.train.evaluate import evaluate_run
 
@@ -250,12 +270,8 @@ def finish_run(
         )
         eval_summary = result.summary
         eval_summary["wall_s"] = time.perf_counter() - t0
-    try:
-        from curiofly.viz.run_figure import plot_run_overview
-
-        plot_run_overview(run_dir)
-    except (OSError, ValueError, RuntimeError) as err:  # a figure must not cost the finished run
-        print(f"curiofly train: warning: overview figure not written: {err}", file=sys.stderr)
+        if result.trajectories:
+            _draw_eval_flights(run_dir, result.trajectories)
     text = format_summary(run_dir, info, rows, eval_summary, eval_path)
     atomic_write_text(run_dir / "summary.txt", text + "\n")
     if echo:

@@ -152,6 +152,9 @@ def test_cli_train_then_eval_on_the_real_env(tmp_path, capsys):
     args += " --env-compile off --hover.time-limit 200 --output.eval-episodes 2 --output.no-progress"
     args += " --output.no-tensorboard --name real --out"
     assert main(args.split() + [str(tmp_path)]) == 0
+    flights = tmp_path / "real" / "figures" / "flights.png"  # the final evaluation's flights, figure 5
+    assert flights.stat().st_size > 10_000 and flights.with_suffix(".pdf").exists()
+    assert str(flights) in capsys.readouterr().out  # the summary says where it is
     assert main(["eval", str(tmp_path / "real"), "--episodes", "3", "--json"]) == 0
     last = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
     assert last["episodes"] == 3 and 0.0 <= last["success_rate"] <= 1.0
