@@ -16,3 +16,18 @@ def _one_torch_thread() -> Iterator[None]:
     torch.set_num_threads(1)
     yield
     torch.set_num_threads(previous)
+
+
+@pytest.fixture(scope="session")
+def tiny_l2fc_run(tmp_path_factory: pytest.TempPathFactory):
+    """A real L2FC PPO run folder, shared by the tests that read one (flights, export): one iteration of
+    4 x 32 steps, episodes cut at 200 steps, its own end-of-training evaluation of 4 episodes. Tests
+    must not write into it (copy it, or write their outputs elsewhere)."""
+    from curiofly.cli import main as cli
+
+    out = tmp_path_factory.mktemp("runs")
+    args = "train --algo ppo --task l2fc --total-steps 128 --num-envs 4 --steps-per-env 32 --ppo.epochs 1"
+    args += " --env-compile off --l2fc.time-limit 200 --output.eval-episodes 4 --output.no-progress"
+    args += " --output.no-tensorboard --name tiny --out"
+    assert cli(args.split() + [str(out)]) == 0
+    return out / "tiny"

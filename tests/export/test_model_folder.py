@@ -10,15 +10,10 @@ from curiofly.export.model_folder import MODEL_FILE
 from curiofly.train.evaluate import load_policy
 
 
-@pytest.fixture(scope="module")
-def ppo_run(tmp_path_factory):
-    """A real L2FC PPO run folder (one iteration, with its own end-of-training evaluation)."""
-    out = tmp_path_factory.mktemp("runs")
-    args = "train --algo ppo --task l2fc --total-steps 128 --num-envs 4 --steps-per-env 32 --ppo.epochs 1"
-    args += " --env-compile off --l2fc.time-limit 100 --output.eval-episodes 4 --output.no-progress"
-    args += " --output.no-tensorboard --name tiny --out"
-    assert cli(args.split() + [str(out)]) == 0
-    return out / "tiny"
+@pytest.fixture()
+def ppo_run(tiny_l2fc_run):
+    """The shared tiny L2FC PPO run folder (with its own end-of-training evaluation); read only here."""
+    return tiny_l2fc_run
 
 
 def test_the_model_folder_has_no_training_state_and_the_same_actions(ppo_run, tmp_path) -> None:

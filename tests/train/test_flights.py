@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -9,16 +11,11 @@ from curiofly.train.flights import collect_flights, main
 
 
 @pytest.fixture(scope="module")
-def tiny_run(tmp_path_factory):
-    """A real L2FC run folder: one PPO iteration of 4 x 32 steps, episodes cut at 200 steps."""
-    from curiofly.cli import main as cli
+def tiny_run(tiny_l2fc_run, tmp_path_factory):
+    """A copy of the shared tiny run folder (these tests write its figures/)."""
+    import shutil
 
-    out = tmp_path_factory.mktemp("runs")
-    args = "train --algo ppo --task l2fc --total-steps 128 --num-envs 4 --steps-per-env 32 --ppo.epochs 1"
-    args += " --env-compile off --l2fc.time-limit 200 --output.eval-episodes 0 --output.no-progress"
-    args += " --output.no-tensorboard --name tiny --out"
-    assert cli(args.split() + [str(out)]) == 0
-    return out / "tiny"
+    return Path(shutil.copytree(tiny_l2fc_run, tmp_path_factory.mktemp("flights") / "tiny"))
 
 
 def test_cli_draws_a_real_run_into_its_figures_folder(tiny_run, capsys) -> None:
