@@ -114,7 +114,10 @@ def evaluate_policy(
 
     Returns:
         `EvalResult`; summary keys: episodes, success_rate, crash_rate, obstacle_hit_rate, timeout_rate,
-        mean_return, mean_length, and mean_<metric> for each error/distance metric of the env.
+        mean_return, mean_length, mean_<metric> for each error/distance metric of the env,
+        mean_final_yaw_error (|e_psi| at each episode's last state, rad), crash_<reason>_rate, and over
+        the successful episodes success_mean_length (steps to success, the 200-step hold included) and
+        success_mean_final_yaw_error.
     """
     if episodes < 1:
         raise ValueError(f"evaluate_policy: episodes must be >= 1, got {episodes}")
@@ -152,9 +155,14 @@ def evaluate_policy(
             keys = [key for key in ep if key != "done"]
             cols = {key: ep[key][idx].double().tolist() for key in keys}
             trunc = truncated[idx].tolist()
+            end = final[idx]
+            # |yaw error| at the episode's last state: R[1,0], R[0,0] of the observed Rz(e) Ry Rx (obs 9-17)
+            yaw_end = torch.atan2(end[:, 12], end[:, 9]).abs().tolist() if end.shape[-1] >= 18 else None
             for j in range(len(idx)):
                 rec = {key: cols[key][j] for key in keys}
                 rec["timeout"] = float(trunc[j])
+                if yaw_end is not None:
+                    rec["final_yaw_error"] = yaw_end[j]
                 records.append(rec)
         got += accept.long()
         if steps * n > max_steps:
@@ -179,6 +187,10 @@ def evaluate_policy(
         codes = [int(r["crash_reason"]) for r in records]
         for code in sorted(set(codes) - {0}):
             summary[f"crash_{CRASH_REASONS.get(code, code)}_rate"] = codes.count(code) / len(codes)
+    arrived = [r for r in records if r.get("success", 0.0) > 0.5]
+    for key in ("length", "final_yaw_error"):  # how the successful episodes arrived
+        vals = [r[key] for r in arrived if key in r]
+        summary[f"success_mean_{key}"] = sum(vals) / len(vals) if vals else float("nan")
     summary["env_steps"] = float(steps * n)
     trajs = _trajectories(traj_obs, traj_len, traj_outcome, goal, yaw_freeze) if k else {}
     return EvalResult(summary, trajs)
@@ -386,6 +398,11 @@ def format_eval(summary: dict[str, float]) -> str:
     errs = [(k[5:], v) for k, v in summary.items() if k.startswith("mean_err_") or k.startswith("mean_dist_")]
     if errs:
         lines.append("mean " + "  ".join(f"{k} {v:.3f}" for k, v in errs if math.isfinite(v)))
+    arrived = summary.get("success_mean_length", math.nan)
+    if math.isfinite(arrived):
+        yaw = summary.get("success_mean_final_yaw_error", math.nan)
+        lines.append(f"successful episodes: {arrived:.0f} steps to success (the hold included), "
+                     f"final |yaw error| {yaw:.3f} rad")  # fmt: skip
     return "\n".join(lines)
 
 

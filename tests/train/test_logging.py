@@ -82,3 +82,32 @@ def test_evaluate_policy_trajectories_record_how_each_flight_ended():
     assert tr["obstacle_hit"].tolist() == [False, False, True, False]
     assert tr["crash_reason"].tolist() == [0, 1, 5, 0] and tr["crash_reason"].dtype == np.int64
     assert tr["lengths"].tolist() == [4, 3, 3, 5]  # the spawn plus one observation per step
+
+
+def test_evaluation_reports_how_the_successful_episodes_arrived() -> None:
+    """Steps to success and the final |yaw error|: the episodes' own lengths and last observations."""
+    import math
+
+    from curiofly.train.evaluate import evaluate_policy
+
+    class Arrives:  # every copy succeeds on its 3rd step with yaw error 0.2 rad in its last observation
+        num_envs, device = 2, torch.device("cpu")
+
+        def reset(self, seed=None):
+            self.t = 0
+            return torch.zeros(2, 38), {}
+
+        def step(self, action):
+            self.t += 1
+            done = torch.full((2,), self.t % 3 == 0)
+            final = torch.zeros(2, 38)
+            final[:, 9], final[:, 12] = math.cos(0.2), math.sin(0.2)
+            zero = torch.zeros(2)
+            ep = {"done": done, "return": zero + 1, "length": zero + 3, "crashed": zero,
+                  "obstacle_hit": zero, "success": done.float()}  # fmt: skip
+            info = {"final_obs": final, "episode": ep}
+            return torch.zeros(2, 38), zero, done, torch.zeros(2, dtype=torch.bool), info
+
+    s = evaluate_policy(lambda o: torch.zeros(o.shape[0], 4), Arrives(), episodes=4, trajectories=0).summary
+    assert s["success_rate"] == 1.0 and s["success_mean_length"] == 3.0
+    assert s["success_mean_final_yaw_error"] == pytest.approx(0.2, abs=1e-6)
