@@ -22,7 +22,7 @@ from typing import Any
 import torch
 
 from curiofly.train.checkpoint import (
-    FORMAT_VERSION,
+    MODEL_FILE,
     atomic_write_text,
     latest_checkpoint,
     load_checkpoint,
@@ -30,9 +30,6 @@ from curiofly.train.checkpoint import (
 )
 
 __all__ = ["MODEL_FILE", "POLICY_KEYS", "policy_state", "write_model_folder"]
-
-MODEL_FILE = "policy.pt"
-"""The weights file of a model folder."""
 
 POLICY_KEYS = ("log_std", "policy.")
 """Prefixes of the model state a deterministic or sampling policy needs (the value heads are left out)."""
@@ -71,9 +68,7 @@ def write_model_folder(run: str | Path, out: str | Path, checkpoint: str = "") -
     source = Path(checkpoint) if checkpoint else latest_checkpoint(run)
     if source is None:
         raise ValueError(f"{run}: no checkpoint in {run / 'checkpoints'}")
-    state = load_checkpoint(source)
-    if state.get("format") != FORMAT_VERSION:  # load_checkpoint checks it; explicit for readers
-        raise ValueError(f"{source}: checkpoint format {state.get('format')!r}")
+    state = load_checkpoint(source)  # checks the format version
     iteration = int(state["counters"]["iteration"])
     tmp = out.with_name(out.name + ".tmp")
     shutil.rmtree(tmp, ignore_errors=True)

@@ -27,6 +27,9 @@ __all__ = [
 _NAME = re.compile(r"^ckpt_(\d+)\.pt$")
 FORMAT_VERSION = 1
 
+MODEL_FILE = "policy.pt"
+"""The weights file of a model folder (`curiofly.export.model_folder`), read where checkpoints/ is absent."""
+
 
 def _atomic_replace(path: Path, write: Any) -> None:
     path.parent.mkdir(parents=True, exist_ok=True)
@@ -88,8 +91,8 @@ def load_checkpoint(path: str | Path, map_location: str | torch.device = "cpu") 
     path = Path(path)
     if path.is_dir():
         found = latest_checkpoint(path)
-        if found is None and (path / "policy.pt").exists():  # a model folder (curiofly.export)
-            found = path / "policy.pt"
+        if found is None and (path / MODEL_FILE).exists():  # a model folder (curiofly.export)
+            found = path / MODEL_FILE
         if found is None:
             raise ValueError(
                 f"no checkpoint in {path / 'checkpoints'}: was the run started with this folder?"

@@ -132,7 +132,7 @@ AUTHORS = Preset(
 # spawns, obstacles, dynamics, motor layer, 100 Hz, observation, crash rules and the success rule are
 # untouched, and evaluation scores the task's own success rule. Each change is one flag:
 # - a ground spawn (half of them) survives only at >= 90 % throttle on every motor from its first step
-#   (the 20-step grace period); the climb pays step by step (progress_z 5): ground crashes 50 % -> 1-3 %;
+#   (the 20-step grace period); the climb pays step by step (progress_z 5);
 # - the horizontal speed towards the goal pays (progress_xy 1) and closing in on an obstacle costs
 #   (near 2 within 1 m of the hit distance): potential-like terms that pay for progress, not lingering;
 # - success is worth 20,000, far more than lingering near the goal (~10 / (1 - gamma) = 2,000), and
@@ -142,7 +142,7 @@ AUTHORS = Preset(
 #   actions is too loud for motor-level control);
 # - 64 x 256 rollouts (the paper's 16,384 steps per update) and 5 epochs: 3x cheaper updates;
 # - HCM trains every 8 updates (paper: 2), so that its training (13 s of CPU each) stays in proportion to
-#   the 3x cheaper PPO update: PPO+HCM runs at ~6.7k env-steps/s instead of ~2.5k on 2 cores.
+#   the 3x cheaper PPO update (its speed with either schedule: docs/paper-vs-code.md).
 _FAST_SHAPING: dict[str, Any] = {
     "reward_lin_vel_weight": 0.0,
     "reward_ang_vel_weight": 0.0,

@@ -35,8 +35,14 @@ from curiofly.algos.sac_config import SACAlgo
 from curiofly.curiosity.base import CuriosityModule
 from curiofly.envs.contract import BatchedEnv
 from curiofly.runtime import configure_process
-from curiofly.train.checkpoint import atomic_write_text, latest_checkpoint, load_checkpoint, save_checkpoint
-from curiofly.train.config import OutputConfig, TrainConfig, config_to_dict
+from curiofly.train.checkpoint import (
+    atomic_write_text,
+    latest_checkpoint,
+    load_checkpoint,
+    read_json,
+    save_checkpoint,
+)
+from curiofly.train.config import OutputConfig, TrainConfig, config_from_dict, config_to_dict
 from curiofly.train.logger import MetricsLogger
 from curiofly.train.progress import Progress, format_summary
 from curiofly.train.trainer import CuriosityFactory, Trainer, build_env
@@ -222,8 +228,6 @@ def train(
 def _draw_eval_flights(run_dir: Path, trajectories: dict) -> None:
     """figures/flights.png (and .pdf): the final evaluation's first flights, the paper's figure 5."""
     try:
-        from curiofly.train.checkpoint import read_json
-        from curiofly.train.config import config_from_dict
         from curiofly.viz.flights import FlightScene, draw_flights
 
         cfg = config_from_dict(TrainConfig, read_json(run_dir / "config.json"))
