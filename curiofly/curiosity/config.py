@@ -7,6 +7,7 @@ code effectively ran.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import Literal
 
@@ -111,7 +112,9 @@ class HCMConfig:
     ensemble_size: int = 5
     """Networks per sub-module kind: this many of A and as many of B, independently initialised."""
     alpha: float = 2.4
-    """alpha: scale of the curiosity reward. 2.4 = the authors' effective 12 / 5 [choice]."""
+    """alpha: scale of the curiosity reward. 2.4 = the authors' effective 12 / 5 [choice]. 0: r_int = 0 with
+    HCM still trained and V_C still learned, the control that separates HCM's bonus from the second value
+    head (the grid's 'ppo-2head' arm)."""
     beta: float = 0.7
     """Weight of the forward loss: (1 - beta) L_I + beta L_F, in training and in the paper's bonus."""
     bonus_form: Literal["paper", "code"] = "paper"
@@ -192,7 +195,8 @@ class HCMConfig:
         check_int(self, "ensemble_size", 1)
         check_int(self, "feature_channels", 1)
         check_int(self, "hidden", 1)
-        check_positive(self, "alpha")
+        if not (isinstance(self.alpha, (int, float)) and math.isfinite(self.alpha) and self.alpha >= 0):
+            raise ValueError(f"HCMConfig.alpha must be a finite number >= 0, got {self.alpha!r}")
         check_range(self, "beta", 0.0, 1.0)
         if not (isinstance(self.kappa, (int, float)) and 0.0 < self.kappa < 1.0):
             raise ValueError(f"HCMConfig.kappa must be in (0, 1), got {self.kappa!r}")

@@ -96,7 +96,7 @@ def _sections(cfg: TrainConfig) -> list[tuple[str, Any, Any, str]]:
          "curiosity head V_C) or 'sac' (Stable-Baselines3's SAC, SPEC §8)."),
         ("task", Literal[TASKS], cfg.task_name, docs["task"]),  # type: ignore[valid-type]
     ]  # fmt: skip
-    for name in ("seed", "total_steps", "num_envs"):
+    for name in ("seed", "total_steps", "max_wall_s", "num_envs"):
         rows.append((name, hints[name], getattr(cfg, name), docs[name]))
     nested = []
     for f in dataclasses.fields(algo):

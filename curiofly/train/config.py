@@ -15,6 +15,7 @@ fields, the outputs and the config.json form (`config_to_dict` / `config_from_di
 from __future__ import annotations
 
 import dataclasses
+import math
 import types
 import typing
 from dataclasses import dataclass, field
@@ -130,6 +131,10 @@ class TrainConfig:
     total_steps: int = 20_000_000
     """Environment steps to train for (rounded up to whole iterations). With action_repeat R, each agent
     step is R environment steps (SPEC §1)."""
+    max_wall_s: float = 0.0
+    """A wall-clock budget in seconds of training (iterations; accumulates over resumes): the run stops at
+    the first iteration that ends past it, then checkpoints and evaluates as at total_steps. 0: none (only
+    total_steps). Equal-wall-clock comparisons (SAC is far slower per step than PPO) use it."""
     num_envs: int = 16
     """N: parallel environment copies (SAC's presets: 1, the paper's single env)."""
     out: str = "runs"
@@ -165,6 +170,8 @@ class TrainConfig:
         check_int(self, "total_steps", 1)
         check_int(self, "num_envs", 1)
         check_int(self, "threads", 0)
+        if not (isinstance(self.max_wall_s, (int, float)) and 0 <= self.max_wall_s < math.inf):
+            raise ValueError(f"TrainConfig.max_wall_s must be a finite number >= 0, got {self.max_wall_s!r}")
         if self.env_compile not in ("on", "off", "auto"):
             raise ValueError(
                 f"TrainConfig.env_compile must be 'on', 'off' or 'auto', got {self.env_compile!r}"

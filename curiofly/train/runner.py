@@ -183,7 +183,7 @@ def train(
     ckpt_path = latest_checkpoint(run_dir)
     stop = _StopRequest()
     try:
-        while agent.iteration < cfg.num_iterations:
+        while agent.iteration < cfg.num_iterations and not _out_of_time(agent, cfg):
             if stop.requested:
                 raise KeyboardInterrupt
             metrics = agent.iterate(progress.advance)
@@ -223,6 +223,11 @@ def train(
     }
     eval_summary, text = finish_run(run_dir, cfg.output, info, logger.rows, eval_env, echo)
     return RunResult(run_dir, agent, eval_summary, text)
+
+
+def _out_of_time(agent: Agent, cfg: TrainConfig) -> bool:
+    """Whether the run's wall-clock budget (``max_wall_s``, 0: none) is spent."""
+    return cfg.max_wall_s > 0 and agent.elapsed_s >= cfg.max_wall_s
 
 
 def _draw_eval_flights(run_dir: Path, trajectories: dict) -> None:

@@ -393,3 +393,14 @@ def test_background_training_errors_reach_the_caller(monkeypatch: pytest.MonkeyP
     hcm.update(0)
     with pytest.raises(RuntimeError, match="background training failed"):
         hcm.intrinsic_reward(block)
+
+
+def test_alpha_zero_is_the_two_head_control() -> None:
+    """alpha = 0: HCM still trains and V_C still learns, but r_int is exactly 0 (the grid's control arm)."""
+    cfg = HCMConfig(**{**SMALL, "alpha": 0.0, "train_every": 1, "train_steps": 1})
+    hcm = HCM(cfg, 38, 4, 1, "cpu", seed=0)
+    block = make_block(20, 1)
+    r_int = hcm.intrinsic_reward(block)
+    hcm.observe(block)
+    assert hcm.update(0)["trained"] == 1.0
+    assert torch.count_nonzero(r_int) == 0

@@ -238,3 +238,12 @@ def test_ppo_hcm_run_checkpoints_the_module_and_resumes(tmp_path, patch_build_en
     module = resumed.agent.curiosity
     assert resumed.agent.iteration == 6 and module.updates_trained == 3  # and update 4 after resuming
     assert len(module.buffer) > saved["buffer"]["count"]
+
+
+def test_wall_clock_budget_stops_the_run_early_and_still_evaluates(tmp_path, patch_build_env):
+    cfg = tiny(tmp_path, max_wall_s=1e-9, total_steps=64 * 50)
+    result = train(cfg, echo=False)
+    assert result.agent.iteration == 1  # the first iteration already spends the budget
+    assert result.eval_summary is not None
+    with pytest.raises(ValueError, match="max_wall_s"):
+        tiny(tmp_path, max_wall_s=-1.0)
