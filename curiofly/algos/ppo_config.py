@@ -42,6 +42,9 @@ class PPOConfig:
     code) [choice]; 'global': one norm over each optimiser's parameters; 'none'."""
     max_grad_norm: float = 0.05
     """Norm bound of the gradient clip."""
+    reward_scale: float = 1.0
+    """Multiply both heads' rewards by this before GAE, so the value heads fit returns of order 1-100
+    rather than 10^3-10^4 (advantages are standardised anyway; logged returns stay raw). 1: the paper."""
     norm_adv: bool = True
     """Standardise the policy advantages over each update's batch."""
     success_delta: Literal["standard", "authors"] = "standard"
@@ -61,7 +64,7 @@ class PPOConfig:
             value = getattr(self, name)
             if not (isinstance(value, (int, float)) and 0.0 <= value <= 1.0):
                 raise ValueError(f"PPOConfig.{name} must be in [0, 1], got {value!r}")
-        check_positive(self, "clip_eps", "lr", "lr_int", "adam_eps", "max_grad_norm")
+        check_positive(self, "clip_eps", "lr", "lr_int", "adam_eps", "max_grad_norm", "reward_scale")
         for name in ("ent_coef", "vf_coef"):
             value = getattr(self, name)
             if not (isinstance(value, (int, float)) and math.isfinite(value) and value >= 0):

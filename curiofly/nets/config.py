@@ -25,6 +25,11 @@ class NetConfig:
     exp(log_std_init) = 1.0, as the paper (the authors' log-std never learned) [choice]."""
     log_std_init: float = 0.0
     """Initial (or, unless learned, fixed) log-std of the Gaussian policy; 0 gives sigma = 1."""
+    log_std_max: float | None = None
+    """With learn_log_std: an upper bound on the learned log-std, applied after every update (None: none).
+    With actions clipped to [-1, 1] and an entropy bonus, a learned sigma can grow past 1 unchecked: the
+    clip hides the noise's cost, so the trained policy explores with bang-bang noise that the
+    deterministic evaluation never sees."""
     policy_out_std: float = 0.01
     """Norm of each initial weight row of the policy's output layer (Baselines' normc(0.01))."""
     value_out_std: float = 1.0
@@ -49,5 +54,8 @@ class NetConfig:
             )
         if not (math.isfinite(self.log_std_init) and -20 <= self.log_std_init <= 2):
             raise ValueError(f"NetConfig.log_std_init must be in [-20, 2], got {self.log_std_init!r}")
+        cap = self.log_std_max
+        if cap is not None and not (isinstance(cap, (int, float)) and -20 <= cap <= 2):
+            raise ValueError(f"NetConfig.log_std_max must be None or in [-20, 2], got {cap!r}")
         if not (math.isfinite(self.obs_var_floor) and self.obs_var_floor >= 0):
             raise ValueError(f"NetConfig.obs_var_floor must be >= 0, got {self.obs_var_floor!r}")

@@ -266,6 +266,8 @@ class Trainer:
             r_int = rewards_int if rewards_int is not None else torch.zeros_like(buf.rewards)
             rewards = torch.cat((rewards, r_int.to(rewards.dtype).unsqueeze(-1)), -1)  # (T, N, 2)
         p = self.algo.ppo
+        if p.reward_scale != 1.0:
+            rewards = rewards * p.reward_scale
         adv = compute_advantages(
             rewards, values, next_values, buf.terminated, buf.truncated, p.gamma, p.gae_lambda,
             reward_only=buf.success if self._authors_gae else None,
@@ -300,6 +302,9 @@ class Trainer:
             self.ppo.set_learning_rate(1.0 - self.iteration / self.cfg.num_iterations)
         batch = self._advantages(r_int, trained)
         out.update(self.ppo.update(batch, self.generator))
+        cap = self.algo.net.log_std_max
+        if cap is not None and self.algo.net.learn_log_std:
+            self.model.log_std.data.clamp_(max=cap)
         self.obs_rms.update(new.obs)
         if self.lookahead:
             self.buffer.move_to_front(t)

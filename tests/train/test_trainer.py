@@ -154,3 +154,32 @@ def test_horizon_reset_starts_every_rollout_on_the_ground_with_yaw_zero():
     plain = Trainer(tiny_config(task="l2fc", num_envs=3, steps_per_env=8))
     plain.collect()
     assert not torch.allclose(plain.buffer.obs[0, :, 2], torch.full((3,), 0.1))  # half spawn in the air
+
+
+def test_reward_scale_scales_value_targets_but_not_logged_returns(fake_env_cls):
+    def batch(scale):
+        cfg = tiny_config(ppo=PPOConfig(epochs=1, minibatch_size=64, reward_scale=scale), steps_per_env=64)
+        trainer = Trainer(cfg, env=fake_env_cls(4, hold=1))
+        metrics = trainer.collect()
+        return trainer, trainer._advantages(None), metrics
+
+    (_, b1, m1), (_, b2, m2), (_, b4, _) = batch(1.0), batch(0.5), batch(0.25)
+    assert m1["reward/ext"] == m2["reward/ext"]  # same seed, same rollout, raw rewards logged
+    # returns - values_old is the GAE advantage: sum (gamma lambda)^k (s r + gamma V' - V), affine in the
+    # scale s for the same value estimates (the same seed gives the same initial networks)
+    a1, a2, a4 = (b.returns - b.values_old for b in (b1, b2, b4))
+    assert (a1 - a2).abs().max() > 1e-3
+    torch.testing.assert_close(a1 - a2, 2 * (a2 - a4))
+    with pytest.raises(ValueError, match="reward_scale"):
+        PPOConfig(reward_scale=0.0)
+
+
+def test_log_std_max_caps_the_learned_sigma(fake_env_cls):
+    from curiofly.nets.config import NetConfig
+
+    net = NetConfig(learn_log_std=True, log_std_init=0.5, log_std_max=-0.5)
+    trainer = Trainer(tiny_config(net=net), env=fake_env_cls(4))
+    trainer.iterate()
+    assert float(trainer.model.log_std.max()) <= -0.5
+    with pytest.raises(ValueError, match="log_std_max"):
+        NetConfig(log_std_max=5.0)
