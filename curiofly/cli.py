@@ -18,6 +18,8 @@ COMMANDS: dict[tuple[str, str], tuple[str, str]] = {
     ("export", ""): ("curiofly.export.cli", "write a run's trained policy as a model folder"),
     ("plot", "compare"): ("curiofly.viz.compare", "curves of several runs by algorithm (seed mean, min-max)"),
     ("plot", "flights"): ("curiofly.train.flights", "flights of a run's policy, top view and 3-D (figure 5)"),
+    ("grid", ""): ("curiofly.grid.run", "run an experiment spec's (arm, seed) runs, resumably"),
+    ("report", ""): ("curiofly.report.report", "figures, rliable statistics and report.md of a grid"),
 }
 
 

@@ -17,12 +17,22 @@ import sys
 import warnings
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
 from curiofly.viz.run_figure import read_metric_columns
 
-__all__ = ["PANELS", "RunCurves", "final_window_means", "load_run", "main", "plot_comparison", "smooth"]
+__all__ = [
+    "PANELS",
+    "RunCurves",
+    "final_window_means",
+    "load_run",
+    "main",
+    "plot_comparison",
+    "plot_seed_band",
+    "smooth",
+]
 
 PANELS: tuple[tuple[str, str], ...] = (
     ("episode/return", "episode return"),
@@ -99,6 +109,22 @@ def _band(group: list[RunCurves], key: str, window: int) -> tuple[np.ndarray, np
     return group[0].steps[:length], values
 
 
+def plot_seed_band(ax: Any, group: list[RunCurves], key: str, window: int, colour: str, label: str) -> bool:
+    """Draw ``group``'s curve of column ``key`` on ``ax``: the seeds' mean (legend: ``label (n=seeds)``)
+    and their min-max band, against env steps in millions. False (nothing drawn) where the column is
+    absent or empty."""
+    band = _band(group, key, window)
+    if band is None:
+        return False
+    steps, values = band
+    x = steps / 1e6
+    with warnings.catch_warnings():  # 'Mean of empty slice' where no seed ended an episode
+        warnings.simplefilter("ignore", RuntimeWarning)
+        ax.plot(x, np.nanmean(values, 0), color=colour, label=f"{label} (n={len(group)})")
+        ax.fill_between(x, np.nanmin(values, 0), np.nanmax(values, 0), color=colour, alpha=0.2)
+    return True
+
+
 def final_window_means(run: RunCurves, fraction: float = 0.1) -> dict[str, float]:
     """Each panel's mean over the run's last ``fraction`` of iterations (NaNs skipped)."""
     size = run.steps.size
@@ -127,16 +153,7 @@ def plot_comparison(run_dirs: list[str | Path], out: str | Path, window: int = 5
     fig, axes = plt.subplots(1, len(PANELS), figsize=(5 * len(PANELS), 4))
     for ax, (key, title) in zip(axes, PANELS, strict=True):
         for i, (algo, group) in enumerate(groups.items()):
-            band = _band(group, key, window)
-            if band is None:
-                continue
-            steps, values = band
-            colour = f"C{i}"
-            x = steps / 1e6
-            with warnings.catch_warnings():  # 'Mean of empty slice' where no seed ended an episode
-                warnings.simplefilter("ignore", RuntimeWarning)
-                ax.plot(x, np.nanmean(values, 0), color=colour, label=f"{algo} (n={len(group)})")
-                ax.fill_between(x, np.nanmin(values, 0), np.nanmax(values, 0), color=colour, alpha=0.2)
+            plot_seed_band(ax, group, key, window, f"C{i}", algo)
         ax.set(title=title, xlabel="env steps (M)")
         if ax.has_data():
             ax.legend()
