@@ -383,6 +383,14 @@ def main(argv: list[str] | None = None) -> int:
         print("curiofly report: error: --reps must be >= 100 and --smooth >= 1", file=sys.stderr)
         return 2
     try:
+        import rliable  # noqa: F401
+    except ImportError:
+        print(
+            "curiofly report: error: the statistics need rliable: pip install 'curiofly[grid]'",
+            file=sys.stderr,
+        )
+        return 2
+    try:
         report = write_report(args.grid, args.out, args.target, args.reps, args.seed, args.smooth)
     except ValueError as err:
         print(f"curiofly report: error: {err}", file=sys.stderr)

@@ -2,8 +2,8 @@
 intervals, probability of improvement, performance profiles, IQM sample-efficiency curves.
 
 Scores are (runs, tasks) matrices, one task here (the grid's task), so the stratified bootstrap
-resamples runs. Every bootstrap gets its own ``numpy.random.RandomState(seed)``, so a report's numbers
-are the same on every machine.
+resamples runs. Every bootstrap is seeded (`_interval`), so a report's numbers are the same on every
+run and machine.
 
 Why the real rliable: rliable 1.2 (archived upstream) pins ``arch<8``, and arch 7.x fails at import
 under pandas 3, so the ``grid`` extra pins ``pandas<3``; with that pin it works, and the statistics are
@@ -49,15 +49,23 @@ def _matrix(scores: np.ndarray) -> np.ndarray:
 def _interval(
     score_dict: dict, func: Callable[..., np.ndarray], reps: int, seed: int, confidence: float
 ) -> tuple[dict, dict]:
+    """rliable's `get_interval_estimates`, seeded. rliable 1.2's bootstraps draw their indices from
+    numpy's global RNG (`np.random.choice`), whatever ``random_state`` says, so the global RNG is
+    seeded for the call and put back after it."""
     from rliable import library
 
-    with warnings.catch_warnings():  # arch: random_state is deprecated (rliable 1.2 passes it)
-        warnings.simplefilter("ignore", FutureWarning)
-        warnings.simplefilter("ignore", RuntimeWarning)  # a degenerate bootstrap (all scores equal)
-        return library.get_interval_estimates(  # type: ignore[no-any-return]
-            score_dict, func, reps=reps, confidence_interval_size=confidence,
-            random_state=np.random.RandomState(seed),
-        )  # fmt: skip
+    saved = np.random.get_state()  # noqa: NPY002 (rliable draws from it)
+    np.random.seed(seed)  # noqa: NPY002
+    try:
+        with warnings.catch_warnings():  # arch: random_state is deprecated (rliable 1.2 passes it)
+            warnings.simplefilter("ignore", FutureWarning)
+            warnings.simplefilter("ignore", RuntimeWarning)  # a degenerate bootstrap (all scores equal)
+            return library.get_interval_estimates(  # type: ignore[no-any-return]
+                score_dict, func, reps=reps, confidence_interval_size=confidence,
+                random_state=np.random.RandomState(seed),  # noqa: NPY002 (its API)
+            )  # fmt: skip
+    finally:
+        np.random.set_state(saved)  # noqa: NPY002
 
 
 def iqm_with_ci(

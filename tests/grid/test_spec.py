@@ -1,0 +1,108 @@
+"""Experiment specs: every key checked, every error names the file and the key; the shipped specs load."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+from curiofly.grid.spec import SpecError, apply_overrides, load_spec, wall_budget_supported
+from curiofly.train.presets import preset_config
+
+EXPERIMENTS = Path(__file__).resolve().parents[2] / "experiments"
+
+BASE = """
+[defaults]
+preset = "paper"
+seeds = [0, 1]
+budget = { steps = 4096 }
+eval_episodes = 5
+[defaults.overrides]
+num_envs = 4
+[arms.ppo]
+algo = "ppo"
+"""
+
+
+def _spec(tmp_path: Path, text: str) -> Path:
+    path = tmp_path / "exp.toml"
+    path.write_text(text)
+    return path
+
+
+def _error(tmp_path: Path, text: str) -> str:
+    with pytest.raises(SpecError) as err:
+        load_spec(_spec(tmp_path, text))
+    assert str(tmp_path / "exp.toml") in str(err.value)  # every message names the file
+    return str(err.value)
+
+
+def test_cells_take_the_preset_the_overrides_and_the_grids_own_fields(tmp_path: Path) -> None:
+    text = BASE + '[arms.hcm]\nalgo = "ppo-hcm"\nseeds = [3]\n[arms.hcm.overrides]\nalgo.ppo.epochs = 2\n'
+    spec = load_spec(_spec(tmp_path, text))
+    cells = spec.cells(tmp_path / "grid")
+    assert [c.key for c in cells] == ["ppo/s0", "ppo/s1", "hcm/s3"]
+    hcm = cells[-1].config
+    assert hcm.algo_name == "ppo-hcm" and hcm.seed == 3 and hcm.total_steps == 4096
+    assert hcm.num_envs == 4 and hcm.algo.ppo.epochs == 2  # defaults' and the arm's overrides (TOML dotted)
+    assert hcm.output.eval_episodes == 5
+    assert cells[-1].run_dir == (tmp_path / "grid" / "hcm" / "s3").resolve()
+    assert cells[0].config.algo.ppo.epochs == preset_config("paper", "ppo").algo.ppo.epochs
+
+
+@pytest.mark.parametrize(
+    "text, names",
+    [
+        ("nme = 'x'\n" + BASE, ["'nme'", "top level"]),
+        (BASE + "seed = [1]\n", ["arms.ppo", "'seed'"]),
+        (BASE.replace("budget = { steps = 4096 }", "budget = { step = 4096 }"), ["budget", "'step'"]),
+        (BASE + '[arms.ppo.overrides]\n"algo.ppo.epoch" = 3\n', ["arms.ppo.overrides", "'epoch'", "epochs"]),
+        (BASE + '[arms.ppo.overrides]\n"algo.ppo.epochs" = "3"\n', ["'algo.ppo.epochs'", "int"]),
+        (BASE + '[arms.ppo.overrides]\n"algo.ppo.gamma" = 2.0\n', ["arms.ppo.overrides", "gamma"]),
+        (BASE + "[arms.ppo.overrides]\nseed = 4\n", ["'seed'", "seeds"]),
+        (BASE + "[arms.ppo.overrides]\ntotal_steps = 4\n", ["'total_steps'", "budget"]),
+        (BASE.replace('algo = "ppo"', 'algo = "ppo-hcm"\ntwo_heads = true'), ["two_heads", "ppo-hcm"]),
+        (BASE.replace('algo = "ppo"', 'algo = "dqn"'), ["arms.ppo.algo", "'dqn'"]),
+        (BASE.replace("seeds = [0, 1]", "seeds = [0, 0]"), ["seeds", "twice"]),
+        (BASE.replace("eval_episodes = 5", "eval_episodes = 0"), ["eval_episodes", ">= 1"]),
+        ("[defaults]\nseeds = [0]\n", ["arms", "at least one"]),
+        ("arms = 3 = 4", ["not valid TOML"]),
+    ],
+)
+def test_bad_specs_name_the_key(tmp_path: Path, text: str, names: list[str]) -> None:
+    message = _error(tmp_path, text)
+    for name in names:
+        assert name in message, message
+
+
+def test_a_wall_clock_budget_needs_the_run_loops_stop(tmp_path: Path) -> None:
+    text = BASE.replace("budget = { steps = 4096 }", "budget = { wall_s = 600 }")
+    if wall_budget_supported():
+        cfg = load_spec(_spec(tmp_path, text)).cells(tmp_path)[0].config
+        assert cfg.max_wall_s == 600.0  # type: ignore[attr-defined]
+    else:
+        assert "TrainConfig.max_wall_s" in _error(tmp_path, text)
+
+
+def test_overrides_reach_nested_sections_and_keep_tuples() -> None:
+    cfg = apply_overrides(preset_config("paper", "ppo-hcm"), {"algo.curiosity.segment_length": 10,
+                                                               "task.goal": [0.0, 0.0, 2.0]})  # fmt: skip
+    assert cfg.algo.curiosity.segment_length == 10  # type: ignore[union-attr]
+    assert cfg.task.goal == (0.0, 0.0, 2.0)
+
+
+@pytest.mark.parametrize("name", ["smoke", "paper", "fast", "authors", "paper-wall"])
+def test_shipped_specs_load(name: str) -> None:
+    if name == "paper-wall" and not wall_budget_supported():
+        with pytest.raises(SpecError, match="max_wall_s"):
+            load_spec(EXPERIMENTS / f"{name}.toml")
+        return
+    spec = load_spec(EXPERIMENTS / f"{name}.toml")
+    arms = {a.name: a for a in spec.arms}
+    if name == "smoke":
+        assert len(spec.cells("/tmp/x")) == 4
+        return
+    assert {"ppo", "sac", "ppo-icm", "ppo-hcm", "ppo-2head"} <= set(arms)
+    assert all(len(a.seeds) == 6 for a in spec.arms)
+    assert arms["ppo-2head"].two_heads and arms["ppo-2head"].algo == "ppo"
+    assert all(a.preset == name.removesuffix("-wall") for a in spec.arms)
