@@ -29,7 +29,7 @@ from collections.abc import Iterator
 from pathlib import Path
 from typing import Any, NamedTuple
 
-from curiofly.grid.spec import WALL_FIELD, Cell
+from curiofly.grid.spec import WALL_FIELD, Cell, dotted
 from curiofly.train.checkpoint import atomic_write_text, latest_checkpoint, read_json
 from curiofly.train.config import config_to_dict
 
@@ -95,18 +95,8 @@ def final_eval_path(cell: Cell, iteration: int) -> Path:
     return cell.run_dir / "eval" / f"eval_{tag}.json"
 
 
-def _flat(data: dict[str, Any], prefix: str = "") -> dict[str, Any]:
-    out: dict[str, Any] = {}
-    for key, value in data.items():
-        if isinstance(value, dict):
-            out.update(_flat(value, f"{prefix}{key}."))
-        else:
-            out[f"{prefix}{key}"] = list(value) if isinstance(value, tuple) else value
-    return out
-
-
 def _differences(saved: dict[str, Any], wanted: dict[str, Any]) -> list[str]:
-    a, b = _flat(saved), _flat(wanted)
+    a, b = dotted(saved), dotted(wanted)
     keys = [k for k in dict.fromkeys([*b, *a]) if k not in RUNTIME_FIELDS and a.get(k) != b.get(k)]
     return [f"{k} (run: {a.get(k, '<absent>')!r}, spec: {b.get(k, '<absent>')!r})" for k in keys]
 

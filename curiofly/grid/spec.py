@@ -41,6 +41,7 @@ __all__ = [
     "GridSpec",
     "SpecError",
     "apply_overrides",
+    "dotted",
     "load_spec",
     "wall_budget_supported",
 ]
@@ -217,7 +218,7 @@ def _arm(path: Path, name: str, raw: dict[str, Any]) -> ArmSpec:
     overrides = raw.get("overrides", {})
     if not isinstance(overrides, dict):
         raise _fail(path, f"{where}.overrides", "must be a table of dotted TrainConfig paths -> values")
-    overrides = _flatten(overrides)
+    overrides = dotted(overrides)
     description = raw.get("description", "")
     if not isinstance(description, str):
         raise _fail(path, f"{where}.description", "must be a string")
@@ -227,14 +228,19 @@ def _arm(path: Path, name: str, raw: dict[str, Any]) -> ArmSpec:
     )  # fmt: skip
 
 
-def _flatten(table: dict[str, Any], prefix: str = "") -> dict[str, Any]:
-    """TOML's dotted keys (``algo.ppo.epochs = 5``) arrive as nested tables: back to dotted paths."""
+def dotted(table: dict[str, Any], prefix: str = "") -> dict[str, Any]:
+    """Nested tables as one level of dotted paths, tuples as lists (as JSON and TOML hold them): TOML's
+    dotted keys (``algo.ppo.epochs = 5``) arrive nested, and config dicts compare field by field.
+
+    >>> dotted({"algo": {"ppo": {"epochs": 5}}, "goal": (0, 1)})
+    {'algo.ppo.epochs': 5, 'goal': [0, 1]}
+    """
     out: dict[str, Any] = {}
     for key, value in table.items():
         if isinstance(value, dict):
-            out.update(_flatten(value, f"{prefix}{key}."))
+            out.update(dotted(value, f"{prefix}{key}."))
         else:
-            out[f"{prefix}{key}"] = value
+            out[f"{prefix}{key}"] = list(value) if isinstance(value, tuple) else value
     return out
 
 
@@ -356,8 +362,8 @@ def load_spec(path: str | Path) -> GridSpec:
                     path, f"{where}.overrides", "must be a table of dotted TrainConfig paths -> values"
                 )
         merged["overrides"] = {
-            **_flatten(defaults.get("overrides", {})),
-            **_flatten(table.get("overrides", {})),
+            **dotted(defaults.get("overrides", {})),
+            **dotted(table.get("overrides", {})),
         }
         if "budget" in table and "budget" in defaults:
             merged["budget"] = table["budget"]  # a budget is one choice (steps or wall-clock), not merged
