@@ -108,11 +108,6 @@ class ArmSpec:
     two_heads: bool
     description: str = ""
 
-    @property
-    def label(self) -> str:
-        """Legend label: the arm's name."""
-        return self.name
-
 
 @dataclass(frozen=True)
 class Cell:

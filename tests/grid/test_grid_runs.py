@@ -54,9 +54,8 @@ def ray_grid(tmp_path_factory: pytest.TempPathFactory) -> Path:
 def test_ray_backend_finishes_every_cell(ray_grid: Path) -> None:
     for cell in load_spec(SMOKE).cells(ray_grid):
         assert cell_status(cell).state == "finished"
-        assert cell.config.algo_name == json.loads((cell.run_dir / "config.json").read_text())["algo"][
-            "kind"
-        ] + ("-hcm" if cell.arm.name == "ppo-hcm" else "")
+        assert (ray_grid / "logs" / f"{cell.arm.name}-s{cell.seed}.log").exists()
+    assert json.loads((ray_grid / "grid.json").read_text())["name"] == "smoke"
 
 
 def test_rerun_trains_nothing(ray_grid: Path, capsys: pytest.CaptureFixture[str]) -> None:
