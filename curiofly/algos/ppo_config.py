@@ -43,10 +43,10 @@ class PPOConfig:
     max_grad_norm: float = 0.05
     """Norm bound of the gradient clip."""
     reward_scale: float = 1.0
-    """Multiply the rewards the learner sees by this: both heads' rewards before GAE, so the value heads
-    fit returns of order 1-100 rather than 10^3-10^4 (advantages are standardised anyway), and the r_ext a
-    curiosity module reads (HCM's Γ), so HCM's bonus keeps its paper-preset proportion to r_ext. Logged
-    returns stay raw. 1: the paper."""
+    """Multiply both heads' rewards by this before GAE, so the value heads fit returns of order 1-100
+    rather than 10^3-10^4 (advantages are standardised anyway). Both heads alike, so r_int keeps its
+    proportion to r_ext; a curiosity module still reads the raw r_ext. Logged returns stay raw. 1: the
+    paper."""
     norm_adv: bool = True
     """Standardise the policy advantages over each update's batch."""
     success_delta: Literal["standard", "authors"] = "standard"

@@ -131,6 +131,10 @@ class HCMConfig:
     """Γ: 'paper' r_ext over t ... t + n - 1 (same steps as ζ_fwd). 'code': the authors' episode-end
     rewards (r_ext where terminated, 0 elsewhere) over t - n/2 ... t + n/2 - 1. Note that with
     cross_episodes=False no segment holds an episode end there, so the 'code' Γ is then all zeros."""
+    reward_segment_scale: float = 1.0
+    """Γ holds this times r_ext. 1: the paper. A preset whose rewards are larger than the paper's (e.g.
+    'fast', success 20,000) scales Γ back to the paper's magnitude, else HCM's reward-prediction errors,
+    and with them its bonus, grow with the reward (the bonus squares the error)."""
     cross_episodes: bool = False
     """Let segments run across episode boundaries, as the authors' code did (a reset then looks like a
     jump in position). Default: a segment's 2n states lie within one episode [choice]; then an episode
@@ -197,6 +201,7 @@ class HCMConfig:
         check_int(self, "hidden", 1)
         if not (isinstance(self.alpha, (int, float)) and math.isfinite(self.alpha) and self.alpha >= 0):
             raise ValueError(f"HCMConfig.alpha must be a finite number >= 0, got {self.alpha!r}")
+        check_positive(self, "reward_segment_scale")
         check_range(self, "beta", 0.0, 1.0)
         if not (isinstance(self.kappa, (int, float)) and 0.0 < self.kappa < 1.0):
             raise ValueError(f"HCMConfig.kappa must be in (0, 1), got {self.kappa!r}")

@@ -236,6 +236,8 @@ class HCM(CuriosityModule):
         cfg = self.config
         states = curiosity_states(block.obs, cfg.state_indices, cfg.round_decimals)  # (T, N, D)
         gamma = block.rewards.float()
+        if cfg.reward_segment_scale != 1.0:
+            gamma = gamma * cfg.reward_segment_scale
         if cfg.reward_segment == "code":
             gamma = gamma * block.terminated.float()  # the authors' Γ: episode-end rewards only
         rows = torch.cat(

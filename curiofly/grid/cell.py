@@ -75,7 +75,6 @@ def cell_record(cell: Cell) -> dict[str, Any]:
         "arm": cell.arm.name,
         "seed": cell.seed,
         "algo": cell.arm.algo,
-        "two_heads": cell.arm.two_heads,
         "eval_seed": cell.arm.eval_seed,
         "eval_episodes": cell.arm.eval_episodes,
     }
@@ -205,12 +204,7 @@ def _complete(cell: Cell) -> tuple[str, str]:
     else:
         cell.run_dir.mkdir(parents=True, exist_ok=True)
         atomic_write_text(cell.run_dir / CELL_RECORD, json.dumps(cell_record(cell), indent=1) + "\n")
-        curiosity = None
-        if cell.arm.two_heads:
-            from curiofly.grid.two_heads import zero_bonus_factory
-
-            curiosity = zero_bonus_factory
-        train(cfg, curiosity=curiosity, echo=False)
+        train(cfg, echo=False)
     if cell.arm.eval_seed is not None:
         evaluate_run(
             cell.run_dir, cell.arm.eval_episodes, seed=cell.arm.eval_seed,

@@ -52,7 +52,7 @@ def write_grid_files(spec: GridSpec, grid_dir: Path, cells: list[Cell]) -> None:
     arms = [
         {
             "name": a.name, "algo": a.algo, "preset": a.preset, "task": a.task, "seeds": list(a.seeds),
-            "two_heads": a.two_heads, "budget": {"steps": a.steps, "wall_s": a.wall_s},
+            "budget": {"steps": a.steps, "wall_s": a.wall_s},
             "eval_episodes": a.eval_episodes, "eval_seed": a.eval_seed, "description": a.description,
         }
         for a in spec.arms

@@ -43,7 +43,6 @@ __all__ = [
     "apply_overrides",
     "dotted",
     "load_spec",
-    "wall_budget_supported",
 ]
 
 TOP_KEYS = ("name", "description", "defaults", "arms")
@@ -59,7 +58,6 @@ ARM_KEYS = (
     "eval_seed",
     "threads",
     "gpus",
-    "two_heads",
     "description",
 )
 """The keys of an arm (and of ``[defaults]``)."""
@@ -84,11 +82,6 @@ class SpecError(ValueError):
     """A spec that cannot be run; the message names the file and the key."""
 
 
-def wall_budget_supported() -> bool:
-    """Whether this curiofly's TrainConfig has the wall-clock stop (`WALL_FIELD`)."""
-    return WALL_FIELD in {f.name for f in dataclasses.fields(TrainConfig)}
-
-
 @dataclass(frozen=True)
 class ArmSpec:
     """One arm: an algorithm on a preset and task, with overrides, over seeds."""
@@ -105,7 +98,6 @@ class ArmSpec:
     eval_seed: int | None
     threads: int
     gpus: float
-    two_heads: bool
     description: str = ""
 
 
@@ -190,13 +182,6 @@ def _arm(path: Path, name: str, raw: dict[str, Any]) -> ArmSpec:
     if wall_s is not None:
         if not isinstance(wall_s, (int, float)) or isinstance(wall_s, bool) or wall_s <= 0:
             raise _fail(path, f"{where}.budget.wall_s", f"must be a number of seconds > 0, got {wall_s!r}")
-        if not wall_budget_supported():
-            raise _fail(
-                path,
-                f"{where}.budget.wall_s",
-                f"a wall-clock budget needs TrainConfig.{WALL_FIELD} (stop once the run's accumulated "
-                "training time reaches it), which this curiofly lacks: use budget.steps",
-            )
     eval_episodes = _int(path, f"{where}.eval_episodes", raw.get("eval_episodes", 50), 1)
     eval_seed = raw.get("eval_seed")
     if eval_seed is not None:
@@ -205,11 +190,6 @@ def _arm(path: Path, name: str, raw: dict[str, Any]) -> ArmSpec:
     gpus = raw.get("gpus", 0)
     if not isinstance(gpus, (int, float)) or isinstance(gpus, bool) or gpus < 0:
         raise _fail(path, f"{where}.gpus", f"must be a GPU fraction >= 0 (e.g. 0.25), got {gpus!r}")
-    two_heads = raw.get("two_heads", False)
-    if not isinstance(two_heads, bool):
-        raise _fail(path, f"{where}.two_heads", f"must be true or false, got {two_heads!r}")
-    if two_heads and algo != "ppo":
-        raise _fail(path, f"{where}.two_heads", f"is the plain-PPO control; algo is {algo!r}, not 'ppo'")
     overrides = raw.get("overrides", {})
     if not isinstance(overrides, dict):
         raise _fail(path, f"{where}.overrides", "must be a table of dotted TrainConfig paths -> values")
@@ -219,7 +199,7 @@ def _arm(path: Path, name: str, raw: dict[str, Any]) -> ArmSpec:
         raise _fail(path, f"{where}.description", "must be a string")
     return ArmSpec(
         name, algo, preset, task, dict(overrides), tuple(seeds), steps, wall_s, eval_episodes,
-        eval_seed, threads, float(gpus), two_heads, description,
+        eval_seed, threads, float(gpus), description,
     )  # fmt: skip
 
 

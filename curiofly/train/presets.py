@@ -142,7 +142,9 @@ AUTHORS = Preset(
 #   actions is too loud for motor-level control);
 # - 64 x 256 rollouts (the paper's 16,384 steps per update) and 5 epochs: 3x cheaper updates;
 # - HCM trains every 8 updates (paper: 2), so that its training (13 s of CPU each) stays in proportion to
-#   the 3x cheaper PPO update (its speed with either schedule: docs/paper-vs-code.md).
+#   the 3x cheaper PPO update (its speed with either schedule: docs/paper-vs-code.md);
+# - HCM's reward segment Γ is scaled by 500 / 20,000, so that the success it sees is the paper's +500 and
+#   its bonus keeps the paper preset's proportion to r_ext (unscaled, r_int outgrew r_ext ~15x).
 _FAST_SHAPING: dict[str, Any] = {
     "reward_lin_vel_weight": 0.0,
     "reward_ang_vel_weight": 0.0,
@@ -156,7 +158,7 @@ FAST = Preset(
     steps_per_env=256,
     ppo=PPOConfig(epochs=5, gamma=0.995),
     net=NetConfig(learn_log_std=True, log_std_init=-1.0),
-    hcm=HCMConfig(train_every=8),
+    hcm=HCMConfig(train_every=8, reward_segment_scale=500.0 / 20000.0),
     l2fc=L2FCConfig(**_FAST_SHAPING, reward_near_weight=2.0),
     hover=HoverConfig(**_FAST_SHAPING),
     output=OutputConfig(checkpoint_every=50, visitation_every=50, eval_episodes=100),

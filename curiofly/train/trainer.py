@@ -293,8 +293,6 @@ class Trainer:
         t0 = time.perf_counter()
         if self.curiosity is not None:
             block = new.curiosity_block()
-            if self.algo.ppo.reward_scale != 1.0:  # HCM's Γ is the reward the learner sees
-                block = block._replace(rewards=block.rewards * self.algo.ppo.reward_scale)
             r_int = self.curiosity.intrinsic_reward(block)[-t:]  # (T, N) of the trained steps
             self.curiosity.observe(block)
             out.update({f"curiosity/{k}": v for k, v in self.curiosity.update(self.iteration).items()})

@@ -156,6 +156,8 @@ def test_reward_segment_variants() -> None:
     expected[9] = block.rewards[9, 0]  # only the episode-ending step's reward
     torch.testing.assert_close(gamma_code, expected)
     assert code.config.reward_offset == 2 and paper.config.reward_offset == 4
+    scaled = HCM(HCMConfig(**SMALL, reward_segment_scale=0.025), 38, 4, 1, "cpu", seed=0)
+    torch.testing.assert_close(scaled._sequence(block).rows[7:, 0, 12], 0.025 * block.rewards[:, 0])
 
 
 def test_save_load_round_trip() -> None:

@@ -30,8 +30,14 @@ env_compile = "off"
 "output.progress" = false
 "output.eval_trajectories" = 0
 [arms.ppo-2head]
-algo = "ppo"
-two_heads = true
+algo = "ppo-hcm"
+[arms.ppo-2head.overrides]
+"algo.curiosity.alpha" = 0.0
+"algo.curiosity.segment_length" = 10
+"algo.curiosity.ensemble_size" = 1
+"algo.curiosity.buffer_size" = 256
+"algo.curiosity.train_steps" = 2
+"algo.curiosity.batch_size" = 16
 """
 
 
@@ -70,11 +76,10 @@ def test_two_head_control_trains_a_second_head_on_zero_bonus(tmp_path: Path) -> 
     outcome = run_cell(cell, tmp_path / "log.txt")
     assert outcome.action == "trained", (outcome, (tmp_path / "log.txt").read_text()[-2000:])
     state = load_checkpoint(latest_checkpoint(cell.run_dir))  # type: ignore[arg-type]
-    assert state["num_value_heads"] == 2 and state["curiosity"] == {}
+    assert state["num_value_heads"] == 2
     rows = read_metrics(cell.run_dir)
     assert rows and all(r["reward/int"] == 0.0 for r in rows)
     assert "loss/value_int" in rows[-1]  # V_C trained (on returns of r_int = 0)
-    assert json.loads((cell.run_dir / CELL_RECORD).read_text())["two_heads"] is True
     assert cell_status(cell).state == "finished"
     assert run_cell(cell, tmp_path / "log.txt").action == "skipped"
     assert torch.get_num_threads() == 1

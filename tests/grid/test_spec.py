@@ -6,7 +6,7 @@ from pathlib import Path
 
 import pytest
 
-from curiofly.grid.spec import SpecError, apply_overrides, load_spec, wall_budget_supported
+from curiofly.grid.spec import SpecError, apply_overrides, load_spec
 from curiofly.train.presets import preset_config
 
 EXPERIMENTS = Path(__file__).resolve().parents[2] / "experiments"
@@ -61,7 +61,7 @@ def test_cells_take_the_preset_the_overrides_and_the_grids_own_fields(tmp_path: 
         (BASE + '[arms.ppo.overrides]\n"algo.ppo.gamma" = 2.0\n', ["arms.ppo.overrides", "gamma"]),
         (BASE + "[arms.ppo.overrides]\nseed = 4\n", ["'seed'", "seeds"]),
         (BASE + "[arms.ppo.overrides]\ntotal_steps = 4\n", ["'total_steps'", "budget"]),
-        (BASE.replace('algo = "ppo"', 'algo = "ppo-hcm"\ntwo_heads = true'), ["two_heads", "ppo-hcm"]),
+        (BASE.replace('algo = "ppo"', 'algo = "ppo"\ntwo_heads = true'), ["'two_heads'"]),
         (BASE.replace('algo = "ppo"', 'algo = "dqn"'), ["arms.ppo.algo", "'dqn'"]),
         (BASE.replace("seeds = [0, 1]", "seeds = [0, 0]"), ["seeds", "twice"]),
         (BASE.replace("eval_episodes = 5", "eval_episodes = 0"), ["eval_episodes", ">= 1"]),
@@ -75,13 +75,10 @@ def test_bad_specs_name_the_key(tmp_path: Path, text: str, names: list[str]) -> 
         assert name in message, message
 
 
-def test_a_wall_clock_budget_needs_the_run_loops_stop(tmp_path: Path) -> None:
+def test_a_wall_clock_budget_sets_the_run_loops_stop(tmp_path: Path) -> None:
     text = BASE.replace("budget = { steps = 4096 }", "budget = { wall_s = 600 }")
-    if wall_budget_supported():
-        cfg = load_spec(_spec(tmp_path, text)).cells(tmp_path)[0].config
-        assert cfg.max_wall_s == 600.0  # type: ignore[attr-defined]
-    else:
-        assert "TrainConfig.max_wall_s" in _error(tmp_path, text)
+    cfg = load_spec(_spec(tmp_path, text)).cells(tmp_path)[0].config
+    assert cfg.max_wall_s == 600.0
 
 
 def test_overrides_reach_nested_sections_and_keep_tuples() -> None:
@@ -93,10 +90,6 @@ def test_overrides_reach_nested_sections_and_keep_tuples() -> None:
 
 @pytest.mark.parametrize("name", ["smoke", "paper", "fast", "authors", "paper-wall"])
 def test_shipped_specs_load(name: str) -> None:
-    if name == "paper-wall" and not wall_budget_supported():
-        with pytest.raises(SpecError, match="max_wall_s"):
-            load_spec(EXPERIMENTS / f"{name}.toml")
-        return
     spec = load_spec(EXPERIMENTS / f"{name}.toml")
     arms = {a.name: a for a in spec.arms}
     if name == "smoke":
@@ -104,5 +97,6 @@ def test_shipped_specs_load(name: str) -> None:
         return
     assert {"ppo", "sac", "ppo-icm", "ppo-hcm", "ppo-2head"} <= set(arms)
     assert all(len(a.seeds) == 6 for a in spec.arms)
-    assert arms["ppo-2head"].two_heads and arms["ppo-2head"].algo == "ppo"
+    control = arms["ppo-2head"]
+    assert control.algo == "ppo-hcm" and control.overrides["algo.curiosity.alpha"] == 0.0
     assert all(a.preset == name.removesuffix("-wall") for a in spec.arms)

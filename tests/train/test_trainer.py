@@ -183,18 +183,3 @@ def test_log_std_max_caps_the_learned_sigma(fake_env_cls):
     assert float(trainer.model.log_std.max()) <= -0.5
     with pytest.raises(ValueError, match="log_std_max"):
         NetConfig(log_std_max=5.0)
-
-
-def test_curiosity_reads_the_scaled_rewards(fake_env_cls):
-    class Seen(RecordingCuriosity):
-        def intrinsic_reward(self, block):
-            self.rewards = block.rewards.clone()
-            return super().intrinsic_reward(block)
-
-    seen = Seen()
-    cfg = tiny_config(ppo=PPOConfig(epochs=1, minibatch_size=64, reward_scale=0.25))
-    trainer = Trainer(cfg, env=fake_env_cls(4), curiosity=seen)
-    trainer.collect()
-    raw = trainer.buffer.rewards.clone()
-    trainer.learn()
-    torch.testing.assert_close(seen.rewards, 0.25 * raw)
