@@ -84,7 +84,10 @@ def killed_grid(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, dict[st
             assert time.monotonic() < deadline, "no checkpoint within 300 s"
             time.sleep(0.1)
     finally:
-        os.killpg(proc.pid, signal.SIGKILL)  # the grid and its workers: a machine that went away
+        try:
+            os.killpg(proc.pid, signal.SIGKILL)  # the grid and its workers: a machine that went away
+        except ProcessLookupError:  # it ended on its own meanwhile: the resume assertions below say so
+            pass
         proc.wait()
     at_kill = {c.key: len(checkpoint_paths(c.run_dir)) for c in cells}
     result = run_grid(load_spec(SMOKE), out, backend="local", workers=2, progress=False)
