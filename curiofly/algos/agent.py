@@ -10,16 +10,45 @@ algorithm never imports the run loop.
 from __future__ import annotations
 
 from collections.abc import Callable
+from pathlib import Path
 from typing import Any, Protocol, runtime_checkable
 
 from torch import Tensor
 
 from curiofly.envs.contract import BatchedEnv
 
-__all__ = ["Agent", "StepsHook"]
+__all__ = ["Agent", "NonFiniteError", "StepsHook"]
 
 StepsHook = Callable[[int], None]
 """Called with a count of environment steps as an iteration takes them (the progress bar)."""
+
+
+class NonFiniteError(RuntimeError):
+    """Training produced a NaN or inf: a loss, a gradient norm, a parameter, an observation...
+
+    The algorithm raises it naming the quantity, the agent adds the iteration, the run loop the last
+    good checkpoint (it writes none of the bad state): "iteration 12: policy loss is nan".
+
+    >>> str(NonFiniteError("policy loss", float("nan")).at(12))
+    'iteration 12: policy loss is nan'
+    """
+
+    def __init__(
+        self, quantity: str, value: float, iteration: int | None = None, last_good: Path | None = None
+    ) -> None:
+        self.quantity, self.value, self.iteration, self.last_good = quantity, value, iteration, last_good
+        text = f"{quantity} is {value}" if iteration is None else f"iteration {iteration}: {quantity} is {value}"
+        if last_good is not None:
+            text += f"; the run stopped without saving that state; last good checkpoint: {last_good}"
+        super().__init__(text)
+
+    def at(self, iteration: int) -> NonFiniteError:
+        """The same error, at ``iteration`` (the 1-based number of the iteration that produced it)."""
+        return NonFiniteError(self.quantity, self.value, iteration, self.last_good)
+
+    def saved_last(self, checkpoint: Path | None) -> NonFiniteError:
+        """The same error, naming the last good checkpoint (None: the run has none yet)."""
+        return NonFiniteError(self.quantity, self.value, self.iteration, checkpoint)
 
 
 @runtime_checkable

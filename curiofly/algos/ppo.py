@@ -7,11 +7,13 @@ loss gives every gradient, since the three networks share no parameters.
 
 from __future__ import annotations
 
+import math
 from typing import Any, NamedTuple
 
 import torch
 from torch import Tensor, nn
 
+from curiofly.algos.agent import NonFiniteError
 from curiofly.algos.ppo_config import PPOConfig
 from curiofly.algos.ppo_fused import FusedPPOStep
 from curiofly.nets.actor_critic import ActorCritic
@@ -238,7 +240,15 @@ class PPO:
                 totals[:-1] += stats
                 totals[-1] += grad_norm
                 count += 1
-        means = LossStats.unpack((totals / max(count, 1)).tolist())
+        # One transfer for the statistics and the finiteness check of the whole update: the mean losses
+        # and gradient norm (a NaN or inf of any minibatch survives the sum) and the norm of every
+        # parameter after the last step (no sync per minibatch).
+        param_norms = torch.stack(torch._foreach_norm([p.detach() for p in self.all_params]))
+        watched = torch.cat((totals / max(count, 1), param_norms)).tolist()
+        stats = watched[: len(totals)]
+        if not all(map(math.isfinite, watched)):
+            raise self._non_finite(stats, watched[len(totals) :])
+        means = LossStats.unpack(stats)
         ev = explained_variance(batch.values_old, batch.returns).tolist()
         out = {
             "loss/policy": means.policy,
@@ -256,6 +266,20 @@ class PPO:
             out["loss/value_int"] = means.value[1]
             out["ppo/explained_var_int"] = ev[1]
         return out
+
+    def _non_finite(self, stats: list[float], param_norms: list[float]) -> NonFiniteError:
+        """The first non-finite quantity of an update: a loss, the gradient norm, else a parameter."""
+        heads = len(stats) - 6
+        names = ["policy loss", "entropy", "approximate KL", "clip fraction", "total loss", "value loss"]
+        names += ["curiosity value loss"][: heads - 1] + ["gradient norm"]
+        for name, value in zip(names, stats, strict=True):
+            if not math.isfinite(value):
+                return NonFiniteError(name, value)
+        param_names = {id(p): name for name, p in self.model.named_parameters()}
+        for p, value in zip(self.all_params, param_norms, strict=True):
+            if not math.isfinite(value):
+                return NonFiniteError(f"parameter {param_names.get(id(p), '?')} (norm)", value)
+        raise AssertionError("no non-finite value found")
 
     def state_dict(self) -> dict[str, Any]:
         """Both optimisers' states."""

@@ -41,10 +41,10 @@ from stable_baselines3.common.buffers import ReplayBuffer
 from stable_baselines3.common.logger import Logger
 from torch import Tensor
 
-from curiofly.algos.agent import StepsHook
+from curiofly.algos.agent import NonFiniteError, StepsHook
 from curiofly.algos.sac_config import SACAlgo, SACConfig
 from curiofly.algos.sb3_vec_env import SB3VecEnv
-from curiofly.envs.contract import BatchedEnv
+from curiofly.envs.contract import BatchedEnv, env_state, load_env_state
 from curiofly.runtime import episode_seed
 
 __all__ = ["PPO_ONLY_COLUMNS", "SACAgent", "SACAlgo", "SACConfig", "load_sac_model"]
@@ -89,11 +89,15 @@ class _WindowLogger(Logger):
         super().__init__(folder=None, output_formats=[])
         self.sums = dict.fromkeys(_SB3_KEYS.values(), 0.0)
         self.counts = dict.fromkeys(_SB3_KEYS.values(), 0)
+        self.non_finite: tuple[str, float] | None = None  # the first NaN / inf SB3 reported, if any
 
     def record(self, key: str, value: Any, exclude: str | tuple[str, ...] | None = None) -> None:
         name = _SB3_KEYS.get(key)
         if name is not None:
-            self.sums[name] += float(value)
+            number = float(value)
+            if not math.isfinite(number) and self.non_finite is None:
+                self.non_finite = (name, number)
+            self.sums[name] += number
             self.counts[name] += 1
 
     def pop_means(self) -> dict[str, float]:
@@ -157,6 +161,7 @@ class SACAgent:
         model = self._model()
         boundary = (model.num_timesteps // self.window + 1) * self.window
         metrics = _train_window(model, self.vec, self.sb3_logger, boundary, self.chunk, on_steps, self.repeat)
+        _check_finite(model, self.sb3_logger, self.iteration + 1)
         self.iteration += 1
         self.episodes += int(metrics.get("episode/count", 0))
         self.elapsed_s += metrics["time/rollout_s"] + metrics["time/update_s"]
@@ -182,8 +187,14 @@ class SACAgent:
             "algo": "sac",
             "sb3_model": torch.frombuffer(bytearray(blob.getvalue()), dtype=torch.uint8),  # SB3's zip
             "replay_buffer": _buffer_state(_replay(model)) if self.config.checkpoint_replay_buffer else None,
-            # SB3 samples replay minibatches from numpy's legacy global generator
-            "rng": {"torch": torch.get_rng_state(), "numpy": np.random.get_state()},  # noqa: NPY002
+            # SB3 samples replay minibatches from numpy's legacy global generator, the warm-up's random
+            # actions from the action space's own generator (which SB3's load reseeds)
+            "rng": {
+                "torch": torch.get_rng_state(),
+                "numpy": np.random.get_state(),  # noqa: NPY002
+                "action_space": model.action_space.np_random.bit_generator.state,
+            },
+            "env": env_state(self.env),
             "counters": {
                 "iteration": self.iteration,
                 "env_steps": self.env_steps,
@@ -197,26 +208,33 @@ class SACAgent:
         }
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
-        """Continue from a `state_dict`: the model, its replay buffer, the RNG states, the counters; the
-        env restarts from fresh episodes (seeded from the iteration, as a resumed PPO run)."""
+        """Continue from a `state_dict`: the model, its replay buffer, the RNG states, the counters and,
+        with the env's state in it, the env's episodes in flight and SB3's last observation (an exact
+        continuation); without, the env restarts from fresh episodes (seeded from the iteration, as a
+        resumed PPO run)."""
         fixed = {"num_envs": self.env.num_envs, **{k: getattr(self.config.sac, k) for k in _FIXED_ON_RESUME}}
         for name, value in state.get("fixed", {}).items():
             if fixed.get(name) != value:
                 raise ValueError(f"--resume: {name} cannot change in a run ({value!r})")
         live = {k: v for k, v in self.sac_kwargs.items() if k not in (*_FIXED_ON_RESUME, "policy_kwargs")}
-        self.model = load_sac_model(state, self.device, self.vec, live)
+        exact = load_env_state(self.env, state.get("env"))
+        self.model = load_sac_model(state, self.device, self.vec, live, keep_last_obs=exact)
         self.model.set_logger(self.sb3_logger)
         if state["replay_buffer"] is not None:
             _restore_buffer(_replay(self.model), state["replay_buffer"])
-        torch.set_rng_state(state["rng"]["torch"].cpu())
-        np.random.set_state(state["rng"]["numpy"])  # noqa: NPY002 (SB3's replay sampling)
+        rng = state["rng"]
+        torch.set_rng_state(rng["torch"].cpu())
+        np.random.set_state(rng["numpy"])  # noqa: NPY002 (SB3's replay sampling)
+        if "action_space" in rng:
+            self.model.action_space.np_random.bit_generator.state = rng["action_space"]
         c = state["counters"]
         self.iteration, self.episodes, self.elapsed_s = (
             int(c["iteration"]),
             int(c["episodes"]),
             float(c["elapsed_s"]),
         )
-        self.vec.seed(episode_seed(self.seed, self.iteration))
+        if not exact:
+            self.vec.seed(episode_seed(self.seed, self.iteration))
 
 
 def load_sac_model(
@@ -224,8 +242,11 @@ def load_sac_model(
     device: str = "cpu",
     vec: SB3VecEnv | None = None,
     overrides: dict[str, Any] | None = None,
+    keep_last_obs: bool = False,
 ) -> SAC:
     """The SB3 model of a SAC checkpoint; without ``vec`` for acting only (no replay memory).
+    ``keep_last_obs``: continue from the saved last observation (the env's state was restored too)
+    instead of resetting the env at the next ``learn``.
 
     Raises:
         ValueError: for a checkpoint of another algorithm.
@@ -234,7 +255,21 @@ def load_sac_model(
         raise ValueError("not a SAC checkpoint: evaluate or resume it with its own --algo")
     extra = (overrides or {}) if vec is not None else {"buffer_size": 1}
     blob = io.BytesIO(state["sb3_model"].cpu().numpy().tobytes())
-    return SAC.load(blob, env=vec, device=device, **extra)
+    return SAC.load(blob, env=vec, device=device, force_reset=not keep_last_obs, **extra)
+
+
+def _check_finite(model: SAC, sb3_logger: _WindowLogger, iteration: int) -> None:
+    """NonFiniteError if a loss of the window or a parameter after it is NaN or inf (one sync)."""
+    if sb3_logger.non_finite is not None:
+        name, value = sb3_logger.non_finite
+        raise NonFiniteError(f"SAC {name.replace('loss/', '')} loss", value, iteration)
+    named = list(model.policy.named_parameters())
+    if model.log_ent_coef is not None:
+        named.append(("log_ent_coef", model.log_ent_coef))
+    norms = torch.stack(torch._foreach_norm([p.detach() for _, p in named])).tolist()
+    for (name, _), value in zip(named, norms, strict=True):
+        if not math.isfinite(value):
+            raise NonFiniteError(f"SAC parameter {name} (norm)", value, iteration)
 
 
 # ------------------------------------------------------------------------------------- checkpoints

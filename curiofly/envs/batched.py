@@ -24,6 +24,7 @@ from torch import Tensor
 
 from curiofly.config import HoverConfig, L2FCConfig, SimConfig, TaskConfig, VehicleConfig
 from curiofly.dynamics.rotors import RotorGeometry
+from curiofly.dynamics.state import VehicleState
 from curiofly.envs.core import (
     FRESH_DIM,
     NUM_METRICS,
@@ -35,6 +36,7 @@ from curiofly.envs.core import (
     grounded_rows,
     unpack_fresh,
 )
+from curiofly.envs.motor_layer import MotorLayerState
 from curiofly.envs.observation import ACT_DIM, OBS_DIM
 from curiofly.envs.reward import REWARD_TERMS
 from curiofly.envs.spawn import NUM_SECTORS, sample_starts
@@ -325,6 +327,74 @@ class BatchedQuadEnv:
             "episode": episode,
         }
         return out.obs, out.reward, out.terminated, out.truncated, info
+
+    # ----------------------------------------------------------------------------------- checkpoints
+
+    def state_dict(self) -> dict[str, Any]:
+        """Everything a resumed run needs to continue these episodes exactly: the task state of every
+        copy (in-flight episodes, motor-layer filter and OU noise, obstacle layouts, spawn-cycle
+        counters), the pre-drawn starts and noise block with their positions, both generators and the
+        visitation grid. None-valued before the first `reset`.
+
+        >>> env = make_env("hover", num_envs=2, compile=False)
+        >>> _ = env.reset(seed=0); _ = env.step(torch.zeros(2, 4))
+        >>> twin = make_env("hover", num_envs=2, compile=False)
+        >>> twin.load_state_dict(env.state_dict())
+        >>> bool((env.step(torch.zeros(2, 4))[0] == twin.step(torch.zeros(2, 4))[0]).all())
+        True
+        """
+        state = self._state
+        task = None
+        if state is not None:
+            task = {
+                "vehicle": {k: v.clone() for k, v in state.vehicle._asdict().items()},
+                "motor": {k: v.clone() for k, v in state.motor._asdict().items()},
+                **{k: v.clone() for k, v in state._asdict().items() if k not in ("vehicle", "motor")},
+            }
+        return {
+            "kind": "batched_quad_env",
+            "num_envs": self.num_envs,
+            "pool_size": self.pool_size,
+            "task_state": task,
+            "pool": self._pool.clone(),
+            "noise": self._noise.clone(),
+            "block_pos": self._block_pos,
+            "refill_base": self._refill_base.clone(),
+            "spawn_generator": self._spawn_gen.get_state(),
+            "noise_generator": self._noise_gen.get_state(),
+            "visitation": self._visitation.clone(),
+        }
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        """Restore what `state_dict` returned (an env of the same task config, num_envs and pool_size)."""
+        if state.get("kind") != "batched_quad_env":
+            raise ValueError(f"not a BatchedQuadEnv state (kind={state.get('kind')!r})")
+        for name in ("num_envs", "pool_size"):
+            if state[name] != getattr(self, name):
+                raise ValueError(f"env state has {name}={state[name]}, this env {getattr(self, name)}")
+        if tuple(state["noise"].shape) != tuple(self._noise.shape):
+            raise ValueError(
+                f"env state's motor-noise block {tuple(state['noise'].shape)} does not fit this env's "
+                f"{tuple(self._noise.shape)} (action_repeat must match)"
+            )
+        kw = {"device": self.device}
+        self._pool = state["pool"].to(dtype=self.dtype, **kw)
+        self._noise = state["noise"].to(dtype=self.dtype, **kw)
+        self._block_pos = int(state["block_pos"])
+        self._refill_base = state["refill_base"].to(**kw)
+        self._spawn_gen.set_state(state["spawn_generator"])
+        self._noise_gen.set_state(state["noise_generator"])
+        self._visitation = state["visitation"].to(**kw)
+        task = state["task_state"]
+        if task is None:
+            self._state = None
+            return
+        rest = {k: v.to(**kw) for k, v in task.items() if k not in ("vehicle", "motor")}
+        self.state = TaskState(
+            VehicleState(**{k: v.to(**kw) for k, v in task["vehicle"].items()}),
+            MotorLayerState(**{k: v.to(**kw) for k, v in task["motor"].items()}),
+            **rest,
+        )
 
     # --------------------------------------------------------------------------------------- extras
 

@@ -7,7 +7,7 @@ from typing import Any, Protocol
 import torch
 from torch import Tensor
 
-__all__ = ["BatchedEnv"]
+__all__ = ["BatchedEnv", "env_state", "load_env_state"]
 
 
 class BatchedEnv(Protocol):
@@ -26,3 +26,19 @@ class BatchedEnv(Protocol):
     def reset(self, seed: int | None = None) -> tuple[Tensor, dict[str, Any]]: ...
 
     def step(self, actions: Tensor) -> tuple[Tensor, Tensor, Tensor, Tensor, dict[str, Any]]: ...
+
+
+def env_state(env: BatchedEnv) -> dict[str, Any] | None:
+    """The env's checkpoint (its ``state_dict``), or None for an env without one."""
+    get = getattr(env, "state_dict", None)
+    return None if get is None else get()
+
+
+def load_env_state(env: BatchedEnv, state: dict[str, Any] | None) -> bool:
+    """Restore an `env_state` into ``env``; False (nothing done) if there is none or the env has no
+    ``load_state_dict``: the caller then starts fresh episodes."""
+    load = getattr(env, "load_state_dict", None)
+    if state is None or load is None:
+        return False
+    load(state)
+    return True

@@ -108,6 +108,22 @@ class RolloutBuffer:
             field = getattr(self, name)
             field[:count] = field[start:].clone()
 
+    def state_dict(self) -> dict[str, Tensor]:
+        """Copies of every field (T, N, ...): a checkpoint of the steps these rows hold."""
+        return {name: getattr(self, name).clone() for name in _FIELDS}
+
+    def load_rows(self, state: dict[str, Tensor]) -> int:
+        """Write a `state_dict` of k rows into steps 0 ... k - 1; returns k."""
+        k = int(state["obs"].shape[0])
+        if k > self.num_steps or tuple(state["obs"].shape[1:]) != tuple(self.obs.shape[1:]):
+            raise ValueError(
+                f"{k} checkpointed rollout steps of shape {tuple(state['obs'].shape[1:])} do not fit a "
+                f"buffer of {self.num_steps} steps of {tuple(self.obs.shape[1:])}"
+            )
+        for name in _FIELDS:
+            getattr(self, name)[:k] = state[name].to(getattr(self, name).device)
+        return k
+
     @property
     def done(self) -> Tensor:
         """(T, N) bool: an episode ended at step t (either way)."""

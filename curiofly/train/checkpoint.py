@@ -1,7 +1,10 @@
 """Atomic checkpoints in a run folder: ``checkpoints/ckpt_<iteration>.pt``, newest wins on resume.
 
 A checkpoint is written to a temporary file in the same folder, flushed to disk and renamed over its
-final name, so a crash mid-write never leaves a truncated checkpoint behind.
+final name, so a crash mid-write never leaves a truncated checkpoint behind (the next save removes the
+temporary file such a crash leaves). A checkpoint that is unreadable all the same (a disk fault, a
+copy cut short) raises `CorruptCheckpointError` naming the file, and `load_resumable` then falls back
+to the newest readable one: a run keeps at least two (``OutputConfig.keep_checkpoints``).
 """
 
 from __future__ import annotations
@@ -16,15 +19,19 @@ from typing import Any
 import torch
 
 __all__ = [
+    "CorruptCheckpointError",
+    "atomic_write_bytes",
     "atomic_write_text",
     "checkpoint_paths",
     "latest_checkpoint",
     "load_checkpoint",
+    "load_resumable",
     "read_json",
     "save_checkpoint",
 ]
 
 _NAME = re.compile(r"^ckpt_(\d+)\.pt$")
+_PARTIAL = re.compile(r"^\.ckpt_\d+\.pt\..*\.tmp$")  # what a crash during `_atomic_replace` leaves
 FORMAT_VERSION = 1
 
 MODEL_FILE = "policy.pt"
@@ -46,9 +53,22 @@ def _atomic_replace(path: Path, write: Any) -> None:
         raise
 
 
+class CorruptCheckpointError(ValueError):
+    """A checkpoint file that cannot be read (truncated, corrupt, not a checkpoint)."""
+
+    def __init__(self, path: Path, reason: str) -> None:
+        self.path = path
+        super().__init__(f"checkpoint {path} is unreadable (truncated or corrupt): {reason}")
+
+
 def atomic_write_text(path: str | Path, text: str) -> None:
     """Write ``text`` to ``path`` atomically (temporary file + rename)."""
     _atomic_replace(Path(path), lambda f: f.write(text.encode()))
+
+
+def atomic_write_bytes(path: str | Path, write: Any) -> None:
+    """Call ``write(binary file)`` into a temporary file, then rename it to ``path`` (atomic)."""
+    _atomic_replace(Path(path), write)
 
 
 def checkpoint_paths(run_dir: str | Path) -> list[Path]:
@@ -78,9 +98,14 @@ def save_checkpoint(run_dir: str | Path, iteration: int, state: dict[str, Any], 
     Returns:
         The checkpoint's path.
     """
+    if keep < 2:
+        raise ValueError(f"keep must be >= 2 (the newest and the previous good checkpoint), got {keep}")
     path = Path(run_dir) / "checkpoints" / f"ckpt_{iteration:07d}.pt"
     payload = {"format": FORMAT_VERSION, **state}
     _atomic_replace(path, lambda f: torch.save(payload, f))
+    for partial in path.parent.iterdir():
+        if _PARTIAL.match(partial.name):
+            partial.unlink(missing_ok=True)
     for old in checkpoint_paths(run_dir)[:-keep]:
         old.unlink(missing_ok=True)
     return path
@@ -98,10 +123,39 @@ def load_checkpoint(path: str | Path, map_location: str | torch.device = "cpu") 
                 f"no checkpoint in {path / 'checkpoints'}: was the run started with this folder?"
             )
         path = found
-    state = torch.load(path, map_location=map_location, weights_only=False)
+    if not path.is_file():
+        raise ValueError(f"no checkpoint file {path}")
+    try:
+        state = torch.load(path, map_location=map_location, weights_only=False)
+    except Exception as err:  # torch.load fails in many ways on a damaged file; all mean "unreadable"
+        raise CorruptCheckpointError(path, f"{type(err).__name__}: {err}") from None
+    if not isinstance(state, dict):
+        raise CorruptCheckpointError(path, f"holds a {type(state).__name__}, not a checkpoint")
     if state.get("format") != FORMAT_VERSION:
         raise ValueError(f"{path}: checkpoint format {state.get('format')!r}, expected {FORMAT_VERSION}")
     return state
+
+
+def load_resumable(
+    run_dir: str | Path, map_location: str | torch.device = "cpu"
+) -> tuple[dict[str, Any], Path, list[CorruptCheckpointError]]:
+    """The newest readable checkpoint of a run folder, for ``--resume``.
+
+    Returns:
+        (its state, its path, the errors of the newer checkpoints that were unreadable and skipped).
+
+    Raises:
+        ValueError: if the run has no checkpoint, or none is readable (naming each file).
+    """
+    skipped: list[CorruptCheckpointError] = []
+    for path in reversed(checkpoint_paths(run_dir)):
+        try:
+            return load_checkpoint(path, map_location), path, skipped
+        except CorruptCheckpointError as err:
+            skipped.append(err)
+    if skipped:
+        raise ValueError("no readable checkpoint: " + "; ".join(str(e) for e in skipped))
+    raise ValueError(f"no checkpoint under {Path(run_dir) / 'checkpoints'}")
 
 
 def read_json(path: str | Path) -> Any:

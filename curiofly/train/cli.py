@@ -28,6 +28,7 @@ from typing import Annotated, Any, Literal
 
 import tyro
 
+from curiofly.algos.agent import NonFiniteError
 from curiofly.train.checkpoint import read_json
 from curiofly.train.config import KINDS, PPOAlgo, TrainConfig, config_from_dict
 from curiofly.train.presets import ALGOS, PRESETS, TASK_DEFAULT_PRESET, TASKS, preset_config
@@ -180,6 +181,9 @@ def main(argv: list[str] | None = None) -> int:
     except ValueError as err:
         print(f"curiofly train: error: {err}", file=sys.stderr)
         return 2
+    except NonFiniteError as err:  # not the user's mistake: the run diverged (exit 1, as a failed run)
+        print(f"curiofly train: error: {err}", file=sys.stderr)
+        return 1
     except KeyboardInterrupt:
         return 130
     return 0

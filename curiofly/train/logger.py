@@ -8,10 +8,13 @@ JSON null. When a later row brings a new key, the CSV is rewritten with the wide
 from __future__ import annotations
 
 import csv
+import io
 import json
 import math
 from pathlib import Path
 from typing import Any
+
+from curiofly.train.checkpoint import atomic_write_text
 
 __all__ = ["MetricsLogger", "read_metrics"]
 
@@ -23,11 +26,20 @@ def _clean(value: float) -> float | None:
 
 
 def read_metrics(run_dir: str | Path) -> list[dict[str, Any]]:
-    """The rows of a run's ``metrics.jsonl`` (null for missing values)."""
+    """The rows of a run's ``metrics.jsonl`` (null for missing values). A last line cut short (the run
+    was killed while writing it) is dropped: a resumed run logs that iteration again."""
     path = Path(run_dir) / "metrics.jsonl"
     if not path.exists():
         return []
-    return [json.loads(line) for line in path.read_text().splitlines() if line.strip()]
+    lines = [line for line in path.read_text().splitlines() if line.strip()]
+    rows = []
+    for i, line in enumerate(lines):
+        try:
+            rows.append(json.loads(line))
+        except json.JSONDecodeError:
+            if i < len(lines) - 1:
+                raise ValueError(f"{path}: line {i + 1} is not a JSON row") from None
+    return rows
 
 
 class MetricsLogger:
@@ -69,13 +81,13 @@ class MetricsLogger:
         return bool(new)
 
     def _rewrite(self) -> None:
-        with open(self.jsonl_path, "w") as f:
-            for row in self.rows:
-                f.write(json.dumps(row) + "\n")
-        with open(self.csv_path, "w", newline="") as f:
-            w = csv.DictWriter(f, fieldnames=self.columns, restval="")
-            w.writeheader()
-            w.writerows({k: ("" if v is None else v) for k, v in row.items()} for row in self.rows)
+        """Both files from the rows, each replaced atomically (a kill mid-way loses no logged row)."""
+        atomic_write_text(self.jsonl_path, "".join(json.dumps(row) + "\n" for row in self.rows))
+        text = io.StringIO(newline="")
+        w = csv.DictWriter(text, fieldnames=self.columns, restval="")
+        w.writeheader()
+        w.writerows({k: ("" if v is None else v) for k, v in row.items()} for row in self.rows)
+        atomic_write_text(self.csv_path, text.getvalue())
 
     def log(self, iteration: int, env_steps: int, wall_s: float, metrics: dict[str, float]) -> None:
         """Append one iteration's row to every output."""

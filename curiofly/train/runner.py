@@ -8,7 +8,9 @@ Run folder layout (the same for PPO and SAC)::
       metrics.csv, metrics.jsonl  one row per iteration (see curiofly.train.logger)
       tb/                         TensorBoard events (x axis: env steps)
       visitation/visit_<it>.npz   XY visitation counts of the window of iterations ending at <it>
-      checkpoints/ckpt_<it>.pt    every checkpoint_every iterations and at the end (newest kept)
+      checkpoints/ckpt_<it>.pt    every checkpoint_every iterations and at the end (the keep_checkpoints
+                                  newest kept, >= 2: --resume falls back to the previous if the newest is
+                                  unreadable); with the env's state, so a resumed run continues exactly
       eval/eval_<it>.json         the final evaluation (and any `curiofly eval` later)
       eval/trajectories_<it>.npz  a few evaluation trajectories for plotting
       summary.txt                 the end-of-run screen
@@ -30,15 +32,17 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
-from curiofly.algos.agent import Agent
+from curiofly.algos.agent import Agent, NonFiniteError
 from curiofly.algos.sac_config import SACAlgo
 from curiofly.curiosity.base import CuriosityModule
 from curiofly.envs.contract import BatchedEnv
 from curiofly.runtime import configure_process
 from curiofly.train.checkpoint import (
+    atomic_write_bytes,
     atomic_write_text,
+    checkpoint_paths,
     latest_checkpoint,
-    load_checkpoint,
+    load_resumable,
     read_json,
     save_checkpoint,
 )
@@ -90,15 +94,15 @@ def _save_visitation(run_dir: Path, agent: Agent, first_iteration: int, cfg: Tra
         return
     path = run_dir / "visitation" / f"visit_{agent.iteration:07d}.npz"
     path.parent.mkdir(parents=True, exist_ok=True)
-    np.savez_compressed(
-        path,
+    atomic_write_bytes(path, lambda f: np.savez_compressed(
+        f,
         counts=grid.cpu().numpy(),  # (200, 200) cells [ix, iy] over [-10, 10]^2 m
         first_iteration=first_iteration,
         last_iteration=agent.iteration,
         env_steps=agent.env_steps,
         half_width=cfg.task.visitation_half_width,
         cell=cfg.task.visitation_cell,
-    )
+    ))  # fmt: skip
     env.reset_visitation()  # type: ignore[attr-defined]
 
 
@@ -130,10 +134,29 @@ class _StopRequest:
             signal.signal(sig, handler)
 
 
-def _checkpoint(run_dir: Path, agent: Agent, cfg: TrainConfig) -> Path:
+def _checkpoint(run_dir: Path, agent: Agent, cfg: TrainConfig, window_start: int) -> Path:
     state = agent.state_dict()
     state["config"] = config_to_dict(dataclasses.replace(cfg, resume=""))
+    state["run"] = {"visitation_window_start": window_start}  # the open visitation window's first iteration
     return save_checkpoint(run_dir, agent.iteration, state, cfg.output.keep_checkpoints)
+
+
+def _resume(run_dir: Path, agent: Agent, cfg: TrainConfig) -> int | None:
+    """Load the newest readable checkpoint into ``agent`` (saying which ones were skipped); the first
+    iteration of the visitation window open at that checkpoint (None for checkpoints without it). A run
+    killed before its first checkpoint starts over (same seed: the same run)."""
+    if not checkpoint_paths(run_dir):
+        print(f"curiofly train: {run_dir} has no checkpoint yet: starting the run over", file=sys.stderr)
+        return None
+    state, path, skipped = load_resumable(run_dir, map_location=cfg.device)
+    for err in skipped:
+        print(f"curiofly train: warning: {err}", file=sys.stderr)
+    if skipped:
+        print(f"curiofly train: resuming from the previous good checkpoint {path}", file=sys.stderr)
+    agent.load_state_dict(state)
+    if state.get("env") is None:  # the env restarts, its visitation grid with it
+        return None
+    return state.get("run", {}).get("visitation_window_start")
 
 
 def train(
@@ -167,19 +190,19 @@ def train(
     if env.num_envs != cfg.num_envs:
         raise ValueError(f"TrainConfig.num_envs is {cfg.num_envs} but the env has {env.num_envs} copies")
     agent = build_agent(cfg, env, curiosity)
-    resume_iteration = None
+    resume_iteration, window_start = None, None
     if cfg.resume:
-        ckpt = latest_checkpoint(run_dir)
-        if ckpt is None:
-            raise ValueError(f"--resume {run_dir}: no checkpoint under {run_dir / 'checkpoints'}")
-        agent.load_state_dict(load_checkpoint(ckpt, map_location=cfg.device))
+        try:
+            window_start = _resume(run_dir, agent, cfg)
+        except ValueError as err:
+            raise ValueError(f"--resume {run_dir}: {err}") from None
         resume_iteration = agent.iteration
     saved_cfg = dataclasses.replace(cfg, resume="")
     run_dir.mkdir(parents=True, exist_ok=True)
     atomic_write_text(run_dir / "config.json", json.dumps(config_to_dict(saved_cfg), indent=1) + "\n")
     logger = MetricsLogger(run_dir, cfg.output.tensorboard, resume_iteration)
     progress = Progress(agent.env_steps_after(cfg.num_iterations), agent.env_steps, cfg.output.progress)
-    window_start = agent.iteration + 1
+    window_start = window_start or agent.iteration + 1
     ckpt_path = latest_checkpoint(run_dir)
     stop = _StopRequest()
     try:
@@ -193,10 +216,14 @@ def train(
                 _save_visitation(run_dir, agent, window_start, cfg)
                 window_start = agent.iteration + 1
             if agent.iteration % cfg.output.checkpoint_every == 0:
-                ckpt_path = _checkpoint(run_dir, agent, cfg)
+                ckpt_path = _checkpoint(run_dir, agent, cfg, window_start)
+    except NonFiniteError as err:  # the agent's state is bad: no checkpoint of it, the last good one stays
+        progress.close()
+        logger.close()
+        raise err.saved_last(ckpt_path) from None
     except KeyboardInterrupt:
         progress.close()
-        ckpt_path = _checkpoint(run_dir, agent, cfg)
+        ckpt_path = _checkpoint(run_dir, agent, cfg, window_start)
         logger.close()
         print(
             f"\ninterrupted at iteration {agent.iteration} ({agent.env_steps:,} env steps); checkpoint "
@@ -210,8 +237,9 @@ def train(
     logger.close()
     if window_start <= agent.iteration:
         _save_visitation(run_dir, agent, window_start, cfg)
+        window_start = agent.iteration + 1
     if ckpt_path is None or not ckpt_path.name.endswith(f"{agent.iteration:07d}.pt"):
-        ckpt_path = _checkpoint(run_dir, agent, cfg)
+        ckpt_path = _checkpoint(run_dir, agent, cfg, window_start)
     info = {
         "algo": cfg.algo_name,
         "task": cfg.task_name,

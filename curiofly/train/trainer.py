@@ -24,6 +24,7 @@ and their values are recomputed with the current networks, as every step's are.
 
 from __future__ import annotations
 
+import math
 import time
 from collections.abc import Callable
 from typing import Any
@@ -31,11 +32,11 @@ from typing import Any
 import torch
 from torch import Tensor
 
-from curiofly.algos.agent import StepsHook
+from curiofly.algos.agent import NonFiniteError, StepsHook
 from curiofly.algos.gae import compute_advantages
 from curiofly.algos.ppo import PPO
 from curiofly.curiosity.base import CuriosityModule
-from curiofly.envs.contract import BatchedEnv
+from curiofly.envs.contract import BatchedEnv, env_state, load_env_state
 from curiofly.nets.actor_critic import ActorCritic
 from curiofly.nets.normalizer import RunningMeanStd
 from curiofly.nets.precision import resolve_matmul_dtype
@@ -295,6 +296,8 @@ class Trainer:
             self.curiosity.observe(block)
             out.update({f"curiosity/{k}": v for k, v in self.curiosity.update(self.iteration).items()})
             out["reward/int"] = float(r_int.mean())
+            if not math.isfinite(out["reward/int"]):
+                raise NonFiniteError("intrinsic reward (mean)", out["reward/int"])
         t1 = time.perf_counter()
         if self.algo.ppo.anneal_lr:
             self.ppo.set_learning_rate(1.0 - self.iteration / self.cfg.num_iterations)
@@ -310,14 +313,22 @@ class Trainer:
 
     def iterate(self, on_steps: StepsHook | None = None) -> dict[str, float]:
         """One rollout and one update; returns every metric of the iteration (dict[str, float]).
-        ``on_steps`` hears of the rollout's environment steps once it is collected."""
+        ``on_steps`` hears of the rollout's environment steps once it is collected.
+
+        Raises:
+            NonFiniteError: naming the iteration and the quantity (a loss, the gradient norm, a
+                parameter, the intrinsic reward, an action, reward or observation) that was NaN or inf.
+        """
         t0 = time.perf_counter()
         steps = self.new_steps * self.buffer.num_envs * self._repeat
-        metrics = self.collect()
-        t1 = time.perf_counter()
-        if on_steps is not None:
-            on_steps(steps)
-        metrics.update(self.learn())
+        try:
+            metrics = self.collect()
+            t1 = time.perf_counter()
+            if on_steps is not None:
+                on_steps(steps)
+            metrics.update(self.learn())
+        except NonFiniteError as err:
+            raise err.at(self.iteration + 1) from None
         t2 = time.perf_counter()
         self.elapsed_s += t2 - t0
         metrics["time/rollout_s"] = t1 - t0
@@ -357,10 +368,17 @@ class Trainer:
             },
             "num_value_heads": self.num_value_heads,
             "curiosity": None if self.curiosity is None else self.curiosity.state_dict(),
+            "env": env_state(self.env),
+            "rollout": {
+                "obs": None if self._obs is None else self._obs.clone(),  # (N, O) the env's current obs
+                "held": self.buffer.rows(0, self._held).state_dict(),  # the L steps held over
+            },
         }
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
-        """Restore a `state_dict`. The env restarts from fresh episodes (seeded from the iteration)."""
+        """Restore a `state_dict`. With the env's state in it (an env with ``load_state_dict``, as
+        `make_env`'s) the run continues exactly where it was saved: the same episodes in flight, the same
+        held-over steps; otherwise the env restarts from fresh episodes (seeded from the iteration)."""
         if state["num_value_heads"] != self.num_value_heads:
             raise ValueError(
                 f"checkpoint has {state['num_value_heads']} value heads, this run {self.num_value_heads}: "
@@ -376,9 +394,26 @@ class Trainer:
         self.episodes, self.elapsed_s = int(c["episodes"]), float(c["elapsed_s"])
         if self.curiosity is not None and state.get("curiosity") is not None:
             self.curiosity.load_state_dict(state["curiosity"])
+        rollout = state.get("rollout")
+        if load_env_state(self.env, state.get("env")) and rollout is not None and rollout["obs"] is not None:
+            self._obs = rollout["obs"].to(self.device)
+            held = rollout["held"]
+            self._held = self.buffer.load_rows(held)
+            return
         self._obs = None
         self._held = 0
         self._reset_seed = episode_seed(self.cfg.seed, self.iteration)
+
+
+def _check_block(buf: RolloutBuffer) -> None:
+    """One host sync per rollout: NonFiniteError if an action, reward or observation is NaN or inf."""
+    fields = {"action": buf.actions, "reward": buf.rewards, "observation": buf.next_obs}
+    finite = torch.stack([torch.isfinite(x).all() for x in fields.values()]).tolist()
+    for (name, x), ok in zip(fields.items(), finite, strict=True):
+        if not ok:
+            bad = x[~torch.isfinite(x)][0].item()
+            source = "the policy's" if name == "action" else "the env's"
+            raise NonFiniteError(f"{source} {name} during the rollout", bad)
 
 
 def _clone_info(info: dict[str, Any]) -> dict[str, Any]:
@@ -417,8 +452,7 @@ def _store_block(
     if infos[0].get("final_obs") is not None:
         final = torch.stack([info["final_obs"] for info in infos]).to(buf.next_obs.dtype)  # (T, N, O)
         torch.where(done.unsqueeze(-1), final, buf.next_obs, out=buf.next_obs)
-    if not bool(torch.isfinite(buf.actions).all()):
-        raise ValueError("the policy produced non-finite actions (NaN or inf) during the rollout")
+    _check_block(buf)
     # episode statistics: step 0 through EpisodeStatsBuffer.record (it allocates its buffers), the rest
     # at once
     stats.record(0, infos[0], done[0])

@@ -26,11 +26,13 @@ def ppo_run(tmp_path, patch_build_env):
     return tmp_path / "run"
 
 
-def test_resume_without_a_checkpoint(ppo_run, capsys) -> None:
+def test_resume_without_a_checkpoint_starts_the_run_over(ppo_run, capsys) -> None:
+    """A run killed before its first checkpoint: --resume runs it from the start (the same run)."""
     for path in ckpt.checkpoint_paths(ppo_run):
         path.unlink()
-    assert curiofly(["train", "--resume", str(ppo_run)]) == 2
-    assert "no checkpoint" in capsys.readouterr().err
+    assert curiofly(["train", "--resume", str(ppo_run)]) == 0
+    assert "no checkpoint yet: starting the run over" in capsys.readouterr().err
+    assert [p.name for p in ckpt.checkpoint_paths(ppo_run)] == ["ckpt_0000001.pt"]
 
 
 def test_resume_with_another_algo_is_refused(ppo_run, capsys) -> None:
