@@ -6,68 +6,171 @@ time. Every field has a docstring: the CLI is generated from them.
 
 from __future__ import annotations
 
+import dataclasses
+import functools
 import math
+import re
+import types
+import typing
 from dataclasses import dataclass
-from typing import Literal, NamedTuple
+from typing import Any, Literal, NamedTuple, TypeVar
 
-__all__ = ["MotorLayerConfig", "SimConfig", "VehicleConfig", "check_int", "check_positive", "check_range"]
+__all__ = [
+    "RANGE",
+    "MotorLayerConfig",
+    "Range",
+    "SimConfig",
+    "VehicleConfig",
+    "check_ranges",
+    "numeric_fields",
+    "ranged",
+]
 
+RANGE = "range"
+"""Key of a config field's declared `Range` in its dataclass field metadata (see `ranged`)."""
 
-def check_positive(obj: object, *names: str) -> None:
-    """Raise ValueError naming the first field of ``obj`` among ``names`` that is not > 0 and finite."""
-    for name in names:
-        value = getattr(obj, name)
-        if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
-            raise ValueError(f"{type(obj).__name__}.{name} must be a finite number > 0, got {value!r}")
-
-
-def check_int(obj: object, name: str, low: int, high: int | None = None) -> None:
-    """Raise ValueError unless ``obj.name`` is an int in [low, high] (high None: unbounded)."""
-    value = getattr(obj, name)
-    is_int = isinstance(value, int) and not isinstance(value, bool)
-    if not (is_int and value >= low and (high is None or value <= high)):
-        bound = f"in [{low}, {high}]" if high is not None else f">= {low}"
-        raise ValueError(f"{type(obj).__name__}.{name} must be an int {bound}, got {value!r}")
+_T = TypeVar("_T")
+_INTERVAL = re.compile(r"^([\[(])\s*(\S+)\s*,\s*(\S+)\s*([\])])$")
 
 
-def check_range(obj: object, name: str, low: float, high: float) -> None:
-    """Raise ValueError unless ``low <= obj.name <= high``."""
-    value = getattr(obj, name)
-    if not (isinstance(value, (int, float)) and low <= value <= high):
-        raise ValueError(f"{type(obj).__name__}.{name} must be in [{low}, {high}], got {value!r}")
+@dataclass(frozen=True)
+class Range:
+    """The values a numeric config field allows, written as an interval: '[0, 1]', '(0, inf)',
+    '[1, inf)' ('inf' as an open end: any finite number; 'pi' may stand for math.pi).
+
+    >>> Range.parse("(0, 1]").contains(1.0), Range.parse("(0, 1]").contains(0.0)
+    (True, False)
+    """
+
+    text: str
+    low: float
+    high: float
+    low_closed: bool
+    high_closed: bool
+
+    @classmethod
+    def parse(cls, text: str) -> Range:
+        """The range an interval text describes."""
+        m = _INTERVAL.match(text)
+        if m is None:
+            raise ValueError(f"not an interval: {text!r} (write e.g. '[0, 1]' or '(0, inf)')")
+
+        def bound(word: str) -> float:
+            return {"pi": math.pi, "-pi": -math.pi}.get(word, None) or float(word)
+
+        return cls(text, bound(m.group(2)), bound(m.group(3)), m.group(1) == "[", m.group(4) == "]")
+
+    def contains(self, value: float) -> bool:
+        """Whether ``value`` (finite, unless an end is a closed infinity) lies in the range."""
+        above = value >= self.low if self.low_closed else value > self.low
+        below = value <= self.high if self.high_closed else value < self.high
+        return bool(above and below)
+
+    def __str__(self) -> str:
+        return self.text
+
+
+def ranged(default: _T, interval: str) -> _T:
+    """A dataclass field with ``default`` whose allowed values are ``interval`` (see `Range`); every
+    config's ``__post_init__`` checks them with `check_ranges`.
+
+    >>> @dataclass(frozen=True)
+    ... class Demo:
+    ...     rate: float = ranged(0.5, "(0, 1]")
+    ...     def __post_init__(self) -> None:
+    ...         check_ranges(self)
+    >>> Demo(rate=2.0)
+    Traceback (most recent call last):
+    ...
+    ValueError: Demo.rate must be a number in (0, 1], got 2.0
+    """
+    return dataclasses.field(default=default, metadata={RANGE: Range.parse(interval)})  # type: ignore[return-value]
+
+
+@functools.cache
+def numeric_fields(cls: Any) -> tuple[tuple[dataclasses.Field, bool, bool, int | None], ...]:
+    """The numeric fields of config dataclass ``cls``: (field, int only, None allowed, tuple length:
+    None for a scalar, -1 for a tuple of any length). A bool is not numeric."""
+    hints = typing.get_type_hints(cls)
+    out = []
+    for f in dataclasses.fields(cls):
+        tp, optional, length = hints[f.name], False, None
+        if typing.get_origin(tp) in (typing.Union, types.UnionType):
+            members = [a for a in typing.get_args(tp) if a is not type(None)]
+            optional = len(members) < len(typing.get_args(tp))
+            tp = members[0] if len(members) == 1 else tp
+        if typing.get_origin(tp) is tuple:
+            entries = typing.get_args(tp)
+            length = -1 if len(entries) == 2 and entries[1] is Ellipsis else len(entries)
+            tp = entries[0] if len({a for a in entries if a is not Ellipsis}) == 1 else tp
+        if tp in (int, float):
+            out.append((f, tp is int, optional, length))
+    return tuple(out)
+
+
+def check_ranges(obj: object) -> None:
+    """Raise ValueError naming the first numeric field of config ``obj`` whose value is outside its
+    declared `Range` (or of the wrong kind), with the value and the range. A numeric field without a
+    declared range is a programming error (TypeError): every one must declare its range."""
+    cls = type(obj)
+    for f, integer, optional, length in numeric_fields(cls):
+        declared = f.metadata.get(RANGE)
+        if declared is None:
+            raise TypeError(f"{cls.__name__}.{f.name} is numeric but declares no range (use ranged())")
+        value = getattr(obj, f.name)
+        if value is None and optional:
+            continue
+        kind = "an int" if integer else "a number"
+        if length is not None:
+            entries = f"{'' if length < 0 else length} entries" if length != 1 else "one entry"
+            fits = isinstance(value, tuple) and (length < 0 and len(value) > 0 or len(value) == length)
+            if not fits or not all(_fits(v, integer, declared) for v in value):
+                raise ValueError(
+                    f"{cls.__name__}.{f.name} must be a tuple of {entries.strip()}, each {kind} in "
+                    f"{declared}, got {value!r}"
+                )
+        elif not _fits(value, integer, declared):
+            none = " or None" if optional else ""
+            raise ValueError(f"{cls.__name__}.{f.name} must be {kind} in {declared}{none}, got {value!r}")
+
+
+def _fits(value: Any, integer: bool, declared: Range) -> bool:
+    if isinstance(value, bool) or not isinstance(value, int if integer else (int, float)):
+        return False
+    return declared.contains(value)
 
 
 @dataclass(frozen=True)
 class VehicleConfig:
     """AscTec Hummingbird as RotorS models it (SPEC §1)."""
 
-    mass: float = 0.716
+    mass: float = ranged(0.716, "(0, inf)")
     """Mass in kg: base 0.68 + 4 rotors x 0.009. Gazebo also mounted a 0.015 kg IMU link (0.731 kg)."""
-    inertia: tuple[float, float, float] = (0.007, 0.007, 0.012)
+    inertia: tuple[float, float, float] = ranged((0.007, 0.007, 0.012), "(0, inf)")
     """Diagonal of the body inertia in kg m^2."""
-    arm_length: float = 0.17
+    arm_length: float = ranged(0.17, "(0, inf)")
     """Distance of each rotor hub from the body origin in the body xy plane, m."""
-    rotor_height: float = 0.01
+    rotor_height: float = ranged(0.01, "[0, inf)")
     """Height of the rotor hubs above the body origin, m."""
-    motor_constant: float = 8.54858e-06
+    motor_constant: float = ranged(8.54858e-06, "(0, inf)")
     """k_f: thrust per rotor T = k_f w^2, N/(rad/s)^2."""
-    moment_constant: float = 0.016
+    moment_constant: float = ranged(0.016, "(0, inf)")
     """k_m: yaw torque per newton of thrust, m. Rotors 0 and 2 turn cw, 1 and 3 ccw."""
-    rotor_drag_coefficient: float = 8.06428e-05
+    rotor_drag_coefficient: float = ranged(8.06428e-05, "[0, inf)")
     """Rotor drag F = -|w| c v_perp on each hub, N s/m per rad/s."""
-    rolling_moment_coefficient: float = 1e-06
+    rolling_moment_coefficient: float = ranged(1e-06, "[0, inf)")
     """Rolling moment M = -|w| c v_perp on the body, per rotor."""
-    time_constant_up: float = 0.0125
+    time_constant_up: float = ranged(0.0125, "(0, inf)")
     """Motor time constant when the command is above the current speed, s."""
-    time_constant_down: float = 0.025
+    time_constant_down: float = ranged(0.025, "(0, inf)")
     """Motor time constant when the command is below the current speed, s."""
-    max_rotor_speed: float = 838.0
+    max_rotor_speed: float = ranged(838.0, "(0, inf)")
     """Motor command clamp, rad/s."""
-    gravity: float = 9.8
+    gravity: float = ranged(9.8, "(0, inf)")
     """Gravity, m/s^2 (RotorS basic.world; empty.world uses 9.8066)."""
-    collision_radius: float = 0.40
+    collision_radius: float = ranged(0.40, "(0, inf)")
     """Horizontal collision radius of the vehicle, m (used by the task for obstacle hits)."""
-    ground_rest_height: float = 0.1
+    ground_rest_height: float = ranged(0.1, "[0, inf)")
     """Height of the body origin above the ground plane when the vehicle stands on its landing gear, m
     (SPEC §1: part of the contact model, not of a task). The task env holds z >= this after every control
     step with the same inelastic, sticking contact as the simulator's plane (position clamped, velocities
@@ -77,25 +180,7 @@ class VehicleConfig:
     simulator (`curiofly.dynamics`) keeps the plane at z = 0."""
 
     def __post_init__(self) -> None:
-        check_positive(
-            self,
-            "mass",
-            "arm_length",
-            "motor_constant",
-            "moment_constant",
-            "time_constant_up",
-            "time_constant_down",
-            "max_rotor_speed",
-            "gravity",
-            "collision_radius",
-        )
-        if len(self.inertia) != 3 or not all(math.isfinite(i) and i > 0 for i in self.inertia):
-            raise ValueError(f"VehicleConfig.inertia must be three finite numbers > 0, got {self.inertia!r}")
-        nonnegative = ("rotor_height", "rotor_drag_coefficient", "rolling_moment_coefficient")
-        for name in (*nonnegative, "ground_rest_height"):
-            value = getattr(self, name)
-            if not (math.isfinite(value) and value >= 0):
-                raise ValueError(f"VehicleConfig.{name} must be a finite number >= 0, got {value!r}")
+        check_ranges(self)
 
     @property
     def hover_rotor_speed(self) -> float:
@@ -107,12 +192,12 @@ class VehicleConfig:
 class SimConfig:
     """Time stepping of the batched simulator."""
 
-    dt: float = 0.01
+    dt: float = ranged(0.01, "(0, inf)")
     """Control step, s: the policy acts at 100 Hz (paper)."""
-    substeps: int = 1
+    substeps: int = ranged(1, "[1, inf)")
     """Rigid-body integration substeps per control step. Default from the accuracy/speed measurement in
     docs/simulator.md."""
-    motor_substeps: int = 10
+    motor_substeps: int = ranged(10, "[1, inf)")
     """Motor-model steps per control step: RotorS's physics step, which sets the motor filter's step and its
     one-step force lag. 10 (1 ms) as the MuJoCo reference; 1 (10 ms) as RotorS's basic.world. Must be a
     multiple of ``substeps``."""
@@ -126,10 +211,8 @@ class SimConfig:
     ``compile`` is None; in training the run's ``env_compile`` decides."""
 
     def __post_init__(self) -> None:
-        check_positive(self, "dt")
-        if not isinstance(self.substeps, int) or self.substeps < 1:
-            raise ValueError(f"SimConfig.substeps must be an int >= 1, got {self.substeps!r}")
-        if not isinstance(self.motor_substeps, int) or self.motor_substeps % self.substeps:
+        check_ranges(self)
+        if self.motor_substeps % self.substeps:
             raise ValueError(
                 f"SimConfig.motor_substeps must be a positive multiple of substeps={self.substeps}, "
                 f"got {self.motor_substeps!r}"
@@ -149,25 +232,22 @@ class SimConfig:
 class MotorLayerConfig:
     """The authors' command layer between the policy's action and the motor model (SPEC §2)."""
 
-    damping_time: float = 0.25
+    damping_time: float = ranged(0.25, "(0, inf)")
     """Time constant of the low-pass filter on sqrt(u), s (same up and down)."""
-    noise_theta: float = 0.15
+    noise_theta: float = ranged(0.15, "[0, 1]")
     """Ornstein-Uhlenbeck mean reversion of the multiplicative motor noise, per control step."""
-    noise_sigma: float = 0.01
+    noise_sigma: float = ranged(0.01, "[0, inf)")
     """Ornstein-Uhlenbeck noise scale, per control step. 0 disables the noise."""
-    speed_scale: float = 1000.0
+    speed_scale: float = ranged(1000.0, "(0, inf)")
     """Motor speed command per unit of thrust command, rad/s."""
-    min_speed: float = 150.0
+    min_speed: float = ranged(150.0, "[0, inf)")
     """Lower clip of the motor speed command, rad/s."""
-    max_speed: float = 800.0
+    max_speed: float = ranged(800.0, "(0, inf)")
     """Upper clip of the motor speed command, rad/s."""
 
     def __post_init__(self) -> None:
-        check_positive(self, "damping_time", "speed_scale", "max_speed")
-        check_range(self, "noise_theta", 0.0, 1.0)
-        if not (math.isfinite(self.noise_sigma) and self.noise_sigma >= 0):
-            raise ValueError(f"MotorLayerConfig.noise_sigma must be >= 0, got {self.noise_sigma!r}")
-        if not (0 <= self.min_speed < self.max_speed):
+        check_ranges(self)
+        if not self.min_speed < self.max_speed:
             raise ValueError(
                 f"MotorLayerConfig.min_speed must be in [0, max_speed={self.max_speed}), "
                 f"got {self.min_speed!r}"
@@ -204,14 +284,6 @@ def _check_choice(obj: object, name: str, allowed: tuple[str, ...]) -> None:
         raise ValueError(f"{type(obj).__name__}.{name} must be one of {allowed}, got {value!r}")
 
 
-def _check_nonnegative(obj: object, *names: str) -> None:
-    """Raise ValueError naming the first field among ``names`` that is not a finite number >= 0."""
-    for name in names:
-        value = getattr(obj, name)
-        if not (isinstance(value, (int, float)) and math.isfinite(value) and value >= 0):
-            raise ValueError(f"{type(obj).__name__}.{name} must be a finite number >= 0, got {value!r}")
-
-
 @dataclass(frozen=True)
 class TaskConfig:
     """Fields shared by the L2FC and Hover tasks (SPEC §3); defaults from the authors' code unless marked.
@@ -220,24 +292,24 @@ class TaskConfig:
     ``action_repeat`` > 1.
     """
 
-    goal: tuple[float, float, float] = (0.0, 0.0, 1.5)
+    goal: tuple[float, float, float] = ranged((0.0, 0.0, 1.5), "(-inf, inf)")
     """Goal position (x, y, z), m. Rewards, yaw target and success region are taken relative to it."""
-    yaw_freeze_half_width: float = 0.5
+    yaw_freeze_half_width: float = ranged(0.5, "(0, inf)")
     """Within this distance of the goal in both x and y, the desired yaw keeps its last value, m."""
-    spawn_yaw_half_range: float = math.pi
+    spawn_yaw_half_range: float = ranged(math.pi, "[0, pi]")
     """Spawn yaw is uniform in [-v, v), rad (SPEC: [-pi, pi))."""
-    spawn_tilt_deg: float = 0.0
+    spawn_tilt_deg: float = ranged(0.0, "[0, 90]")
     """Random spawn tilt: roll and pitch uniform in [-v, v] degrees. 0 (default) spawns level [choice]."""
-    obs_position_resolution: float = 0.01
+    obs_position_resolution: float = ranged(0.01, "[0, inf)")
     """Observed position (obs 0-2) is rounded to multiples of this, m. 0 disables the rounding."""
     goal_distance_obs: Literal["3d", "xy"] = "3d"
     """Observation entry 37: '3d' the Euclidean distance to the goal (the authors' code) [choice]; 'xy'
     the distance in the XY plane, as the paper's text says."""
-    action_resolution: float = 0.0
+    action_resolution: float = ranged(0.0, "[0, inf)")
     """The action is rounded to multiples of this before the command layer (the authors' code rounded the
     sampled action to 0.01). The learner's log-probability keeps the unrounded sample. 0 (default): no
     rounding."""
-    position_truncation: float = 0.0
+    position_truncation: float = ranged(0.0, "[0, inf)")
     """The position that enters the reward terms, the crash rules (obstacle distances included) and the
     success region is truncated towards zero to multiples of this, m (the authors' code truncated it to
     cm: 0.01). The observation, the yaw target and the episode metrics keep the exact position. 0
@@ -248,40 +320,40 @@ class TaskConfig:
     x < g_x (for x > g_x it points away from the goal), and e_psi = psi - psi_d unwrapped (in
     (-3 pi / 2, 3 pi / 2)); the observation's rotation matrix is the same either way for the same psi_d."""
 
-    reward_pos_scale: float = 10.0
+    reward_pos_scale: float = ranged(10.0, "(-inf, inf)")
     """Per-axis position score p = scale (1 - |error| / norm)."""
-    reward_pos_norm_xy: float = 10.0
+    reward_pos_norm_xy: float = ranged(10.0, "(0, inf)")
     """Norm of the x and y position scores, m."""
-    reward_pos_norm_z: float = 5.0
+    reward_pos_norm_z: float = ranged(5.0, "(0, inf)")
     """Norm of the z position score, m."""
-    reward_pos_limit_xy: float = 5.0
+    reward_pos_limit_xy: float = ranged(5.0, "(0, inf)")
     """An x or y error above this scores ``reward_pos_outside`` instead, m."""
-    reward_pos_limit_z: float = 2.0
+    reward_pos_limit_z: float = ranged(2.0, "(0, inf)")
     """A z error above this scores ``reward_pos_outside`` instead, m."""
-    reward_pos_outside: float = -1.0
+    reward_pos_outside: float = ranged(-1.0, "(-inf, inf)")
     """Per-axis score of an axis whose error exceeds its limit."""
-    reward_att_deg_divisor: float = 25.0
+    reward_att_deg_divisor: float = ranged(25.0, "(0, inf)")
     """r_att = -(|roll| + |pitch| + |yaw error|) / divisor, with the angles in degrees."""
-    reward_yaw_weight: float = 1.0
+    reward_yaw_weight: float = ranged(1.0, "[0, inf)")
     """r_yaw = -weight |yaw error| (rad)."""
-    reward_lin_vel_weight: float = 0.3
+    reward_lin_vel_weight: float = ranged(0.3, "(-inf, inf)")
     """r_vel includes +weight ||v|| (the authors' code rewards motion) [choice: as the code]."""
-    reward_ang_vel_weight: float = 0.06
+    reward_ang_vel_weight: float = ranged(0.06, "(-inf, inf)")
     """r_vel includes +weight ||omega||."""
-    reward_progress_xy_weight: float = 0.0
+    reward_progress_xy_weight: float = ranged(0.0, "(-inf, inf)")
     """r_prog includes weight (v_xy . u_xy), u_xy the horizontal unit vector from the vehicle to the goal
     (v in m/s): the horizontal speed towards the goal. Summed over an episode it is weight / dt times
     the horizontal distance gained, a potential-based shaping (Ng et al. 1999) that pays for progress
     and not for lingering. 0 (default): the paper has no such term (this project's shaping, see
     docs/paper-vs-code.md)."""
-    reward_progress_z_weight: float = 0.0
+    reward_progress_z_weight: float = ranged(0.0, "(-inf, inf)")
     """r_prog includes weight v_z sign(goal z - z): the climb (or descent) towards the goal's altitude,
     potential-based like the horizontal part. A ground spawn must climb at full throttle from its first
     step to clear the ground rule (``grace_steps``); this term pays for the climb step by step. 0
     (default): not in the paper."""
-    crash_reward: float = -10.0
+    crash_reward: float = ranged(-10.0, "(-inf, inf)")
     """Reward of a crash step; replaces the whole step reward (see ``terminal_reward``)."""
-    success_reward: float = 500.0
+    success_reward: float = ranged(500.0, "(-inf, inf)")
     """Reward of the success step; replaces the whole step reward (see ``terminal_reward``)."""
     terminal_reward: Literal["replace", "authors"] = "replace"
     """'replace' (default): the crash / success reward replaces the whole step reward (the paper's
@@ -291,26 +363,26 @@ class TaskConfig:
     ``L2FCConfig.obstacle_accumulator``). ``info["reward_terms"]`` still reports the terminal state's
     terms. Truncation (the time limit) is unaffected."""
 
-    max_altitude: float = 5.0
+    max_altitude: float = ranged(5.0, "(0, inf)")
     """Crash when z >= this, m."""
-    arena_half_width: float = 10.0
+    arena_half_width: float = ranged(10.0, "(0, inf)")
     """Crash when |x| or |y| >= this (world frame), m."""
-    max_tilt_deg: float = 80.0
+    max_tilt_deg: float = ranged(80.0, "(0, 180]")
     """Crash when |roll| or |pitch| exceeds this while z <= ``tilt_check_altitude``, degrees."""
-    tilt_check_altitude: float = 0.4
+    tilt_check_altitude: float = ranged(0.4, "[0, inf)")
     """Altitude at or below which the tilt rule applies, m."""
-    ground_altitude: float = 0.2
+    ground_altitude: float = ranged(0.2, "[0, inf)")
     """Crash when z <= this after the grace period, m."""
-    grace_steps: int = 20
+    grace_steps: int = ranged(20, "[0, inf)")
     """The ground rule applies from step ``grace_steps + 1`` of an episode on (the authors' 20 steps)."""
 
-    success_half_width_xy: float = 0.5
+    success_half_width_xy: float = ranged(0.5, "(0, inf)")
     """Success region: |x - goal_x| and |y - goal_y| below this, m."""
-    success_half_height: float = 0.25
+    success_half_height: float = ranged(0.25, "(0, inf)")
     """Success region: |z - goal_z| below this, m."""
-    success_max_yaw_error: float = 0.1
+    success_max_yaw_error: float = ranged(0.1, "(0, inf)")
     """Success region: |yaw error| below this, rad."""
-    hold_steps: int = 200
+    hold_steps: int = ranged(200, "[1, inf)")
     """Steps inside the success region that end the episode with success (2 s at 100 Hz) [choice: 200]."""
     hold_consecutive: bool = False
     """True: the steps must be consecutive (leaving restarts the count). False (default): counted within
@@ -323,17 +395,17 @@ class TaskConfig:
     success_yaw_signed: bool = False
     """Compare the signed yaw error e_psi < ``success_max_yaw_error`` in the success region, as the
     authors' code did (any large negative error passes). False (default): |e_psi|."""
-    time_limit: int = 3000
+    time_limit: int = ranged(3000, "[1, inf)")
     """Episodes are truncated (not terminated) after this many steps (30 s at 100 Hz) [choice]."""
-    action_repeat: int = 1
+    action_repeat: int = ranged(1, "[1, inf)")
     """Environment steps per action (the authors ran 2). Terminal events of every sub-step are kept."""
 
     motor: MotorLayerConfig = MotorLayerConfig()
     """The motor command layer between action and motor model (SPEC §2)."""
 
-    visitation_half_width: float = 10.0
+    visitation_half_width: float = ranged(10.0, "(0, inf)")
     """The visitation grid covers [-v, v]^2 m of the XY plane."""
-    visitation_cell: float = 0.1
+    visitation_cell: float = ranged(0.1, "(0, inf)")
     """Cell size of the visitation grid, m."""
 
     @property
@@ -347,53 +419,7 @@ class TaskConfig:
         return None
 
     def __post_init__(self) -> None:
-        finite = all(isinstance(g, (int, float)) and math.isfinite(g) for g in self.goal)
-        if len(self.goal) != 3 or not finite:
-            raise ValueError(f"{type(self).__name__}.goal must be three finite numbers, got {self.goal!r}")
-        check_positive(
-            self,
-            "yaw_freeze_half_width",
-            "reward_pos_norm_xy",
-            "reward_pos_norm_z",
-            "reward_pos_limit_xy",
-            "reward_pos_limit_z",
-            "reward_att_deg_divisor",
-            "max_altitude",
-            "arena_half_width",
-            "max_tilt_deg",
-            "success_half_width_xy",
-            "success_half_height",
-            "success_max_yaw_error",
-            "visitation_half_width",
-            "visitation_cell",
-        )
-        _check_nonnegative(
-            self,
-            "obs_position_resolution",
-            "action_resolution",
-            "position_truncation",
-            "reward_yaw_weight",
-            "tilt_check_altitude",
-            "ground_altitude",
-        )
-        check_range(self, "spawn_yaw_half_range", 0.0, math.pi)
-        check_range(self, "spawn_tilt_deg", 0.0, 90.0)
-        signed = (
-            "reward_pos_scale",
-            "reward_pos_outside",
-            "reward_lin_vel_weight",
-            "reward_ang_vel_weight",
-            "reward_progress_xy_weight",
-            "reward_progress_z_weight",
-        )
-        for name in (*signed, "crash_reward", "success_reward"):
-            value = getattr(self, name)
-            if not (isinstance(value, (int, float)) and math.isfinite(value)):
-                raise ValueError(f"{type(self).__name__}.{name} must be a finite number, got {value!r}")
-        check_int(self, "grace_steps", 0)
-        check_int(self, "hold_steps", 1)
-        check_int(self, "time_limit", 1)
-        check_int(self, "action_repeat", 1)
+        check_ranges(self)
         for name in ("hold_consecutive", "hold_across_episodes", "success_yaw_signed"):
             if not isinstance(getattr(self, name), bool):
                 raise ValueError(f"{type(self).__name__}.{name} must be a bool, got {getattr(self, name)!r}")
@@ -423,56 +449,56 @@ class TaskConfig:
 class L2FCConfig(TaskConfig):
     """Task L2FC: reach and hold the goal from a spawn on the 5..10 m ring past three obstacles (SPEC §3)."""
 
-    spawn_inner_half_width: float = 5.0
+    spawn_inner_half_width: float = ranged(5.0, "(0, inf)")
     """Inner half-width of the square spawn ring, m: cells of the 4 x 4 grid outside its central four."""
-    spawn_outer_half_width: float = 10.0
+    spawn_outer_half_width: float = ranged(10.0, "(0, inf)")
     """Outer half-width of the square spawn ring, m."""
     stagger_sectors: bool = True
     """True: copy i starts its cycle at cell (i mod 12) + 1, so a batch covers all cells from the first
     reset; False: every copy starts at cell 1. Each copy then cycles 1..12, one cell per reset. (Ours:
     the authors ran one env, whose cycle started at cell 1; declared in docs/paper-vs-code.md.)"""
-    ground_spawn_probability: float = 0.5
+    ground_spawn_probability: float = ranged(0.5, "[0, 1]")
     """Probability of a spawn on the ground (at ``ground_spawn_z``)."""
-    ground_spawn_z: float = 0.1
+    ground_spawn_z: float = ranged(0.1, "[0, inf)")
     """Altitude of a ground spawn, m."""
-    spawn_z_range: tuple[float, float] = (0.1, 3.0)
+    spawn_z_range: tuple[float, float] = ranged((0.1, 3.0), "[0, inf)")
     """An air spawn has z uniform in this range, m."""
 
-    obstacles: int = 3
+    obstacles: int = ranged(3, "[0, 3]")
     """Number of obstacles, 0..3 (the observation has three slots; unused slots read zero)."""
-    obstacle_radius: float = 0.25
+    obstacle_radius: float = ranged(0.25, "(0, inf)")
     """Radius of the vertical cylinders, m. A hit: XY distance below radius + vehicle collision radius."""
-    obstacle_fraction_numerators: tuple[int, int] = (10, 44)
+    obstacle_fraction_numerators: tuple[int, int] = ranged((10, 44), "[0, inf)")
     """Obstacle j sits at f_j p_spawn + o_j with f_j drawn uniformly from {lo, ..., hi} / denominator."""
-    obstacle_fraction_denominator: int = 50
+    obstacle_fraction_denominator: int = ranged(50, "[1, inf)")
     """Denominator of the fractions f_j."""
     obstacle_first_on_line: bool = True
     """True: the first obstacle has no offset (it lies on the line from spawn to goal)."""
-    obstacle_offset_half_width: float = 2.0
+    obstacle_offset_half_width: float = ranged(2.0, "[0, inf)")
     """Offsets o_j are uniform in [-v, v]^2, m."""
-    obstacle_min_separation: float = 0.75
+    obstacle_min_separation: float = ranged(0.75, "[0, inf)")
     """Minimum XY distance between obstacles, m."""
-    obstacle_min_dist_spawn: float = 1.0
+    obstacle_min_dist_spawn: float = ranged(1.0, "[0, inf)")
     """Minimum XY distance of an obstacle from the spawn point, m (checked for the first obstacle too,
     unless ``obstacle_check_first`` is False)."""
-    obstacle_min_dist_goal: float = 1.0
+    obstacle_min_dist_goal: float = ranged(1.0, "[0, inf)")
     """Minimum XY distance of an obstacle from the goal (the origin by default), m."""
     obstacle_check_first: bool = True
     """Check the first obstacle's distances to the spawn point and the goal like the others'. False: skip
     them, as the authors' code did (the first obstacle could then spawn inside the vehicle: an obstacle
     hit on the first step)."""
-    obstacle_max_draws: int = 1000
+    obstacle_max_draws: int = ranged(1000, "[1, inf)")
     """Redraws of an obstacle before placement gives up with an error (a sign of impossible constraints)."""
-    reward_obstacle_weight: float = 0.01
+    reward_obstacle_weight: float = ranged(0.01, "[0, inf)")
     """r_obs = weight D / mean(D): D the sum of XY distances to the obstacles, the mean over the episode."""
-    reward_obstacle_mean_floor: float = 1e-6
+    reward_obstacle_mean_floor: float = ranged(1e-6, "(0, inf)")
     """Floor of the running mean of D in r_obs."""
-    reward_near_weight: float = 0.0
+    reward_near_weight: float = ranged(0.0, "[0, inf)")
     """r_near = -weight sum_j max(0, 1 - c_j / reward_near_margin), c_j the clearance to obstacle j (XY
     distance to its centre minus the hit distance, radius + vehicle collision radius): a penalty that
     grows as the vehicle closes in on an obstacle, before the hit ends the episode. 0 (default): the paper
     has no such term (this project's shaping, docs/paper-vs-code.md)."""
-    reward_near_margin: float = 1.0
+    reward_near_margin: float = ranged(1.0, "(0, inf)")
     """Clearance below which r_near starts, m."""
     obstacle_accumulator: Literal["episode", "leaky"] = "episode"
     """r_obs's accumulator. 'episode' (default): D is this step's sum of the three XY distances, its running
@@ -502,28 +528,15 @@ class L2FCConfig(TaskConfig):
         )
 
     def __post_init__(self) -> None:
-        super().__post_init__()
-        check_positive(self, "spawn_inner_half_width", "spawn_outer_half_width", "obstacle_radius")
-        _check_nonnegative(
-            self,
-            "ground_spawn_z",
-            "obstacle_offset_half_width",
-            "obstacle_min_separation",
-            "obstacle_min_dist_spawn",
-            "obstacle_min_dist_goal",
-            "reward_obstacle_weight",
-            "reward_near_weight",
-        )
-        check_positive(self, "reward_obstacle_mean_floor", "reward_near_margin")
+        super().__post_init__()  # checks every field's range, this class's too
         if not self.spawn_inner_half_width < self.spawn_outer_half_width <= self.arena_half_width:
             raise ValueError(
                 "L2FCConfig.spawn_outer_half_width must be > spawn_inner_half_width "
                 f"({self.spawn_inner_half_width}) and <= arena_half_width ({self.arena_half_width}), "
                 f"got {self.spawn_outer_half_width!r}"
             )
-        check_range(self, "ground_spawn_probability", 0.0, 1.0)
         low, high = self.spawn_z_range
-        if not (math.isfinite(low) and math.isfinite(high) and 0 <= low <= high < self.max_altitude):
+        if not low <= high < self.max_altitude:
             raise ValueError(
                 f"L2FCConfig.spawn_z_range must satisfy 0 <= low <= high < max_altitude={self.max_altitude}, "
                 f"got {self.spawn_z_range!r}"
@@ -532,11 +545,8 @@ class L2FCConfig(TaskConfig):
             raise ValueError(
                 f"L2FCConfig.ground_spawn_z must be below max_altitude, got {self.ground_spawn_z}"
             )
-        check_int(self, "obstacles", 0, 3)
-        check_int(self, "obstacle_fraction_denominator", 1)
-        check_int(self, "obstacle_max_draws", 1)
         lo, hi = self.obstacle_fraction_numerators
-        if not (isinstance(lo, int) and isinstance(hi, int) and 0 <= lo <= hi):
+        if not lo <= hi:
             raise ValueError(
                 f"L2FCConfig.obstacle_fraction_numerators must be ints 0 <= lo <= hi, "
                 f"got {self.obstacle_fraction_numerators!r}"
@@ -551,16 +561,14 @@ class L2FCConfig(TaskConfig):
 class HoverConfig(TaskConfig):
     """Task Hover: the L2FC vehicle, reward and success, no obstacles, spawn within 2 m of the goal."""
 
-    spawn_radius: float = 2.0
+    spawn_radius: float = ranged(2.0, "(0, inf)")
     """Spawn uniformly in the ball of this radius around the goal, m."""
-    spawn_min_z: float = 0.5
+    spawn_min_z: float = ranged(0.5, "[0, inf)")
     """Spawn points below this altitude are redrawn, m (keeps spawns clear of the ground and tilt rules;
     Hover is this project's task, declared in docs/paper-vs-code.md)."""
 
     def __post_init__(self) -> None:
         super().__post_init__()
-        check_positive(self, "spawn_radius")
-        _check_nonnegative(self, "spawn_min_z")
         if self.spawn_min_z >= self.goal[2] + self.spawn_radius:
             raise ValueError(
                 f"HoverConfig.spawn_min_z must be below goal z + spawn_radius "

@@ -34,21 +34,32 @@ class NonFiniteError(RuntimeError):
     """
 
     def __init__(
-        self, quantity: str, value: float, iteration: int | None = None, last_good: Path | None = None
+        self,
+        quantity: str,
+        value: float,
+        iteration: int | None = None,
+        last_good: Path | None = None,
+        stopped: bool = False,
     ) -> None:
         self.quantity, self.value, self.iteration, self.last_good = quantity, value, iteration, last_good
-        text = f"{quantity} is {value}" if iteration is None else f"iteration {iteration}: {quantity} is {value}"
-        if last_good is not None:
-            text += f"; the run stopped without saving that state; last good checkpoint: {last_good}"
+        self.stopped = stopped
+        text = f"{quantity} is {value}"
+        if iteration is not None:
+            text = f"iteration {iteration}: {text}"
+        if stopped:
+            text += "; the run stopped without saving that state; " + (
+                f"last good checkpoint: {last_good}" if last_good else "it had no checkpoint yet"
+            )
         super().__init__(text)
 
     def at(self, iteration: int) -> NonFiniteError:
         """The same error, at ``iteration`` (the 1-based number of the iteration that produced it)."""
-        return NonFiniteError(self.quantity, self.value, iteration, self.last_good)
+        return NonFiniteError(self.quantity, self.value, iteration, self.last_good, self.stopped)
 
     def saved_last(self, checkpoint: Path | None) -> NonFiniteError:
-        """The same error, naming the last good checkpoint (None: the run has none yet)."""
-        return NonFiniteError(self.quantity, self.value, self.iteration, checkpoint)
+        """The same error from the run loop, which stopped, naming the last good checkpoint (None: the
+        run had none yet)."""
+        return NonFiniteError(self.quantity, self.value, self.iteration, checkpoint, stopped=True)
 
 
 @runtime_checkable
@@ -92,5 +103,6 @@ class Agent(Protocol):
         ...
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
-        """Restore a `state_dict`; the env restarts from fresh episodes."""
+        """Restore a `state_dict`: with the env's state in it, exactly where it was saved (the same
+        episodes in flight); without, the env restarts from fresh episodes."""
         ...

@@ -244,11 +244,11 @@ class PPO:
         # and gradient norm (a NaN or inf of any minibatch survives the sum) and the norm of every
         # parameter after the last step (no sync per minibatch).
         param_norms = torch.stack(torch._foreach_norm([p.detach() for p in self.all_params]))
-        watched = torch.cat((totals / max(count, 1), param_norms)).tolist()
-        stats = watched[: len(totals)]
+        watched: list[float] = torch.cat((totals / max(count, 1), param_norms)).tolist()
+        mean_stats = watched[: len(totals)]
         if not all(map(math.isfinite, watched)):
-            raise self._non_finite(stats, watched[len(totals) :])
-        means = LossStats.unpack(stats)
+            raise self._non_finite(mean_stats, watched[len(totals) :])
+        means = LossStats.unpack(mean_stats)
         ev = explained_variance(batch.values_old, batch.returns).tolist()
         out = {
             "loss/policy": means.policy,

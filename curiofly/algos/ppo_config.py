@@ -2,11 +2,10 @@
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 from typing import Literal
 
-from curiofly.config import check_int, check_positive
+from curiofly.config import check_ranges, ranged
 
 __all__ = ["PPOConfig"]
 
@@ -15,32 +14,32 @@ __all__ = ["PPOConfig"]
 class PPOConfig:
     """PPO with one or two value heads (SPEC §5); defaults are the paper's and the authors' code's."""
 
-    gamma: float = 0.99
+    gamma: float = ranged(0.99, "[0, 1]")
     """Discount factor, for both heads."""
-    gae_lambda: float = 0.95
+    gae_lambda: float = ranged(0.95, "[0, 1]")
     """GAE lambda, for both heads."""
-    clip_eps: float = 0.2
+    clip_eps: float = ranged(0.2, "(0, inf)")
     """Clip range epsilon of the surrogate objective."""
-    ent_coef: float = 0.01
+    ent_coef: float = ranged(0.01, "[0, inf)")
     """Entropy bonus coefficient (a constant term while sigma is fixed)."""
-    vf_coef: float = 1.0
+    vf_coef: float = ranged(1.0, "[0, inf)")
     """Coefficient of each head's squared-error value loss."""
-    epochs: int = 15
+    epochs: int = ranged(15, "[1, inf)")
     """Passes over the rollout per update."""
-    minibatch_size: int = 512
+    minibatch_size: int = ranged(512, "[1, inf)")
     """Samples per Adam step."""
-    lr: float = 3e-4
+    lr: float = ranged(3e-4, "(0, inf)")
     """Adam learning rate of the policy and the extrinsic value (constant unless anneal_lr)."""
-    lr_int: float = 3e-4
+    lr_int: float = ranged(3e-4, "(0, inf)")
     """Adam learning rate of the curiosity value head, which has its own optimiser."""
-    adam_eps: float = 1e-5
+    adam_eps: float = ranged(1e-5, "(0, inf)")
     """Adam epsilon of both optimisers."""
     anneal_lr: bool = False
     """Decay both learning rates linearly to 0 over the run (the paper: constant)."""
     grad_clip: Literal["per-tensor", "global", "none"] = "per-tensor"
     """'per-tensor': each parameter tensor's gradient clipped to max_grad_norm separately (the authors'
     code) [choice]; 'global': one norm over each optimiser's parameters; 'none'."""
-    max_grad_norm: float = 0.05
+    max_grad_norm: float = ranged(0.05, "(0, inf)")
     """Norm bound of the gradient clip."""
     norm_adv: bool = True
     """Standardise the policy advantages over each update's batch."""
@@ -57,17 +56,7 @@ class PPOConfig:
     compile at the start of the run, cached on disk for later runs (figures: docs/performance.md)."""
 
     def __post_init__(self) -> None:
-        for name in ("gamma", "gae_lambda"):
-            value = getattr(self, name)
-            if not (isinstance(value, (int, float)) and 0.0 <= value <= 1.0):
-                raise ValueError(f"PPOConfig.{name} must be in [0, 1], got {value!r}")
-        check_positive(self, "clip_eps", "lr", "lr_int", "adam_eps", "max_grad_norm")
-        for name in ("ent_coef", "vf_coef"):
-            value = getattr(self, name)
-            if not (isinstance(value, (int, float)) and math.isfinite(value) and value >= 0):
-                raise ValueError(f"PPOConfig.{name} must be a finite number >= 0, got {value!r}")
-        check_int(self, "epochs", 1)
-        check_int(self, "minibatch_size", 1)
+        check_ranges(self)
         if self.grad_clip not in ("per-tensor", "global", "none"):
             raise ValueError(
                 f"PPOConfig.grad_clip must be 'per-tensor', 'global' or 'none', got {self.grad_clip!r}"

@@ -263,7 +263,7 @@ def _check_finite(model: SAC, sb3_logger: _WindowLogger, iteration: int) -> None
     if sb3_logger.non_finite is not None:
         name, value = sb3_logger.non_finite
         raise NonFiniteError(f"SAC {name.replace('loss/', '')} loss", value, iteration)
-    named = list(model.policy.named_parameters())
+    named: list[tuple[str, Tensor]] = list(model.policy.named_parameters())
     if model.log_ent_coef is not None:
         named.append(("log_ent_coef", model.log_ent_coef))
     norms = torch.stack(torch._foreach_norm([p.detach() for _, p in named])).tolist()

@@ -12,7 +12,7 @@ import math
 from dataclasses import dataclass, field
 from typing import Any
 
-from curiofly.config import check_int, check_positive
+from curiofly.config import check_ranges, ranged
 
 __all__ = ["SACAlgo", "SACConfig"]
 
@@ -41,55 +41,46 @@ def _auto_or_number(obj: object, name: str, allow_auto_init: bool) -> str | floa
 class SACConfig:
     """Stable-Baselines3 SAC hyperparameters; the defaults are SB3's (the paper ran them, SPEC §8)."""
 
-    learning_rate: float = 3e-4
+    learning_rate: float = ranged(3e-4, "(0, inf)")
     """Adam learning rate of actor, critics and entropy coefficient (constant)."""
-    buffer_size: int = 1_000_000
+    buffer_size: int = ranged(1_000_000, "[1, inf)")
     """Replay buffer capacity in transitions (shared by all copies)."""
-    learning_starts: int = 100
+    learning_starts: int = ranged(100, "[0, inf)")
     """Env steps of uniform random actions before the first gradient step."""
-    batch_size: int = 256
+    batch_size: int = ranged(256, "[1, inf)")
     """Transitions per gradient step."""
-    tau: float = 0.005
+    tau: float = ranged(0.005, "(0, 1]")
     """Polyak coefficient of the target critics' soft update."""
-    gamma: float = 0.99
+    gamma: float = ranged(0.99, "[0, 1]")
     """Discount factor."""
-    train_freq: int = 1
+    train_freq: int = ranged(1, "[1, inf)")
     """Steps of the vector env between gradient phases (each step is num_envs transitions)."""
-    gradient_steps: int = 1
+    gradient_steps: int = ranged(1, "[-1, inf)")
     """Gradient steps per gradient phase; -1: as many as transitions collected since the last one."""
-    n_steps: int = 1
+    n_steps: int = ranged(1, "[1, inf)")
     """Steps of the n-step return (1: plain one-step TD targets, SB3's default)."""
     ent_coef: str = "auto"
     """Entropy coefficient: 'auto' (learned, starting at 1), 'auto_<init>' (learned from init) or a
     fixed number such as '0.1'."""
-    target_update_interval: int = 1
+    target_update_interval: int = ranged(1, "[1, inf)")
     """Gradient steps between soft updates of the target critics."""
     target_entropy: str = "auto"
     """Target entropy of the learned coefficient: 'auto' (-action dimension = -4) or a number."""
     use_sde: bool = False
     """Generalised state-dependent exploration instead of the Gaussian's independent noise."""
-    sde_sample_freq: int = -1
+    sde_sample_freq: int = ranged(-1, "[-1, inf)")
     """With use_sde: resample the exploration matrix every this many steps (-1: once per rollout)."""
     use_sde_at_warmup: bool = False
     """With use_sde: use it instead of uniform random actions before learning_starts."""
-    net_arch: tuple[int, ...] = (256, 256)
+    net_arch: tuple[int, ...] = ranged((256, 256), "[1, inf)")
     """Hidden layer widths of the actor and of each of the two critics (ReLU)."""
 
     def __post_init__(self) -> None:
-        check_positive(self, "learning_rate", "tau")
-        if not (isinstance(self.gamma, (int, float)) and 0.0 <= self.gamma <= 1.0):
-            raise ValueError(f"SACConfig.gamma must be in [0, 1], got {self.gamma!r}")
-        if self.tau > 1:
-            raise ValueError(f"SACConfig.tau must be in (0, 1], got {self.tau!r}")
-        for name in ("buffer_size", "batch_size", "train_freq", "n_steps", "target_update_interval"):
-            check_int(self, name, 1)
-        check_int(self, "learning_starts", 0)
-        check_int(self, "gradient_steps", -1)
-        check_int(self, "sde_sample_freq", -1)
+        check_ranges(self)
+        if self.gradient_steps == 0:
+            raise ValueError("SACConfig.gradient_steps must be -1 or >= 1, got 0")
         _auto_or_number(self, "ent_coef", allow_auto_init=True)
         _auto_or_number(self, "target_entropy", allow_auto_init=False)
-        if not self.net_arch or not all(isinstance(w, int) and w >= 1 for w in self.net_arch):
-            raise ValueError(f"SACConfig.net_arch must be one or more widths >= 1, got {self.net_arch!r}")
 
     def sb3_kwargs(self) -> dict[str, Any]:
         """Keyword arguments of ``stable_baselines3.SAC`` (besides policy, env, seed and device)."""
@@ -104,7 +95,7 @@ class SACConfig:
 class SACAlgo:
     """SAC as the run's algorithm: SB3's hyperparameters, the metrics window, the checkpoint's content."""
 
-    window_steps: int = 16384
+    window_steps: int = ranged(16384, "[1, inf)")
     """Environment steps per metrics row ('iteration'): PPO's rollout size, so the curves of both
     algorithms line up (16384; on the command line the preset's PPO rollout, e.g. 4096 for hover)."""
     checkpoint_replay_buffer: bool = True
@@ -115,7 +106,7 @@ class SACAlgo:
     """SB3 SAC hyperparameters."""
 
     def __post_init__(self) -> None:
-        check_int(self, "window_steps", 1)
+        check_ranges(self)
 
     @property
     def name(self) -> str:

@@ -10,7 +10,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Literal
 
-from curiofly.config import check_int, check_positive, check_range
+from curiofly.config import check_ranges, ranged
 
 __all__ = ["HCM_STATE_INDICES", "ComputeDtype", "HCMConfig", "ICMConfig"]
 
@@ -24,17 +24,6 @@ def _check_choice(obj: object, name: str, allowed: tuple[object, ...]) -> None:
     value = getattr(obj, name)
     if value not in allowed:
         raise ValueError(f"{type(obj).__name__}.{name} must be one of {allowed}, got {value!r}")
-
-
-def _check_training(obj: object) -> None:
-    for name in ("buffer_size", "train_every", "batch_size", "inference_chunk"):
-        check_int(obj, name, 1)
-    check_int(obj, "train_steps", 0)
-    check_positive(obj, "learning_rate", "grad_clip")
-    rd = obj.round_decimals  # type: ignore[attr-defined]
-    if rd is not None and (not isinstance(rd, int) or isinstance(rd, bool) or not 0 <= rd <= 6):
-        raise ValueError(f"{type(obj).__name__}.round_decimals must be None or an int in [0, 6], got {rd!r}")
-    _check_choice(obj, "compute_dtype", ("float32", "bfloat16", "auto"))
 
 
 @dataclass(frozen=True)
@@ -53,44 +42,41 @@ class ICMConfig:
     bonus_form: Literal["mean_squared", "norm"] = "mean_squared"
     """'mean_squared': r_int = eta * ½ mean((φ̂ - φ)²), the form the authors' eta = 12 was tuned for.
     'norm': the paper's r_int = eta / 2 * ‖φ̂ - φ‖ (Euclidean norm over the features)."""
-    eta: float = 12.0
+    eta: float = ranged(12.0, "(0, inf)")
     """Scale of the bonus. The authors' 12 = ALPHA1 1 x pathak coefficient 2 x second coefficient 6."""
-    beta: float = 0.7
+    beta: float = ranged(0.7, "[0, 1]")
     """Weight of the forward loss in the training loss (1 - beta) L_I + beta L_F."""
-    hidden: int = 128
+    hidden: int = ranged(128, "[1, inf)")
     """Width of the encoder layers, of φ, and of the inverse and forward models (the authors' 128)."""
-    encoder_layers: int = 2
+    encoder_layers: int = ranged(2, "[1, inf)")
     """Number of Linear + ReLU layers of the encoder (the authors' 2)."""
-    buffer_size: int = 65536
+    buffer_size: int = ranged(65536, "[1, inf)")
     """FIFO capacity of the transition buffer, in transitions."""
-    train_every: int = 2
+    train_every: int = ranged(2, "[1, inf)")
     """Train when the PPO update number (0-based) is a multiple of this (HCM's schedule, as ran)."""
-    train_steps: int = 100
+    train_steps: int = ranged(100, "[0, inf)")
     """Adam steps per scheduled training."""
-    batch_size: int = 512
+    batch_size: int = ranged(512, "[1, inf)")
     """Minibatch size of each Adam step, drawn uniformly with replacement from the buffer."""
-    learning_rate: float = 1e-4
+    learning_rate: float = ranged(1e-4, "(0, inf)")
     """Adam learning rate."""
-    grad_clip: float = 40.0
+    grad_clip: float = ranged(40.0, "(0, inf)")
     """Global-norm gradient clip of the whole ICM."""
-    round_decimals: int | None = 2
+    round_decimals: int | None = ranged(2, "[0, 6]")
     """Round the observations fed to ICM to this many decimals (the authors' 2); None disables."""
     compute_dtype: ComputeDtype = "float32"
     """Matmul precision: 'float32'; 'bfloat16' autocast; 'auto' = bfloat16 on a CPU with native bfloat16
     (AMX / AVX512-BF16), else float32. ICM is cheap, so exact float32 is the default."""
-    inference_chunk: int = 65536
+    inference_chunk: int = ranged(65536, "[1, inf)")
     """Transitions per forward pass when computing the bonus of a block (bounds temporary memory)."""
 
     def __post_init__(self) -> None:
+        check_ranges(self)
         _check_choice(self, "variant", ("paper", "authors"))
         _check_choice(self, "bonus_form", ("mean_squared", "norm"))
         if self.variant == "authors" and self.bonus_form != "mean_squared":
             raise ValueError("ICMConfig.bonus_form must be 'mean_squared' when variant='authors'")
-        check_positive(self, "eta")
-        check_range(self, "beta", 0.0, 1.0)
-        check_int(self, "hidden", 1)
-        check_int(self, "encoder_layers", 1)
-        _check_training(self)
+        _check_choice(self, "compute_dtype", ("float32", "bfloat16", "auto"))
 
 
 @dataclass(frozen=True)
@@ -104,22 +90,22 @@ class HCMConfig:
     r_int,t±x with weight kappa^x (/ n).
     """
 
-    segment_length: int = 100
+    segment_length: int = ranged(100, "[2, inf)")
     """n: environment steps per segment (1 s at 100 Hz). Even, since the encoder is a stride-2
     convolution. With the task's action_repeat R > 1, HCM works on the n / R observations of a segment
     (which must be even) and ``kappa`` applies per environment step (`hcm_config_for_repeat`)."""
-    ensemble_size: int = 5
+    ensemble_size: int = ranged(5, "[1, inf)")
     """Networks per sub-module kind: this many of A and as many of B, independently initialised."""
-    alpha: float = 2.4
+    alpha: float = ranged(2.4, "(0, inf)")
     """alpha: scale of the curiosity reward. 2.4 = the authors' effective 12 / 5 [choice]."""
-    beta: float = 0.7
+    beta: float = ranged(0.7, "[0, 1]")
     """Weight of the forward loss: (1 - beta) L_I + beta L_F, in training and in the paper's bonus."""
     bonus_form: Literal["paper", "code"] = "paper"
     """Bonus of each network: 'paper' (1 - beta) L_I + beta L_F; 'code' the authors' unweighted L_I + L_F."""
     ensemble_average: Literal["all", "first"] = "all"
     """'all': alpha x mean of all 2K bonuses (paper). 'first': alpha x mean of the first network of each
     kind only, the authors' list-concatenation slip (with alpha 2.4 it reproduces what they ran)."""
-    kappa: float = 0.9
+    kappa: float = ranged(0.9, "(0, 1)")
     """Decay of the spread: the bonus of step t adds to r_int,t±x with weight kappa^x, x = 0 ... n - 1
     (x in environment steps)."""
     spread_divide_by_n: bool = True
@@ -142,18 +128,18 @@ class HCMConfig:
     have their whole future. False: those steps are trained at once, without the bonus of the centres
     among the last n - 1 steps and of their spread, so about 2n / T of every rollout gets almost no
     curiosity, by position rather than novelty (curiofly 0.1's behaviour). Needs carry_over."""
-    feature_channels: int = 8
+    feature_channels: int = ranged(8, "[1, inf)")
     """Output channels of the encoder's convolution (kernel 2, stride 2): φ has channels x n/2 features."""
-    hidden: int = 256
+    hidden: int = ranged(256, "[1, inf)")
     """Width of the hidden layer of the inverse and of the forward model."""
-    buffer_size: int = 65536
+    buffer_size: int = ranged(65536, "[1, inf)")
     """FIFO capacity of the segment buffer, in segments."""
-    train_every: int = 2
+    train_every: int = ranged(2, "[1, inf)")
     """Train when the PPO update number (0-based) is a multiple of this. The authors meant 4, but a
     counter advanced twice per update made it every 2: default 2, as ran [choice]."""
-    train_steps: int = 100
+    train_steps: int = ranged(100, "[0, inf)")
     """Adam steps per scheduled training, for each of the 2K networks."""
-    batch_size: int = 512
+    batch_size: int = ranged(512, "[1, inf)")
     """Minibatch size, drawn uniformly with replacement, independently for each of the K members (member
     k of A and member k of B share theirs: they read the same stored segments)."""
     background_training: Literal["off", "exact", "overlap"] = "overlap"
@@ -168,11 +154,11 @@ class HCMConfig:
     three modes: docs/performance.md, "Figures by setting"). The train_* metrics
     of a training arrive with the next update() ('exact') or the next training's update() ('overlap').
     (A config.json of an older run may hold false / true here: read as 'off' / 'exact'.)"""
-    learning_rate: float = 1e-4
+    learning_rate: float = ranged(1e-4, "(0, inf)")
     """Adam learning rate."""
-    grad_clip: float = 40.0
+    grad_clip: float = ranged(40.0, "(0, inf)")
     """Global-norm gradient clip, applied to each network separately."""
-    round_decimals: int | None = 2
+    round_decimals: int | None = ranged(2, "[0, 6]")
     """Round positions and orientations of the curiosity state to this many decimals (the authors' 2),
     for both the bonus and training; None disables."""
     compute_dtype: ComputeDtype = "auto"
@@ -180,22 +166,15 @@ class HCMConfig:
     convolutions and reconstruction terms that touch raw positions, and all losses, stay float32);
     'auto' = bfloat16 on a CPU with native bfloat16 (AMX / AVX512-BF16), else float32. Bonuses stay
     within 1e-4 (relative) of float32; the speed-up: docs/performance.md, "Figures by setting"."""
-    inference_chunk: int = 512
+    inference_chunk: int = ranged(512, "[1, inf)")
     """Segments per forward pass when computing the bonus of a block (bounds temporary memory)."""
-    state_indices: tuple[int, ...] = HCM_STATE_INDICES
+    state_indices: tuple[int, ...] = ranged(HCM_STATE_INDICES, "[0, inf)")
     """Observation entries of the curiosity state; the first three must be the position (for F_WP)."""
 
     def __post_init__(self) -> None:
-        n = self.segment_length
-        if not isinstance(n, int) or isinstance(n, bool) or n < 2 or n % 2:
-            raise ValueError(f"HCMConfig.segment_length must be an even int >= 2, got {n!r}")
-        check_int(self, "ensemble_size", 1)
-        check_int(self, "feature_channels", 1)
-        check_int(self, "hidden", 1)
-        check_positive(self, "alpha")
-        check_range(self, "beta", 0.0, 1.0)
-        if not (isinstance(self.kappa, (int, float)) and 0.0 < self.kappa < 1.0):
-            raise ValueError(f"HCMConfig.kappa must be in (0, 1), got {self.kappa!r}")
+        check_ranges(self)
+        if self.segment_length % 2:
+            raise ValueError(f"HCMConfig.segment_length must be even, got {self.segment_length!r}")
         _check_choice(self, "bonus_form", ("paper", "code"))
         _check_choice(self, "ensemble_average", ("all", "first"))
         _check_choice(self, "reward_segment", ("paper", "code"))
@@ -203,7 +182,7 @@ class HCMConfig:
             object.__setattr__(self, "background_training", "exact" if self.background_training else "off")
         _check_choice(self, "background_training", ("off", "exact", "overlap"))
         idx = self.state_indices
-        if len(idx) < 3 or any(not isinstance(i, int) or i < 0 for i in idx) or len(set(idx)) != len(idx):
+        if len(idx) < 3 or len(set(idx)) != len(idx):
             raise ValueError(
                 f"HCMConfig.state_indices must be >= 3 distinct non-negative ints, got {self.state_indices!r}"
             )
@@ -212,7 +191,7 @@ class HCMConfig:
                 "HCMConfig.complete_bonus needs carry_over (the held-over steps' future "
                 "centres need the previous rollout's steps); set complete_bonus=False"
             )
-        _check_training(self)
+        _check_choice(self, "compute_dtype", ("float32", "bfloat16", "auto"))
 
     @property
     def window(self) -> int:

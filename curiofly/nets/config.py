@@ -2,11 +2,10 @@
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 from typing import Literal
 
-from curiofly.config import check_int, check_positive
+from curiofly.config import check_ranges, ranged
 
 __all__ = ["NetConfig"]
 
@@ -15,39 +14,33 @@ __all__ = ["NetConfig"]
 class NetConfig:
     """The paper's networks (SPEC §4): policy, extrinsic value and curiosity value, split input."""
 
-    hidden: int = 256
+    hidden: int = ranged(256, "[1, inf)")
     """Width of both hidden layers of each network."""
-    split: int = 28
+    split: int = ranged(28, "[1, inf)")
     """Leading observation entries (odometry + previous command) that enter the first layer; the rest
     (obstacles + goal distance) are concatenated to its output."""
     learn_log_std: bool = False
     """Learn the state-independent log-std of the Gaussian policy. False (default): sigma fixed at
     exp(log_std_init) = 1.0, as the paper (the authors' log-std never learned) [choice]."""
-    log_std_init: float = 0.0
+    log_std_init: float = ranged(0.0, "[-20, 2]")
     """Initial (or, unless learned, fixed) log-std of the Gaussian policy; 0 gives sigma = 1."""
-    policy_out_std: float = 0.01
+    policy_out_std: float = ranged(0.01, "(0, inf)")
     """Norm of each initial weight row of the policy's output layer (Baselines' normc(0.01))."""
-    value_out_std: float = 1.0
+    value_out_std: float = ranged(1.0, "(0, inf)")
     """Norm of each initial weight row of the value heads' output layers (Baselines' normc(1.0))."""
     matmul_dtype: Literal["auto", "float32", "bfloat16"] = "auto"
     """Dtype of each network's second-layer matmuls (90% of the FLOPs), forward and backward. 'auto'
     (default): bfloat16 where the hardware runs it natively (a CPU with AMX or AVX512-BF16, a CUDA device
     with bf16), else float32. 'bfloat16' forces it; 'float32' is the paper's precision. Weights, biases,
     tanh, losses, the gradient clip and the optimisers stay float32 either way."""
-    obs_clip: float = 5.0
+    obs_clip: float = ranged(5.0, "(0, inf)")
     """Normalised observations are clipped to +-obs_clip."""
-    obs_var_floor: float = 1e-2
+    obs_var_floor: float = ranged(1e-2, "[0, inf)")
     """Floor of the running variance used to normalise (Baselines' RunningMeanStd)."""
 
     def __post_init__(self) -> None:
-        check_int(self, "hidden", 1)
-        check_int(self, "split", 1)
-        check_positive(self, "policy_out_std", "value_out_std", "obs_clip")
+        check_ranges(self)
         if self.matmul_dtype not in ("auto", "float32", "bfloat16"):
             raise ValueError(
                 f"NetConfig.matmul_dtype must be 'auto', 'float32' or 'bfloat16', got {self.matmul_dtype!r}"
             )
-        if not (math.isfinite(self.log_std_init) and -20 <= self.log_std_init <= 2):
-            raise ValueError(f"NetConfig.log_std_init must be in [-20, 2], got {self.log_std_init!r}")
-        if not (math.isfinite(self.obs_var_floor) and self.obs_var_floor >= 0):
-            raise ValueError(f"NetConfig.obs_var_floor must be >= 0, got {self.obs_var_floor!r}")

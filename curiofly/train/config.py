@@ -22,7 +22,7 @@ from typing import Any, Literal
 
 from curiofly.algos.ppo_config import PPOConfig
 from curiofly.algos.sac_config import SACAlgo, SACConfig
-from curiofly.config import HoverConfig, L2FCConfig, SimConfig, VehicleConfig, check_int
+from curiofly.config import HoverConfig, L2FCConfig, SimConfig, VehicleConfig, check_ranges, ranged
 from curiofly.curiosity.config import HCMConfig, ICMConfig
 from curiofly.nets.config import NetConfig
 
@@ -51,7 +51,7 @@ class PPOAlgo:
 
     curiosity: ICMConfig | HCMConfig | None = None
     """The curiosity module: None (plain PPO), ICM (SPEC §6) or the paper's HCM (SPEC §7)."""
-    steps_per_env: int = 1024
+    steps_per_env: int = ranged(1024, "[1, inf)")
     """T: steps each copy contributes per rollout; N * T is the rollout size (paper: 16384)."""
     horizon_reset: bool = False
     """At the start of every rollout, start a new episode in every copy on the ground with yaw 0
@@ -64,7 +64,7 @@ class PPOAlgo:
     """Network shapes and initialisation."""
 
     def __post_init__(self) -> None:
-        check_int(self, "steps_per_env", 1)
+        check_ranges(self)
         if not isinstance(self.curiosity, (ICMConfig, HCMConfig, type(None))):
             raise TypeError(
                 f"PPOAlgo.curiosity must be None, an ICMConfig or an HCMConfig, got {self.curiosity!r}"
@@ -87,27 +87,24 @@ class PPOAlgo:
 class OutputConfig:
     """What a run writes into its folder, and how often."""
 
-    checkpoint_every: int = 10
+    checkpoint_every: int = ranged(10, "[1, inf)")
     """Write a checkpoint every this many iterations (and always at the end)."""
-    keep_checkpoints: int = 3
-    """Keep this many most recent checkpoints (older ones are deleted)."""
-    visitation_every: int = 10
+    keep_checkpoints: int = ranged(3, "[2, inf)")
+    """Keep this many most recent checkpoints (older ones are deleted); at least 2, so that `--resume` can
+    fall back to the previous one if the newest is unreadable."""
+    visitation_every: int = ranged(10, "[1, inf)")
     """Save the XY visitation grid of the last this-many iterations, then restart counting."""
     tensorboard: bool = True
     """Also write TensorBoard events (under tb/)."""
     progress: bool = True
     """Show a progress bar on stderr."""
-    eval_episodes: int = 50
+    eval_episodes: int = ranged(50, "[0, inf)")
     """Episodes of the deterministic policy evaluated at the end of training (0: skip)."""
-    eval_trajectories: int = 4
+    eval_trajectories: int = ranged(4, "[0, inf)")
     """Trajectories of that evaluation saved for plotting."""
 
     def __post_init__(self) -> None:
-        check_int(self, "checkpoint_every", 1)
-        check_int(self, "keep_checkpoints", 1)
-        check_int(self, "visitation_every", 1)
-        check_int(self, "eval_episodes", 0)
-        check_int(self, "eval_trajectories", 0)
+        check_ranges(self)
 
 
 TaskSection = L2FCConfig | HoverConfig
@@ -125,12 +122,12 @@ class TrainConfig:
     preset: str = ""
     """The named base configuration the run started from (`curiofly.train.presets`). Recorded in
     config.json."""
-    seed: int = 0
+    seed: int = ranged(0, "[0, inf)")
     """Seed of every random stream of the run (network init, action noise, minibatches, env)."""
-    total_steps: int = 20_000_000
+    total_steps: int = ranged(20_000_000, "[1, inf)")
     """Environment steps to train for (rounded up to whole iterations). With action_repeat R, each agent
     step is R environment steps (SPEC §1)."""
-    num_envs: int = 16
+    num_envs: int = ranged(16, "[1, inf)")
     """N: parallel environment copies (SAC's presets: 1, the paper's single env)."""
     out: str = "runs"
     """Parent folder of the run folder."""
@@ -141,7 +138,7 @@ class TrainConfig:
     override it, e.g. a larger --total-steps)."""
     device: str = "cpu"
     """Torch device of the whole run ('cpu', 'cuda', 'cuda:1')."""
-    threads: int = 1
+    threads: int = ranged(1, "[0, inf)")
     """torch.set_num_threads for the run; 0 leaves torch's default (all cores). Default 1: on a 2-core
     machine shared with other processes, two OpenMP threads spin against them and the update runs several
     times slower; on an idle machine --threads 2 speeds the update's matmuls up."""
@@ -162,9 +159,7 @@ class TrainConfig:
             raise TypeError(f"TrainConfig.task must be an L2FCConfig or a HoverConfig, got {self.task!r}")
         if not isinstance(self.algo, (PPOAlgo, SACAlgo)):
             raise TypeError(f"TrainConfig.algo must be a PPOAlgo or a SACAlgo, got {self.algo!r}")
-        check_int(self, "total_steps", 1)
-        check_int(self, "num_envs", 1)
-        check_int(self, "threads", 0)
+        check_ranges(self)
         if self.env_compile not in ("on", "off", "auto"):
             raise ValueError(
                 f"TrainConfig.env_compile must be 'on', 'off' or 'auto', got {self.env_compile!r}"

@@ -35,7 +35,7 @@ def install(point: str, k: int) -> None:
     def logging(self: Any, iteration: int, *args: Any) -> None:
         if point == "metrics" and iteration == k:
             with open(self.jsonl_path, "a") as f:
-                f.write('{"iteration": %d, "env_st' % iteration)
+                f.write(f'{{"iteration": {iteration}, "env_st')
                 f.flush()
                 os.fsync(f.fileno())
             _die()
