@@ -112,7 +112,7 @@ def check_ranges(obj: object) -> None:
     """Raise ValueError naming the first numeric field of config ``obj`` whose value is outside its
     declared `Range` (or of the wrong kind), with the value and the range. A numeric field without a
     declared range is a programming error (TypeError): every one must declare its range."""
-    cls = type(obj)
+    cls: Any = type(obj)
     for f, integer, optional, length in numeric_fields(cls):
         declared = f.metadata.get(RANGE)
         if declared is None:
