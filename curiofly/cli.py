@@ -5,6 +5,8 @@ from __future__ import annotations
 import importlib
 import sys
 
+from curiofly.runtime import check_device
+
 __all__ = ["main"]
 
 # (verb, sub-verb or "") -> (module with `main(argv: list[str]) -> int`, one-line description)
@@ -50,8 +52,30 @@ def main(argv: list[str] | None = None) -> int:
             print(f"curiofly {verb}: expected one of {', '.join(subs)}, got {given}", file=sys.stderr)
             return 2
         sub, rest = rest[0], rest[1:]
-    module = importlib.import_module(COMMANDS[(verb, sub)][0])
-    return int(module.main(rest) or 0)
+    name = f"curiofly {verb} {sub}".strip()
+    try:
+        _check_devices(rest)
+        module = importlib.import_module(COMMANDS[(verb, sub)][0])
+        return int(module.main(rest) or 0)
+    except ValueError as err:  # bad input: the verbs raise ValueError with a message that says what to do
+        print(f"{name}: error: {err}", file=sys.stderr)
+    except OSError as err:  # a path that cannot be read or written
+        print(f"{name}: error: {err.strerror or err}: {err.filename or ''}".rstrip(": "), file=sys.stderr)
+    return 2
+
+
+def _check_devices(argv: list[str]) -> None:
+    """Every verb's ``--device`` names a torch device of this machine: checked before the verb runs, so
+    a typo is one line, not torch's traceback from deep inside."""
+    for i, arg in enumerate(argv):
+        value = argv[i + 1] if arg == "--device" and i + 1 < len(argv) else None
+        if arg.startswith("--device="):
+            value = arg.split("=", 1)[1]
+        if value:  # '' is some verbs' "the run's device"
+            try:
+                check_device(value)
+            except ValueError as err:
+                raise ValueError(f"--device: {err}") from None
 
 
 if __name__ == "__main__":

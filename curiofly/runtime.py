@@ -1,4 +1,5 @@
-"""Process-wide settings of a run, in one place: torch threads, denormal flushing, fresh-episode seeds.
+"""Process-wide settings of a run, in one place: the device, torch threads, denormal flushing,
+fresh-episode seeds.
 
 Both algorithms' runs, the evaluation and the benchmarks take these from here, so a setting means the
 same everywhere.
@@ -8,7 +9,27 @@ from __future__ import annotations
 
 import torch
 
-__all__ = ["RESEED_STRIDE", "configure_process", "episode_seed"]
+__all__ = ["RESEED_STRIDE", "check_device", "configure_process", "episode_seed"]
+
+
+def check_device(text: str, available: bool = True) -> torch.device:
+    """The torch device ``text`` names; ValueError if it names none or (``available``) one that this
+    machine does not have.
+
+    >>> check_device("cpu")
+    device(type='cpu')
+    """
+    try:
+        device = torch.device(text)
+    except (RuntimeError, TypeError):
+        raise ValueError(f"device {text!r} is not a torch device (e.g. 'cpu', 'cuda', 'cuda:1')") from None
+    if available and device.type == "cuda":
+        count = torch.cuda.device_count() if torch.cuda.is_available() else 0
+        if count == 0:
+            raise ValueError(f"device {text!r}: this machine has no CUDA device (use 'cpu')")
+        if device.index is not None and device.index >= count:
+            raise ValueError(f"device {text!r}: this machine has {count} CUDA device(s), 0 ... {count - 1}")
+    return device
 
 RESEED_STRIDE = 1_000_003
 """A prime far above any iteration count: seed + RESEED_STRIDE * k never meets another run's seed + j."""

@@ -25,6 +25,7 @@ from curiofly.algos.sac_config import SACAlgo, SACConfig
 from curiofly.config import HoverConfig, L2FCConfig, SimConfig, VehicleConfig, check_ranges, ranged
 from curiofly.curiosity.config import HCMConfig, ICMConfig
 from curiofly.nets.config import NetConfig
+from curiofly.runtime import check_device
 
 __all__ = [
     "CONFIG_VERSION",
@@ -160,6 +161,7 @@ class TrainConfig:
         if not isinstance(self.algo, (PPOAlgo, SACAlgo)):
             raise TypeError(f"TrainConfig.algo must be a PPOAlgo or a SACAlgo, got {self.algo!r}")
         check_ranges(self)
+        check_device(self.device, available=False)  # the name; the machine's devices: when the run starts
         if self.env_compile not in ("on", "off", "auto"):
             raise ValueError(
                 f"TrainConfig.env_compile must be 'on', 'off' or 'auto', got {self.env_compile!r}"

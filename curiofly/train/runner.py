@@ -36,7 +36,7 @@ from curiofly.algos.agent import Agent, NonFiniteError
 from curiofly.algos.sac_config import SACAlgo
 from curiofly.curiosity.base import CuriosityModule
 from curiofly.envs.contract import BatchedEnv
-from curiofly.runtime import configure_process
+from curiofly.runtime import check_device, configure_process
 from curiofly.train.checkpoint import (
     atomic_write_bytes,
     atomic_write_text,
@@ -185,6 +185,7 @@ def train(
         raise ValueError(
             f"{run_dir} already holds a run: continue it with --resume {run_dir}, or pick --name"
         )
+    check_device(cfg.device)
     configure_process(cfg.threads, cfg.flush_denormal, cfg.device)
     env = env if env is not None else build_env(cfg)
     if env.num_envs != cfg.num_envs:
