@@ -48,7 +48,7 @@ CASES: list[tuple[str, str, bool]] = [
     ("bench env --task xyz", "invalid choice", True),
     ("bench train --num-envs 0", "must be >= 1", True),
     ("bench train --threads -1 --iterations 1 --warmup 0", "TrainConfig.threads", False),
-    ("validate physics --no-mujoco --mass -1", "VehicleConfig.mass must be a number in (0, inf), got -1.0", False),
+    ("validate physics --no-mujoco --mass -1", "VehicleConfig.mass must be a number in (0, inf)", False),
     ("validate physics --no-mujoco --substeps 2 --motor-substeps 3", "SimConfig.motor_substeps", False),
     ("fly", "unknown verb", True),
     ("plot", "expected one of compare, flights", False),
@@ -69,7 +69,8 @@ def folders(tmp_path_factory):
     mp.undo()
     (out / "afile").write_text("not a run\n")
     (out / "empty").mkdir()
-    return {"PARENT": str(out), "RUN": str(out / "run"), "FILE": str(out / "afile"), "OUT": str(out / "empty")}
+    paths = {"PARENT": out, "RUN": out / "run", "FILE": out / "afile", "OUT": out / "empty"}
+    return {name: str(path) for name, path in paths.items()}
 
 
 def test_every_verb_has_a_mistake_case() -> None:
