@@ -31,6 +31,7 @@ def check_device(text: str, available: bool = True) -> torch.device:
             raise ValueError(f"device {text!r}: this machine has {count} CUDA device(s), 0 ... {count - 1}")
     return device
 
+
 RESEED_STRIDE = 1_000_003
 """A prime far above any iteration count: seed + RESEED_STRIDE * k never meets another run's seed + j."""
 

@@ -32,8 +32,18 @@ TINY_ARGS = {
     "sim_accuracy_speed.py": ["--num-envs", "4", "--count", "1", "--steps", "3", "--eager", "--only", "1"],
     "sim_abuse.py": ["--steps", "64", "--num-envs", "16", "--horizon", "4"],
     "soak.py": [
-        "--minutes", "0", "--iterations", "1", "--episodes", "1", "--num-envs", "2", "--steps-per-env", "8",
-        "--time-limit", "10",
+        "--minutes",
+        "0",
+        "--iterations",
+        "1",
+        "--episodes",
+        "1",
+        "--num-envs",
+        "2",
+        "--steps-per-env",
+        "8",
+        "--time-limit",
+        "10",
     ],  # fmt: skip
     "sac_scaling.py": ["--task", "hover", "--grid", "2:1", "--steps", "8", "--json"],
     "ppo_update_ab.py": [
