@@ -343,7 +343,9 @@ MUTATIONS: tuple[Mutation, ...] = (
         "        if not all(map(math.isfinite, watched)):\n",
         "        if False:\n",
         "a NaN loss or parameter trains on and is checkpointed",
-        ("tests/train/test_faults.py::test_a_non_finite_update_stops_the_run_and_keeps_the_last_good_checkpoint",),
+        (
+            "tests/train/test_faults.py::test_a_non_finite_update_stops_the_run_and_keeps_the_last_good_checkpoint",
+        ),
     ),
     Mutation(
         "resume-no-env-state",
