@@ -332,10 +332,28 @@ MUTATIONS: tuple[Mutation, ...] = (
     Mutation(
         "resume-without-checkpoint-unchecked",
         "curiofly/train/runner.py",
-        "        if ckpt is None:\n",
+        "    if not checkpoint_paths(run_dir):\n",
+        "    if False:\n",
+        "resume of a run killed before its first checkpoint fails instead of starting it over",
+        (f"{T_CLI}::test_resume_without_a_checkpoint_starts_the_run_over",),
+    ),
+    Mutation(
+        "ppo-update-finiteness-unchecked",
+        PPO,
+        "        if not all(map(math.isfinite, watched)):\n",
         "        if False:\n",
-        "resume without a checkpoint is not reported as such",
-        (f"{T_CLI}::test_resume_without_a_checkpoint",),
+        "a NaN loss or parameter trains on and is checkpointed",
+        (
+            "tests/train/test_faults.py::test_a_non_finite_update_stops_the_run_and_keeps_the_last_good_checkpoint",
+        ),
+    ),
+    Mutation(
+        "resume-no-env-state",
+        TRAINER,
+        '            "env": env_state(self.env),\n',
+        '            "env": None,\n',
+        "a resumed run restarts the env's episodes and diverges from its uninterrupted twin",
+        ("tests/train/test_resume_kill.py::test_ppo_hcm_killed_in_a_rollout",),
     ),
     Mutation(
         "resume-head-mismatch-unchecked",
