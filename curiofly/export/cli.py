@@ -1,45 +1,156 @@
-"""``curiofly export RUN --format model --out DIR``: a trained policy out of its run folder."""
+"""``curiofly export RUN --format model|onnx|torchscript|c [--out PATH]``: a trained policy out of its run
+folder, as a model folder or as one deployable file (`curiofly.export.deployable`)."""
 
 from __future__ import annotations
 
+import argparse
+import os
 import sys
-from dataclasses import dataclass
-from typing import Annotated, Literal
+from pathlib import Path
 
-import tyro
+from curiofly.cli_parser import OneLineErrorParser, ensure_writable_folder
+from curiofly.export.deployable import TOLERANCE, ExportCheckError
 
-from curiofly.export.model_folder import write_model_folder
+__all__ = ["FORMATS", "default_out", "export", "main"]
 
-__all__ = ["ExportArgs", "main"]
+FORMATS = ("model", "onnx", "torchscript", "c")
+
+_DEFAULT_NAMES = {"onnx": "policy.onnx", "torchscript": "policy.torchscript.pt", "c": "curiofly_policy"}
+"""Where each deployable format goes without ``--out``: RUN/export/<name>."""
 
 
-@dataclass(frozen=True)
-class ExportArgs:
-    """``curiofly export RUN``: write a run's trained policy in a form that needs no run folder.
+def default_out(run: str | Path, fmt: str) -> Path:
+    """``--out`` when none is given: RUN/export/policy.onnx, .../policy.torchscript.pt or
+    .../curiofly_policy (.h and .c); a model folder needs an explicit ``--out``."""
+    if fmt not in _DEFAULT_NAMES:
+        raise ValueError(f"--out is required for --format {fmt}")
+    return Path(run) / "export" / _DEFAULT_NAMES[fmt]
 
-    'model': a model folder (config.json, policy.pt with the policy's weights and observation
-    normaliser, eval.json), loadable wherever a run folder is (``curiofly eval DIR``, ``curiofly plot
-    flights DIR``, ``curiofly.train.evaluate.load_policy(DIR)``); a few hundred kB for the paper's
-    networks.
+
+def _check_writable(out: Path, fmt: str) -> None:
+    """Fail before any work if ``out`` cannot be written (its folder cannot be made, or is read only)."""
+    target = out if fmt == "c" and (str(out).endswith(("/", os.sep)) or out.is_dir()) else out.parent
+    if fmt in ("onnx", "torchscript") and out.is_dir():
+        raise ValueError(f"--out {out} is a folder; name the file to write, e.g. {out / _DEFAULT_NAMES[fmt]}")
+    ensure_writable_folder(target, out)
+
+
+def export(
+    run: str | Path,
+    fmt: str,
+    out: str | Path | None = None,
+    checkpoint: str = "",
+    observations: int = 10_000,
+    seed: int = -1,
+) -> list[str]:  # fmt: skip
+    """Write ``run``'s policy in format ``fmt``; deployable formats are checked against PyTorch on
+    ``observations`` real-episode observations (`episode_observations`, env seed ``seed``).
+
+    Returns:
+        Lines to print (what was written and how it was checked).
+
+    Raises:
+        ValueError: a user mistake (not a run or model folder, bad format, unwritable ``out``).
+        ExportCheckError: the export's outputs differ from PyTorch's by more than `TOLERANCE`.
     """
+    if fmt not in FORMATS:
+        raise ValueError(f"--format must be one of {', '.join(FORMATS)}, got {fmt!r}")
+    if fmt == "model":
+        from curiofly.export.model_folder import write_model_folder
 
-    run: Annotated[str, tyro.conf.Positional]
-    """The run folder (as written by ``curiofly train``)."""
-    out: str
-    """Where to write (a folder for 'model')."""
-    format: Literal["model"] = "model"
-    """What to write."""
-    checkpoint: str = ""
-    """A checkpoint file to export instead of the run's newest."""
+        if not out:
+            raise ValueError("--out DIR is required for --format model")
+        return [f"written: {write_model_folder(run, out, checkpoint)}"]
+    if observations < 1:
+        raise ValueError(f"--observations must be >= 1, got {observations}")
+    out = Path(out) if out else default_out(run, fmt)
+    from curiofly.export.deployable import load_deployable
+
+    policy, cfg, source = load_deployable(run, checkpoint)  # ValueError for what is no run/model folder
+    _check_writable(out, fmt)
+    from curiofly.export.observations import episode_observations
+
+    obs = episode_observations(policy, cfg, observations, seed=seed)
+    checked = f"on {len(obs):,} observations from real episodes (tolerance {TOLERANCE:g})"
+    if fmt == "onnx":
+        from curiofly.export.onnx_format import OPSET, write_onnx
+
+        worst = write_onnx(policy, source, out, obs)
+        return [f"written: {out} (ONNX opset {OPSET})",
+                f"checked: onnxruntime vs PyTorch, max abs diff {worst:.2g} {checked}"]  # fmt: skip
+    if fmt == "torchscript":
+        from curiofly.export.torchscript_format import write_torchscript
+
+        worst = write_torchscript(policy, source, out, obs)
+        return [
+            f"written: {out}",
+            f"checked: reloaded TorchScript vs PyTorch, max abs diff {worst:.2g} {checked}",
+        ]
+    from curiofly.export.c_format import write_c
+
+    header, source_file, c_worst = write_c(policy, source, out, obs)
+    check = (f"checked: compiled C vs PyTorch, max abs diff {c_worst:.2g} {checked}" if c_worst is not None
+             else "not checked: no C compiler found (set CC or install cc)")  # fmt: skip
+    return [f"written: {header}\n         {source_file}", check]
+
+
+def _parser() -> argparse.ArgumentParser:
+    parser = OneLineErrorParser(
+        prog="curiofly export",
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+        description="Write a run's trained policy (PPO, PPO+ICM, PPO+HCM) in a form that needs no run\n"
+        "folder.\n\n"
+        "  model        a model folder (config.json, policy.pt, eval.json), loadable wherever a run folder\n"
+        "               is (curiofly eval DIR, curiofly play DIR, load_policy(DIR)); --out DIR required\n"
+        "  onnx         one .onnx file: input 'obs' (batch, 38) float32, the raw observation; output\n"
+        "               'action' (batch, 4) in [-1, 1]; checked with onnxruntime before it is written\n"
+        "  torchscript  one TorchScript file (torch.jit.load / libtorch), the same function\n"
+        "  c            C99 for firmware: STEM.h and STEM.c with the weights as static const float arrays\n"
+        "               and curiofly_policy_forward(const float obs[38], float act[4]); no allocation,\n"
+        "               libm's tanhf only; compiled and checked with the system cc if there is one\n\n"
+        "The deployable formats compute the observation normalisation of training (running mean/var, its\n"
+        "variance floor and clip), the policy's mean (the deterministic action of curiofly eval) and a clip\n"
+        "to [-1, 1]; each is checked against PyTorch on observations from real episodes and not written if\n"
+        "any output differs by more than 1e-5 (exit status 1). See docs/export.md.",
+        epilog="examples:\n"
+        "  curiofly export models/l2fc --format onnx                # models/l2fc/export/policy.onnx\n"
+        "  curiofly export runs/RUN --format c --out firmware/      # firmware/curiofly_policy.{h,c}\n"
+        "  curiofly export runs/RUN --format c --out fw/l2fc_policy # fw/l2fc_policy.{h,c}\n"
+        "  curiofly export runs/RUN --format model --out models/mine",
+    )
+    parser.add_argument("run", help="a run folder (curiofly train) or a model folder")
+    parser.add_argument("--format", default="model", choices=FORMATS, help="what to write (default: model)")
+    parser.add_argument(
+        "--out", default=None, metavar="PATH",
+        help="model: the folder; onnx, torchscript: the file (default RUN/export/policy.onnx, "
+        "RUN/export/policy.torchscript.pt); c: a stem PATH (or PATH.c / PATH.h) for PATH.h + PATH.c, or a "
+        "folder (ending in /) for FOLDER/curiofly_policy.{h,c} (default RUN/export/curiofly_policy.{h,c})",
+    )  # fmt: skip
+    parser.add_argument("--checkpoint", default="", metavar="C", help="a checkpoint file, not the newest")
+    parser.add_argument(
+        "--observations", type=int, default=10_000, metavar="M",
+        help="real-episode observations the export is checked on (default 10000)",
+    )  # fmt: skip
+    parser.add_argument(
+        "--seed", type=int, default=-1, metavar="S",
+        help="env seed of those episodes; -1: curiofly eval's (run seed + 1000003)",
+    )  # fmt: skip
+    return parser
 
 
 def main(argv: list[str] | None = None) -> int:
-    """Entry point of ``curiofly export``."""
-    args = tyro.cli(ExportArgs, args=argv, prog="curiofly export")
+    """Entry point of ``curiofly export``: 0 written, 1 the check failed, 2 a user mistake."""
+    args = _parser().parse_args(argv)
+    import torch
+
+    torch.set_num_threads(1)  # a few thousand env steps: one thread, the machine may be busy training
     try:
-        path = write_model_folder(args.run, args.out, args.checkpoint)
+        lines = export(args.run, args.format, args.out, args.checkpoint, args.observations, args.seed)
     except (ValueError, FileNotFoundError) as err:
-        print(f"curiofly export: {err}", file=sys.stderr)
+        print(f"curiofly export: error: {err}", file=sys.stderr)
         return 2
-    print(f"written: {path}")
+    except ExportCheckError as err:
+        print(f"curiofly export: FAILED, nothing written: {err}", file=sys.stderr)
+        return 1
+    print("\n".join(lines))
     return 0

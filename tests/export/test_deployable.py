@@ -1,0 +1,50 @@
+"""The deployable policy computes exactly what `curiofly eval` does with a policy, and clips."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+
+from curiofly.export.deployable import ExportCheckError, check_outputs
+from curiofly.train.evaluate import load_policy
+from tests.export.conftest import MODEL
+
+
+def test_it_equals_the_eval_policy_clipped_on_real_observations(l2fc_deployable, l2fc_observations) -> None:
+    policy, _, source = l2fc_deployable
+    _, eval_policy, _ = load_policy(MODEL)
+    obs = torch.from_numpy(l2fc_observations[:100])  # curiofly eval's batches (<= 100 rows)
+    mean = eval_policy(obs)
+    with torch.no_grad():
+        out = policy(obs)
+    assert torch.equal(out, mean.clamp(-1.0, 1.0))
+    assert bool((mean.abs() > 1).any())  # the clip matters for this policy (the env clips the same way)
+    assert source.algo == "ppo" and source.task == "l2fc" and source.iteration == 1221
+
+
+def test_the_observation_is_normalised_with_the_var_floor_and_clipped(l2fc_deployable) -> None:
+    policy, _, _ = l2fc_deployable
+    state = torch.load(MODEL / "policy.pt", weights_only=False)
+    var = state["obs_rms"]["var"]
+    floored = var < 0.01
+    assert bool(floored.any())  # entries 6-8 have var < floor: a missing floor would show here
+    expected = torch.rsqrt(var.clamp_min(0.01)).float()
+    assert torch.equal(policy.obs_inv_std, expected)
+    far = policy.obs_mean + 1e3  # far outside: every normalised entry clips to +5
+    assert torch.equal(policy.normalize(far[None]), torch.full((1, 38), 5.0))
+
+
+def test_check_outputs_names_the_difference_and_the_row() -> None:
+    ref = np.zeros((5, 4), np.float32)
+    got = ref.copy()
+    got[3, 2] = 2e-5
+    assert check_outputs(ref, ref, "same") == 0.0
+    with pytest.raises(ExportCheckError, match=r"by 2e-05 .* observation 3 of 5"):
+        check_outputs(ref, got, "the thing")
+    with pytest.raises(ExportCheckError, match="shape"):
+        check_outputs(ref, got[:, :3], "the thing")
+    nan = ref.copy()
+    nan[0, 0] = np.nan
+    with pytest.raises(ExportCheckError):
+        check_outputs(ref, nan, "NaN output")

@@ -1,0 +1,114 @@
+"""Each deployable format reproduces the PyTorch module within 1e-5 on real-episode observations, carries
+its metadata, and is not written when its check fails."""
+
+from __future__ import annotations
+
+import re
+import subprocess
+
+import numpy as np
+import onnx
+import pytest
+import torch
+
+from curiofly.export import c_format, onnx_format
+from curiofly.export.deployable import TOLERANCE, DeployablePolicy, ExportCheckError, PolicySource
+from curiofly.export.torchscript_format import read_torchscript, write_torchscript
+from curiofly.nets.split_mlp import SplitInputMLP
+
+
+def reference(policy, obs: np.ndarray) -> np.ndarray:
+    with torch.no_grad():
+        return policy(torch.from_numpy(obs)).numpy()
+
+
+def test_onnx_matches_pytorch_with_a_dynamic_batch_and_says_what_it_is(
+    l2fc_deployable, l2fc_observations, tmp_path
+) -> None:
+    policy, _, source = l2fc_deployable
+    out = tmp_path / "p.onnx"
+    worst = onnx_format.write_onnx(policy, source, out, l2fc_observations)
+    assert worst <= TOLERANCE
+    for rows in (1, 7, len(l2fc_observations)):
+        got = onnx_format.run_onnx(out, l2fc_observations[:rows])
+        assert np.abs(got - reference(policy, l2fc_observations[:rows])).max() <= TOLERANCE
+    model = onnx.load(out)
+    meta = {p.key: p.value for p in model.metadata_props}
+    assert meta["opset"] == str(onnx_format.OPSET) == str(model.opset_import[0].version)
+    assert (meta["input_name"], meta["output_name"]) == ("obs", "action")
+    assert [i.name for i in model.graph.input] == ["obs"] and [o.name for o in model.graph.output] == ["action"]
+    assert '"iteration": 1221' in meta["source"]
+
+
+def test_a_failed_onnx_check_writes_nothing_and_gives_the_difference(
+    l2fc_deployable, l2fc_observations, tmp_path, monkeypatch
+) -> None:
+    policy, _, source = l2fc_deployable
+    real = onnx_format.run_onnx
+    monkeypatch.setattr(onnx_format, "run_onnx", lambda model, obs: real(model, obs) + 3e-5)
+    out = tmp_path / "p.onnx"
+    with pytest.raises(ExportCheckError, match=r"ONNX model \(onnxruntime\) differs from PyTorch by 3\.\d+e-05"):
+        onnx_format.write_onnx(policy, source, out, l2fc_observations)
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_torchscript_matches_pytorch_and_carries_its_metadata(l2fc_deployable, l2fc_observations, tmp_path) -> None:
+    policy, _, source = l2fc_deployable
+    out = tmp_path / "p.pt"
+    assert write_torchscript(policy, source, out, l2fc_observations) <= TOLERANCE
+    module, meta = read_torchscript(out)
+    with torch.no_grad():
+        got = module(torch.from_numpy(l2fc_observations[:3])).numpy()  # another batch size than traced
+    assert np.abs(got - reference(policy, l2fc_observations[:3])).max() <= TOLERANCE
+    assert meta["format"] == "torchscript" and "clip" in meta["computes"]
+
+
+def test_c_out_names_a_stem_or_a_folder(tmp_path) -> None:
+    assert c_format.c_paths(tmp_path / "fw" / "pol") == (tmp_path / "fw" / "pol.h", tmp_path / "fw" / "pol.c")
+    assert c_format.c_paths(tmp_path / "pol.c")[0] == tmp_path / "pol.h"
+    assert c_format.c_paths(f"{tmp_path}/")[1] == tmp_path / "curiofly_policy.c"
+    assert c_format.c_paths(tmp_path)[0] == tmp_path / "curiofly_policy.h"  # an existing folder
+
+
+@pytest.mark.skipif(c_format.c_compiler() is None, reason="no C compiler on this machine (cc, gcc, clang, $CC)")
+def test_the_c_export_compiles_strictly_and_matches_pytorch(l2fc_deployable, l2fc_observations, tmp_path) -> None:
+    policy, _, source = l2fc_deployable
+    header, src, worst = c_format.write_c(policy, source, tmp_path / "l2fc_policy", l2fc_observations)
+    assert worst is not None and worst <= TOLERANCE
+    # write_c compiled it with cc -std=c99 -Wall -Wextra -Werror -O2 and a driver and ran it on the
+    # observations; pedantic ISO C on top:
+    pedantic = [c_format.c_compiler(), "-std=c99", "-Wall", "-Werror", "-pedantic", "-fsyntax-only", str(src)]
+    assert subprocess.run(pedantic, capture_output=True).returncode == 0
+    text = src.read_text()
+    assert re.findall(r"#include <(\w+\.h)>", text) == ["math.h"]
+    assert "malloc" not in text and re.findall(r"\b(\w+f)\(", text.split("void curiofly_policy_forward")[1]) == [
+        "clampf", "tanhf", "tanhf", "clampf"]  # fmt: skip
+    assert "void curiofly_policy_forward(const float obs[CURIOFLY_POLICY_OBS_DIM]" in header.read_text()
+
+
+@pytest.mark.skipif(c_format.c_compiler() is None, reason="no C compiler on this machine (cc, gcc, clang, $CC)")
+def test_a_c_policy_that_does_not_match_is_not_written(tmp_path, monkeypatch) -> None:
+    policy = tiny_policy()
+    obs = np.random.default_rng(0).normal(0.0, 3.0, (200, 38)).astype(np.float32)
+    header, src, worst = c_format.write_c(policy, SOURCE, tmp_path / "ok", obs)  # a random 8-wide network
+    assert worst is not None and worst <= TOLERANCE and src.exists()
+    real = c_format.c_sources
+
+    def off_by_a_little(*args, **kwargs):
+        header, text = real(*args, **kwargs)
+        return header, text.replace("h1[i] = tanhf(s);", "h1[i] = tanhf(s * 1.001f);")
+
+    monkeypatch.setattr(c_format, "c_sources", off_by_a_little)
+    with pytest.raises(ExportCheckError, match="C policy .* differs from PyTorch"):
+        c_format.write_c(policy, SOURCE, tmp_path / "bad", obs)
+    assert not (tmp_path / "bad.c").exists() and not (tmp_path / "bad.h").exists()
+
+
+SOURCE = PolicySource("tiny", "ppo", "l2fc", 0, 0)
+
+
+def tiny_policy() -> DeployablePolicy:
+    """A random 8-wide policy around a random normaliser (compiles in a blink)."""
+    gen = torch.Generator().manual_seed(1)
+    net = SplitInputMLP(38, 28, 8, 4, out_std=3.0, generator=gen)  # large outputs: the clip is exercised
+    return DeployablePolicy(net, torch.randn(38, generator=gen), torch.rand(38, generator=gen) + 0.1, 5.0).eval()
