@@ -29,6 +29,14 @@ class OneLineErrorParser(argparse.ArgumentParser):
         print(f"{self.prog}: error: {message} (see {self.prog} --help)", file=sys.stderr)
         raise SystemExit(2)
 
+    def parse_or_status(self, argv: list[str] | None) -> argparse.Namespace | int:
+        """The parsed arguments, or the exit status where parsing ended the command (2: a usage error,
+        0: --help), returned rather than raised so that ``main(argv)`` returns it like any other."""
+        try:
+            return self.parse_args(argv)
+        except SystemExit as stop:
+            return stop.code if isinstance(stop.code, int) else 2
+
 
 def ensure_writable_folder(folder: Path, out: str | Path) -> None:
     """Make ``folder`` (where ``--out out`` goes) before any work is done.

@@ -4,7 +4,6 @@ folder, as a model folder or as one deployable file (`curiofly.export.deployable
 from __future__ import annotations
 
 import argparse
-import os
 import sys
 from pathlib import Path
 
@@ -27,11 +26,16 @@ def default_out(run: str | Path, fmt: str) -> Path:
     return Path(run) / "export" / _DEFAULT_NAMES[fmt]
 
 
-def _check_writable(out: Path, fmt: str) -> None:
+def _check_writable(out: str, fmt: str) -> None:
     """Fail before any work if ``out`` cannot be written (its folder cannot be made, or is read only)."""
-    target = out if fmt == "c" and (str(out).endswith(("/", os.sep)) or out.is_dir()) else out.parent
-    if fmt in ("onnx", "torchscript") and out.is_dir():
-        raise ValueError(f"--out {out} is a folder; name the file to write, e.g. {out / _DEFAULT_NAMES[fmt]}")
+    if fmt == "c":
+        from curiofly.export.c_format import c_paths
+
+        target = c_paths(out)[0].parent
+    elif Path(out).is_dir():
+        raise ValueError(f"--out {out} is a folder; name the file, e.g. {Path(out) / _DEFAULT_NAMES[fmt]}")
+    else:
+        target = Path(out).parent
     ensure_writable_folder(target, out)
 
 
@@ -63,7 +67,7 @@ def export(
         return [f"written: {write_model_folder(run, out, checkpoint)}"]
     if observations < 1:
         raise ValueError(f"--observations must be >= 1, got {observations}")
-    out = Path(out) if out else default_out(run, fmt)
+    out = str(out) if out else str(default_out(run, fmt))  # a str: a trailing / (a folder for c) stays
     from curiofly.export.deployable import load_deployable
 
     policy, cfg, source = load_deployable(run, checkpoint)  # ValueError for what is no run/model folder
@@ -75,13 +79,13 @@ def export(
     if fmt == "onnx":
         from curiofly.export.onnx_format import OPSET, write_onnx
 
-        worst = write_onnx(policy, source, out, obs)
+        worst = write_onnx(policy, source, Path(out), obs)
         return [f"written: {out} (ONNX opset {OPSET})",
                 f"checked: onnxruntime vs PyTorch, max abs diff {worst:.2g} {checked}"]  # fmt: skip
     if fmt == "torchscript":
         from curiofly.export.torchscript_format import write_torchscript
 
-        worst = write_torchscript(policy, source, out, obs)
+        worst = write_torchscript(policy, source, Path(out), obs)
         return [
             f"written: {out}",
             f"checked: reloaded TorchScript vs PyTorch, max abs diff {worst:.2g} {checked}",
@@ -94,7 +98,7 @@ def export(
     return [f"written: {header}\n         {source_file}", check]
 
 
-def _parser() -> argparse.ArgumentParser:
+def _parser() -> OneLineErrorParser:
     parser = OneLineErrorParser(
         prog="curiofly export",
         formatter_class=argparse.RawDescriptionHelpFormatter,
@@ -140,7 +144,9 @@ def _parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     """Entry point of ``curiofly export``: 0 written, 1 the check failed, 2 a user mistake."""
-    args = _parser().parse_args(argv)
+    args = _parser().parse_or_status(argv)
+    if isinstance(args, int):
+        return args
     import torch
 
     torch.set_num_threads(1)  # a few thousand env steps: one thread, the machine may be busy training

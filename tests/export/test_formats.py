@@ -16,6 +16,10 @@ from curiofly.export.deployable import TOLERANCE, DeployablePolicy, ExportCheckE
 from curiofly.export.torchscript_format import read_torchscript, write_torchscript
 from curiofly.nets.split_mlp import SplitInputMLP
 
+NEEDS_CC = pytest.mark.skipif(
+    c_format.c_compiler() is None, reason="no C compiler here (cc, gcc, clang, $CC)"
+)
+
 
 def reference(policy, obs: np.ndarray) -> np.ndarray:
     with torch.no_grad():
@@ -36,7 +40,9 @@ def test_onnx_matches_pytorch_with_a_dynamic_batch_and_says_what_it_is(
     meta = {p.key: p.value for p in model.metadata_props}
     assert meta["opset"] == str(onnx_format.OPSET) == str(model.opset_import[0].version)
     assert (meta["input_name"], meta["output_name"]) == ("obs", "action")
-    assert [i.name for i in model.graph.input] == ["obs"] and [o.name for o in model.graph.output] == ["action"]
+    assert [i.name for i in model.graph.input] == ["obs"] and [o.name for o in model.graph.output] == [
+        "action"
+    ]
     assert '"iteration": 1221' in meta["source"]
 
 
@@ -47,12 +53,16 @@ def test_a_failed_onnx_check_writes_nothing_and_gives_the_difference(
     real = onnx_format.run_onnx
     monkeypatch.setattr(onnx_format, "run_onnx", lambda model, obs: real(model, obs) + 3e-5)
     out = tmp_path / "p.onnx"
-    with pytest.raises(ExportCheckError, match=r"ONNX model \(onnxruntime\) differs from PyTorch by 3\.\d+e-05"):
+    with pytest.raises(
+        ExportCheckError, match=r"ONNX model \(onnxruntime\) differs from PyTorch by 3\.\d+e-05"
+    ):
         onnx_format.write_onnx(policy, source, out, l2fc_observations)
     assert list(tmp_path.iterdir()) == []
 
 
-def test_torchscript_matches_pytorch_and_carries_its_metadata(l2fc_deployable, l2fc_observations, tmp_path) -> None:
+def test_torchscript_matches_pytorch_and_carries_its_metadata(
+    l2fc_deployable, l2fc_observations, tmp_path
+) -> None:
     policy, _, source = l2fc_deployable
     out = tmp_path / "p.pt"
     assert write_torchscript(policy, source, out, l2fc_observations) <= TOLERANCE
@@ -70,8 +80,10 @@ def test_c_out_names_a_stem_or_a_folder(tmp_path) -> None:
     assert c_format.c_paths(tmp_path)[0] == tmp_path / "curiofly_policy.h"  # an existing folder
 
 
-@pytest.mark.skipif(c_format.c_compiler() is None, reason="no C compiler on this machine (cc, gcc, clang, $CC)")
-def test_the_c_export_compiles_strictly_and_matches_pytorch(l2fc_deployable, l2fc_observations, tmp_path) -> None:
+@NEEDS_CC
+def test_the_c_export_compiles_strictly_and_matches_pytorch(
+    l2fc_deployable, l2fc_observations, tmp_path
+) -> None:
     policy, _, source = l2fc_deployable
     header, src, worst = c_format.write_c(policy, source, tmp_path / "l2fc_policy", l2fc_observations)
     assert worst is not None and worst <= TOLERANCE
@@ -81,12 +93,12 @@ def test_the_c_export_compiles_strictly_and_matches_pytorch(l2fc_deployable, l2f
     assert subprocess.run(pedantic, capture_output=True).returncode == 0
     text = src.read_text()
     assert re.findall(r"#include <(\w+\.h)>", text) == ["math.h"]
-    assert "malloc" not in text and re.findall(r"\b(\w+f)\(", text.split("void curiofly_policy_forward")[1]) == [
-        "clampf", "tanhf", "tanhf", "clampf"]  # fmt: skip
+    body = text.split("void curiofly_policy_forward")[1]
+    assert "malloc" not in text and re.findall(r"\b(\w+f)\(", body) == ["clampf", "tanhf", "tanhf", "clampf"]
     assert "void curiofly_policy_forward(const float obs[CURIOFLY_POLICY_OBS_DIM]" in header.read_text()
 
 
-@pytest.mark.skipif(c_format.c_compiler() is None, reason="no C compiler on this machine (cc, gcc, clang, $CC)")
+@NEEDS_CC
 def test_a_c_policy_that_does_not_match_is_not_written(tmp_path, monkeypatch) -> None:
     policy = tiny_policy()
     obs = np.random.default_rng(0).normal(0.0, 3.0, (200, 38)).astype(np.float32)
@@ -111,4 +123,6 @@ def tiny_policy() -> DeployablePolicy:
     """A random 8-wide policy around a random normaliser (compiles in a blink)."""
     gen = torch.Generator().manual_seed(1)
     net = SplitInputMLP(38, 28, 8, 4, out_std=3.0, generator=gen)  # large outputs: the clip is exercised
-    return DeployablePolicy(net, torch.randn(38, generator=gen), torch.rand(38, generator=gen) + 0.1, 5.0).eval()
+    return DeployablePolicy(
+        net, torch.randn(38, generator=gen), torch.rand(38, generator=gen) + 0.1, 5.0
+    ).eval()
