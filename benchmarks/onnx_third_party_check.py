@@ -3,7 +3,8 @@ env, against ``curiofly eval`` on the same seed.
 
 1. ``curiofly export MODEL --format onnx`` (into a temporary folder);
 2. ``curiofly eval MODEL --num-envs 1 --episodes K --seed S --json`` on a copy of the folder (eval writes
-   into it): one copy of the batched env, the episodes one after another;
+   into it): one copy of the batched env, the episodes one after another (in a child process, beside 3
+   and 4);
 3. ``examples/fly_onnx_policy.py``'s ``fly`` with the ONNX file (onnxruntime) in ``gymnasium.make(
    "curiofly/L2FC-v0")``, ``reset(seed=S)`` once: the same episodes as 2 (the single env draws them as
    the batched env with N = 1 and ``pool_size=16`` does);
@@ -39,12 +40,18 @@ def _example():
     return module
 
 
-def _cli(*args: str) -> str:
-    done = subprocess.run([sys.executable, "-m", "curiofly.cli", *args], capture_output=True, text=True,
-                          cwd=ROOT, check=False)  # fmt: skip
-    if done.returncode != 0:
-        raise SystemExit(f"curiofly {' '.join(args)} failed ({done.returncode}): {done.stderr.strip()}")
-    return done.stdout
+def _start(*args: str) -> subprocess.Popen:
+    """``curiofly ARGS`` as a child process (stdout and stderr captured)."""
+    cmd = [sys.executable, "-m", "curiofly.cli", *args]
+    return subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+
+
+def _finish(proc: subprocess.Popen) -> str:
+    """The stdout of a `_start`ed command; SystemExit with its stderr if it failed."""
+    out, err = proc.communicate()
+    if proc.returncode != 0:
+        raise SystemExit(f"{' '.join(map(str, proc.args))} failed ({proc.returncode}): {err.strip()}")
+    return out
 
 
 def main() -> None:
@@ -69,8 +76,16 @@ def main() -> None:
     with tempfile.TemporaryDirectory() as tmp:
         onnx_path = Path(tmp) / "policy.onnx"
         t = time.perf_counter()
-        out["export_output"] = _cli("export", args.model, "--format", "onnx", "--out", str(onnx_path)).strip()
+        out["export_output"] = _finish(
+            _start("export", args.model, "--format", "onnx", "--out", str(onnx_path))
+        )
         out["export_s"] = time.perf_counter() - t
+        # curiofly eval (one env copy: its episodes one after another) runs beside the Gymnasium flights
+        copy = Path(tmp) / "model"
+        shutil.copytree(args.model, copy, ignore=shutil.ignore_patterns("export", "eval", "figures"))
+        t_eval = time.perf_counter()
+        evaluating = _start("eval", str(copy), "--num-envs", "1", "--episodes", str(args.episodes), "--seed",
+                            str(args.seed), "--trajectories", "0", "--json")  # fmt: skip
 
         import torch
 
@@ -86,13 +101,8 @@ def main() -> None:
                                                          fast=step == "fast")  # fmt: skip
                 out[f"gym_{step}_{name}_s"] = time.perf_counter() - t
 
-        copy = Path(tmp) / "model"
-        shutil.copytree(args.model, copy, ignore=shutil.ignore_patterns("export", "eval", "figures"))
-        t = time.perf_counter()
-        eval_out = _cli("eval", str(copy), "--num-envs", "1", "--episodes", str(args.episodes), "--seed",
-                        str(args.seed), "--trajectories", "0", "--json")  # fmt: skip
-        out["eval_s"] = time.perf_counter() - t
-        evaluation = json.loads(eval_out.strip().splitlines()[-1])
+        evaluation = json.loads(_finish(evaluating).strip().splitlines()[-1])
+        out["eval_s"] = time.perf_counter() - t_eval
     sums = {key: example.summary(r) for key, r in runs.items()}
     for key in ("success_rate", "crash_rate", "obstacle_hit_rate", "timeout_rate", "mean_length"):
         out[key] = {"curiofly_eval": evaluation[key], **{name: s[key] for name, s in sums.items()}}

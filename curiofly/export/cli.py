@@ -39,6 +39,15 @@ def _check_writable(out: str, fmt: str) -> None:
     ensure_writable_folder(target, out)
 
 
+def _needs_onnx() -> None:
+    """ValueError naming the extra to install where onnx or onnxruntime is missing."""
+    import importlib.util
+
+    missing = [name for name in ("onnx", "onnxruntime") if importlib.util.find_spec(name) is None]
+    if missing:
+        raise ValueError(f"--format onnx needs {' and '.join(missing)}: pip install 'curiofly[export]'")
+
+
 def export(
     run: str | Path,
     fmt: str,
@@ -67,6 +76,8 @@ def export(
         return [f"written: {write_model_folder(run, out, checkpoint)}"]
     if observations < 1:
         raise ValueError(f"--observations must be >= 1, got {observations}")
+    if fmt == "onnx":
+        _needs_onnx()
     out = str(out) if out else str(default_out(run, fmt))  # a str: a trailing / (a folder for c) stays
     from curiofly.export.deployable import load_deployable
 

@@ -28,7 +28,7 @@ def test_the_observation_is_normalised_with_the_var_floor_and_clipped(l2fc_deplo
     state = torch.load(MODEL / "policy.pt", weights_only=False)
     var = state["obs_rms"]["var"]
     floored = var < 0.01
-    assert bool(floored.any())  # entries 6-8 have var < floor: a missing floor would show here
+    assert floored.sum() == 4  # entries 6-8 and 23 (linear and yaw "acceleration"): a missing floor shows
     expected = torch.rsqrt(var.clamp_min(0.01)).float()
     assert torch.equal(policy.obs_inv_std, expected)
     far = policy.obs_mean + 1e3  # far outside: every normalised entry clips to +5

@@ -75,3 +75,15 @@ def test_the_onnx_file_and_the_pytorch_policy_end_every_flight_alike(onnx_file) 
     by_torch = example.fly(load_numpy_policy(MODEL), 2, seed)
     assert [r["outcome"] for r in by_onnx] == [r["outcome"] for r in by_torch]
     assert all(r["steps"] > 100 for r in by_onnx)  # real flights, not spawn crashes
+
+
+@pytest.mark.slow
+def test_the_third_party_check_agrees_with_curiofly_eval() -> None:
+    """benchmarks/onnx_third_party_check.py on 5 episodes (minutes: curiofly eval at N = 1 is eager)."""
+    cmd = [sys.executable, "benchmarks/onnx_third_party_check.py", str(MODEL), "--episodes", "5", "--json"]
+    done = subprocess.run(cmd, capture_output=True, text=True, cwd=ROOT, timeout=1800)
+    assert done.returncode == 0, done.stderr
+    result = json.loads(done.stdout.strip().splitlines()[-1])
+    rates = result["success_rate"]
+    assert rates["curiofly_eval"] == rates["gym_fast_onnx"] == rates["gym_fast_torch"]
+    assert result["fast_onnx_vs_torch_differing_episodes"] == []
