@@ -12,7 +12,7 @@ import numpy as np
 from curiofly.train.evaluate import build_eval_env, eval_seed, evaluate_policy, load_policy
 from curiofly.viz.flights import FlightScene, draw_flights, outcome_text
 
-__all__ = ["collect_flights", "main", "plot_flights"]
+__all__ = ["add_flight_arguments", "collect_flights", "main", "plot_flights"]
 
 
 def collect_flights(
@@ -46,6 +46,18 @@ def collect_flights(
         label += f" ({steps / 1e6:.2f} M env steps)" if steps >= 100_000 else f" ({steps:,} env steps)"
     label += f"; deterministic policy, eval seed {seed}"
     return result.trajectories, FlightScene.from_config(cfg, label)
+
+
+def add_flight_arguments(parser: argparse.ArgumentParser) -> None:
+    """The arguments of `collect_flights` on the command line, shared by ``curiofly plot flights`` and
+    ``curiofly play``: RUN, --episodes, --seed, --checkpoint, --device."""
+    parser.add_argument("run", help="a run folder written by curiofly train, or a model folder")
+    parser.add_argument("--episodes", type=int, default=2, metavar="K", help="flights (default 2)")
+    parser.add_argument(
+        "--seed", type=int, default=-1, metavar="S", help="env seed; -1: curiofly eval's (run seed + 1000003)"
+    )
+    parser.add_argument("--checkpoint", default="", metavar="C", help="a checkpoint file, not the newest")
+    parser.add_argument("--device", default="", help="torch device; empty: the run's")
 
 
 def plot_flights(
@@ -82,16 +94,10 @@ def main(argv: list[str] | None = None) -> int:
         "  curiofly plot flights runs/l2fc-ppo-hcm-s0\n"
         "  curiofly plot flights runs/l2fc-ppo-hcm-s0 --episodes 3 --seed 7 --out /tmp/flights.png",
     )
-    parser.add_argument("run", help="a run folder written by curiofly train")
-    parser.add_argument("--episodes", type=int, default=2, metavar="K", help="flights to draw (default 2)")
-    parser.add_argument(
-        "--seed", type=int, default=-1, metavar="S", help="env seed; -1: curiofly eval's (run seed + 1000003)"
-    )
+    add_flight_arguments(parser)
     parser.add_argument(
         "--out", default=None, metavar="PATH.png", help="figure; PATH.pdf beside it (RUN/figures/flights.png)"
     )
-    parser.add_argument("--checkpoint", default="", metavar="C", help="a checkpoint file, not the newest")
-    parser.add_argument("--device", default="", help="torch device; empty: the run's")
     args = parser.parse_args(argv)
     if args.episodes < 1:
         parser.error(f"--episodes must be >= 1, got {args.episodes}")

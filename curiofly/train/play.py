@@ -9,7 +9,7 @@ import sys
 from pathlib import Path
 
 from curiofly.cli_parser import OneLineErrorParser, ensure_writable_folder
-from curiofly.train.flights import collect_flights
+from curiofly.train.flights import add_flight_arguments, collect_flights
 from curiofly.viz.flights import outcome_text
 from curiofly.viz.play import FORMATS, check_out, render_flights
 
@@ -33,11 +33,7 @@ def _parser() -> OneLineErrorParser:
         "  curiofly play runs/RUN --episodes 3 --seed 7 --out flight.gif\n"
         "  curiofly play models/l2fc --out still.png",
     )
-    parser.add_argument("run", help="a run folder (curiofly train) or a model folder")
-    parser.add_argument("--episodes", type=int, default=2, metavar="K", help="flights (default 2)")
-    parser.add_argument(
-        "--seed", type=int, default=-1, metavar="S", help="env seed; -1: curiofly eval's (run seed + 1000003)"
-    )
+    add_flight_arguments(parser)
     parser.add_argument(
         "--out", default=None, metavar="PATH", help=f"{' | '.join(FORMATS)} (default RUN/figures/play.gif)"
     )
@@ -45,8 +41,6 @@ def _parser() -> OneLineErrorParser:
     parser.add_argument(
         "--max-frames", type=int, default=120, metavar="F", help="animation frames (default 120)"
     )
-    parser.add_argument("--checkpoint", default="", metavar="C", help="a checkpoint file, not the newest")
-    parser.add_argument("--device", default="", help="torch device; empty: the run's")
     return parser
 
 

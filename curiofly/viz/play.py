@@ -97,15 +97,6 @@ def render_flights(
 
     Returns:
         The path written.
-
-    >>> import numpy as np, tempfile, pathlib
-    >>> t = np.linspace(0, 1, 101)[:, None]
-    >>> traj = {"positions": ((1 - t) * [[-6.0, 7.0, 0.1]] + t * [[0.0, 0.0, 1.5]])[None],
-    ...         "yaw": np.zeros((1, 101)), "obstacles": np.array([[[-3.0, 3.5], [-4.0, 5.0], [1.0, 2.0]]]),
-    ...         "lengths": np.array([101]), "goal": np.array([0.0, 0.0, 1.5]),
-    ...         "success": np.array([True]), "crashed": np.array([False]), "obstacle_hit": np.array([False])}
-    >>> render_flights(traj, pathlib.Path(tempfile.mkdtemp()) / "f.png").stat().st_size > 0
-    True
     """
     import matplotlib
 

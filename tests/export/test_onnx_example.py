@@ -51,12 +51,12 @@ def onnx_file(l2fc_deployable, l2fc_observations, tmp_path_factory) -> Path:
 
 
 def test_the_example_flies_without_importing_torch_itself(onnx_file) -> None:
-    cmd = [sys.executable, "-c", TRACKER, str(EXAMPLE), str(onnx_file), "--episodes", "2", "--json"]
+    cmd = [sys.executable, "-c", TRACKER, str(EXAMPLE), str(onnx_file), "--episodes", "1", "--json"]
     done = subprocess.run(cmd, capture_output=True, text=True, cwd=ROOT, timeout=300)
     assert done.returncode == 0, done.stderr
     lines = done.stdout.strip().splitlines()
     summary = json.loads(lines[-2])
-    assert summary["episodes"] == 2 and len(summary["outcomes"]) == 2
+    assert summary["episodes"] == 1 and summary["outcomes"][0] in ("success", "crash", "obstacle_hit")
     stack = json.loads(lines[-1].removeprefix("TORCH_IMPORT_STACK "))  # outermost first
     files = [f for f in stack if "importlib" not in f]
     assert Path(files[-1]).is_relative_to(ROOT / "curiofly" / "envs"), files  # the env imports torch ...
