@@ -8,7 +8,12 @@ import sys
 from pathlib import Path
 
 from curiofly.cli_parser import OneLineErrorParser, ensure_writable_folder
-from curiofly.export.deployable import TOLERANCE, ExportCheckError
+from curiofly.export.c_format import c_paths, write_c
+from curiofly.export.deployable import TOLERANCE, ExportCheckError, load_deployable
+from curiofly.export.model_folder import write_model_folder
+from curiofly.export.observations import episode_observations
+from curiofly.export.onnx_format import OPSET, write_onnx
+from curiofly.export.torchscript_format import write_torchscript
 
 __all__ = ["FORMATS", "default_out", "export", "main"]
 
@@ -19,18 +24,14 @@ _DEFAULT_NAMES = {"onnx": "policy.onnx", "torchscript": "policy.torchscript.pt",
 
 
 def default_out(run: str | Path, fmt: str) -> Path:
-    """``--out`` when none is given: RUN/export/policy.onnx, .../policy.torchscript.pt or
-    .../curiofly_policy (.h and .c); a model folder needs an explicit ``--out``."""
-    if fmt not in _DEFAULT_NAMES:
-        raise ValueError(f"--out is required for --format {fmt}")
+    """``--out`` of a deployable format when none is given: RUN/export/policy.onnx,
+    .../policy.torchscript.pt or .../curiofly_policy (.h and .c)."""
     return Path(run) / "export" / _DEFAULT_NAMES[fmt]
 
 
 def _check_writable(out: str, fmt: str) -> None:
     """Fail before any work if ``out`` cannot be written (its folder cannot be made, or is read only)."""
     if fmt == "c":
-        from curiofly.export.c_format import c_paths
-
         target = c_paths(out)[0].parent
     elif Path(out).is_dir():
         raise ValueError(f"--out {out} is a folder; name the file, e.g. {Path(out) / _DEFAULT_NAMES[fmt]}")
@@ -55,7 +56,7 @@ def export(
     checkpoint: str = "",
     observations: int = 10_000,
     seed: int = -1,
-) -> list[str]:  # fmt: skip
+) -> list[str]:
     """Write ``run``'s policy in format ``fmt``; deployable formats are checked against PyTorch on
     ``observations`` real-episode observations (`episode_observations`, env seed ``seed``).
 
@@ -69,8 +70,6 @@ def export(
     if fmt not in FORMATS:
         raise ValueError(f"--format must be one of {', '.join(FORMATS)}, got {fmt!r}")
     if fmt == "model":
-        from curiofly.export.model_folder import write_model_folder
-
         if not out:
             raise ValueError("--out DIR is required for --format model")
         return [f"written: {write_model_folder(run, out, checkpoint)}"]
@@ -79,30 +78,20 @@ def export(
     if fmt == "onnx":
         _needs_onnx()
     out = str(out) if out else str(default_out(run, fmt))  # a str: a trailing / (a folder for c) stays
-    from curiofly.export.deployable import load_deployable
-
     policy, cfg, source = load_deployable(run, checkpoint)  # ValueError for what is no run/model folder
     _check_writable(out, fmt)
-    from curiofly.export.observations import episode_observations
-
     obs = episode_observations(policy, cfg, observations, seed=seed)
     checked = f"on {len(obs):,} observations from real episodes (tolerance {TOLERANCE:g})"
     if fmt == "onnx":
-        from curiofly.export.onnx_format import OPSET, write_onnx
-
         worst = write_onnx(policy, source, Path(out), obs)
         return [f"written: {out} (ONNX opset {OPSET})",
                 f"checked: onnxruntime vs PyTorch, max abs diff {worst:.2g} {checked}"]  # fmt: skip
     if fmt == "torchscript":
-        from curiofly.export.torchscript_format import write_torchscript
-
         worst = write_torchscript(policy, source, Path(out), obs)
         return [
             f"written: {out}",
             f"checked: reloaded TorchScript vs PyTorch, max abs diff {worst:.2g} {checked}",
         ]
-    from curiofly.export.c_format import write_c
-
     header, source_file, c_worst = write_c(policy, source, out, obs)
     check = (f"checked: compiled C vs PyTorch, max abs diff {c_worst:.2g} {checked}" if c_worst is not None
              else "not checked: no C compiler found (set CC or install cc)")  # fmt: skip
