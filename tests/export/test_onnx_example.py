@@ -79,8 +79,8 @@ def test_the_onnx_file_and_the_pytorch_policy_end_every_flight_alike(onnx_file) 
 
 @pytest.mark.slow
 def test_the_third_party_check_agrees_with_curiofly_eval() -> None:
-    """benchmarks/onnx_third_party_check.py on 5 episodes (minutes: curiofly eval at N = 1 is eager)."""
-    cmd = [sys.executable, "benchmarks/onnx_third_party_check.py", str(MODEL), "--episodes", "5", "--json"]
+    """tools/onnx_third_party_check.py on 5 episodes (minutes: curiofly eval at N = 1 is eager)."""
+    cmd = [sys.executable, "tools/onnx_third_party_check.py", str(MODEL), "--episodes", "5", "--json"]
     done = subprocess.run(cmd, capture_output=True, text=True, cwd=ROOT, timeout=1800)
     assert done.returncode == 0, done.stderr
     result = json.loads(done.stdout.strip().splitlines()[-1])

@@ -11,7 +11,7 @@ env, against ``curiofly eval`` on the same seed.
 4. the same ``fly`` with the PyTorch policy of ``curiofly eval`` (`load_numpy_policy`): episode by episode
    the outcomes of 3 and 4 must be identical.
 
-    .venv/bin/python benchmarks/onnx_third_party_check.py models/l2fc --episodes 50 --json
+    .venv/bin/python tools/onnx_third_party_check.py models/l2fc --episodes 50 --json
 
 The last line (with --json) is one JSON object: the three success rates, the episodes where 3 and 4
 differ, and the times.
@@ -54,7 +54,7 @@ def _finish(proc: subprocess.Popen) -> str:
     return out
 
 
-def main() -> None:
+def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("model", help="a run or model folder")
     parser.add_argument("--episodes", type=int, default=50)
@@ -70,7 +70,7 @@ def main() -> None:
         help="the single env's step: its fast path (default) and/or the batched env's",
     )
     parser.add_argument("--json", action="store_true")
-    args = parser.parse_args()
+    args = parser.parse_args(argv)
     example = _example()
     out: dict = {"model": args.model, "episodes": args.episodes, "seed": args.seed}
     with tempfile.TemporaryDirectory() as tmp:
