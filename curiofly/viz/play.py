@@ -178,7 +178,7 @@ class _Figure:
         k = int(traj["positions"].shape[0])
         if k < 1:
             raise ValueError("render_flights: the trajectories dict holds no flight")
-        self.traj, self.scene, self.k = traj, scene, k
+        self.scene = scene
         self.lengths = np.asarray(traj["lengths"], dtype=np.int64)
         self.moving: list[Any] = []  # the artists `update` changes, in drawing order
         goal = np.asarray(traj["goal"], dtype=np.float64)
@@ -203,7 +203,7 @@ class _Figure:
                                 wspace=0.1, left=0.07, right=0.95, top=0.9,
                                 bottom=0.08 + 0.03 * rows)  # fmt: skip
         top = fig.add_subplot(grid[0, 0])
-        ax3 = self.ax3 = fig.add_subplot(grid[0, 1], projection="3d")
+        ax3 = fig.add_subplot(grid[0, 1], projection="3d")
         clock = fig.add_subplot(grid[1, :])
 
         a = scene.arena_half_width
