@@ -230,12 +230,18 @@ def _outcome_array(key: str, values: Tensor) -> np.ndarray:
     return array.astype(np.int64) if key == "crash_reason" else array.astype(bool)
 
 
-def load_policy(run: str | Path, checkpoint: str = "", device: str = "") -> tuple[TrainConfig, Any, dict]:
-    """(config, deterministic policy on raw obs tensors (N, O) -> (N, A), checkpoint) of a run folder,
-    whatever its algorithm."""
+def require_run_folder(run: str | Path) -> Path:
+    """``run`` as a Path; ValueError unless it is a run (or model) folder."""
     run = Path(run)
     if not (run / "config.json").exists():
         raise ValueError(f"{run} is not a run folder (no config.json); pass the folder curiofly train wrote")
+    return run
+
+
+def load_policy(run: str | Path, checkpoint: str = "", device: str = "") -> tuple[TrainConfig, Any, dict]:
+    """(config, deterministic policy on raw obs tensors (N, O) -> (N, A), checkpoint) of a run folder,
+    whatever its algorithm."""
+    run = require_run_folder(run)
     cfg = config_from_dict(TrainConfig, read_json(run / "config.json"))
     if device:
         cfg = dataclasses.replace(cfg, device=device)

@@ -6,9 +6,9 @@ from __future__ import annotations
 
 import argparse
 import sys
-from pathlib import Path
 
 from curiofly.cli_parser import OneLineErrorParser, ensure_writable_folder
+from curiofly.train.evaluate import require_run_folder
 from curiofly.train.flights import add_flight_arguments, collect_flights
 from curiofly.viz.flights import outcome_text
 from curiofly.viz.play import FORMATS, check_out, render_flights
@@ -59,7 +59,8 @@ def main(argv: list[str] | None = None) -> int:
 
     torch.set_num_threads(1)  # a handful of flights: one thread, the machine may be busy training
     try:
-        out = check_out(args.out if args.out is not None else Path(args.run) / "figures" / "play.gif")
+        run = require_run_folder(args.run)  # before any folder is made for --out
+        out = check_out(args.out if args.out is not None else run / "figures" / "play.gif")
         ensure_writable_folder(out.parent, out)
         traj, scene = collect_flights(args.run, args.episodes, args.seed, args.checkpoint, args.device)
     except (ValueError, FileNotFoundError) as err:

@@ -114,11 +114,6 @@ def test_cells_not_interrupted_match_the_uninterrupted_grid(
         assert _learning(out / key) == _learning(ray_grid / key)
 
 
-@pytest.mark.xfail(
-    strict=False,
-    reason="a resumed run restarts its episodes fresh (Trainer.load_state_dict reseeds the env), so its "
-    "numbers differ from an uninterrupted run's; exact resume is the fault-tolerance work's",
-)
 def test_resumed_cells_match_the_uninterrupted_grid(
     killed_grid: tuple[Path, dict[str, int], dict], ray_grid: Path
 ) -> None:

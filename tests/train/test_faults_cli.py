@@ -50,6 +50,14 @@ CASES: list[tuple[str, str, bool]] = [
     ("bench train --threads -1 --iterations 1 --warmup 0", "TrainConfig.threads", False),
     ("validate physics --no-mujoco --mass -1", "VehicleConfig.mass must be a number in (0, inf)", False),
     ("validate physics --no-mujoco --substeps 2 --motor-substeps 3", "SimConfig.motor_substeps", False),
+    ("export RUN --format xyz", "invalid choice", True),
+    ("play /no/such/run", "is not a run folder", False),
+    ("play RUN --out OUT/x.txt", "--out must end in", False),
+    ("grid /no/such.toml", "cannot read the spec", False),
+    ("grid FILE", "not valid TOML", False),
+    ("grid /no/such.toml --backend xyz", "invalid choice", True),
+    ("report /no/such/grid", "is not a folder", False),
+    ("report OUT", "holds no run folder", False),
     ("fly", "unknown verb", True),
     ("plot", "expected one of compare, flights", False),
 ]
@@ -94,3 +102,10 @@ def test_a_mistake_exits_2_with_a_clear_line(folders, capsys, argv: str, says: s
     assert says in err, err
     if not usage:
         assert len(lines) == 1, err
+
+
+def test_a_mistaken_path_leaves_nothing_behind(tmp_path) -> None:
+    missing = tmp_path / "no" / "run"
+    for verb in (["play"], ["plot", "flights"], ["export"]):
+        assert curiofly([*verb, str(missing)]) == 2
+    assert not (tmp_path / "no").exists()
