@@ -412,6 +412,38 @@ MUTATIONS: tuple[Mutation, ...] = (
         "centres of the carry are scored again: their bonus counts twice and the buffer stores them twice",
         (T_HCM_COMPLETE,),
     ),
+    Mutation(
+        "trainer-reward-scale-ignored",
+        TRAINER,
+        "            rewards = rewards * p.reward_scale",
+        "            rewards = rewards * 1.0",
+        "--ppo.reward-scale does nothing: value targets and advantages keep the raw reward scale",
+        ("tests/train/test_trainer.py",),
+    ),
+    Mutation(
+        "trainer-log-std-cap-ignored",
+        TRAINER,
+        "            self.model.log_std.data.clamp_(max=cap)",
+        "            self.model.log_std.data.clamp_(max=cap + 10.0)",
+        "--net.log-std-max does not bind: a learned sigma grows past its cap",
+        ("tests/train/test_trainer.py",),
+    ),
+    Mutation(
+        "hcm-reward-segment-unscaled",
+        HCM,
+        "            gamma = gamma * cfg.reward_segment_scale",
+        "            gamma = gamma * 1.0",
+        "--hcm.reward-segment-scale does nothing: Γ keeps the raw r_ext and HCM's bonus grows with it",
+        (T_HCM,),
+    ),
+    Mutation(
+        "runner-wall-budget-ignored",
+        "curiofly/train/runner.py",
+        "    return cfg.max_wall_s > 0 and agent.elapsed_s >= cfg.max_wall_s",
+        "    return cfg.max_wall_s < 0 and agent.elapsed_s >= cfg.max_wall_s",
+        "--max-wall-s never stops the run: a wall-clock arm trains to total_steps",
+        ("tests/train/test_run.py",),
+    ),
 )
 
 

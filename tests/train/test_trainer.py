@@ -180,6 +180,6 @@ def test_log_std_max_caps_the_learned_sigma(fake_env_cls):
     net = NetConfig(learn_log_std=True, log_std_init=0.5, log_std_max=-0.5)
     trainer = Trainer(tiny_config(net=net), env=fake_env_cls(4))
     trainer.iterate()
-    assert float(trainer.model.log_std.max()) <= -0.5
+    assert float(trainer.model.log_std.detach().max()) <= -0.5
     with pytest.raises(ValueError, match="log_std_max"):
         NetConfig(log_std_max=5.0)
