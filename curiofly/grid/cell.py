@@ -29,7 +29,7 @@ from collections.abc import Iterator
 from pathlib import Path
 from typing import Any, NamedTuple
 
-from curiofly.grid.spec import WALL_FIELD, Cell, dotted
+from curiofly.grid.spec import Cell, dotted
 from curiofly.train.checkpoint import atomic_write_text, latest_checkpoint, read_json
 from curiofly.train.config import config_to_dict
 
@@ -101,7 +101,7 @@ def _differences(saved: dict[str, Any], wanted: dict[str, Any]) -> list[str]:
 
 
 def _budget_reached(cell: Cell, iteration: int) -> bool:
-    if getattr(cell.config, WALL_FIELD, None) is not None:
+    if cell.config.max_wall_s > 0:
         return True  # a wall-clock run ends when its time is up: its final evaluation says it ended
     return iteration >= cell.config.num_iterations
 

@@ -13,7 +13,7 @@ import sys
 import time
 from pathlib import Path
 
-from curiofly.grid.spec import WALL_FIELD, Cell
+from curiofly.grid.spec import Cell
 
 __all__ = ["GridProgress", "cell_fraction"]
 
@@ -45,9 +45,8 @@ def cell_fraction(cell: Cell) -> float:
         return 0.0
     cfg = cell.config
     fraction = float(row.get("env_steps") or 0) / (cfg.num_iterations * cfg.iteration_env_steps)
-    wall = getattr(cfg, WALL_FIELD, None)
-    if wall:
-        fraction = max(fraction, float(row.get("wall_s") or 0) / wall)
+    if cfg.max_wall_s > 0:
+        fraction = max(fraction, float(row.get("wall_s") or 0) / cfg.max_wall_s)
     return min(fraction, 0.99)  # the last 1 %: the final evaluation
 
 

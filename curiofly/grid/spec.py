@@ -72,9 +72,6 @@ GRID_OWNED = {
     "output.eval_episodes": "the arm's 'eval_episodes'",
 }
 """TrainConfig fields the grid sets itself; an override of one is an error that says where it goes."""
-WALL_FIELD = "max_wall_s"
-"""The TrainConfig field a wall-clock budget needs: stop once the run's training time (accumulated over
-resumes, `Agent.elapsed_s`) reaches it, then finish as usual (final checkpoint and evaluation)."""
 _ARM_NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]*$")
 
 
@@ -293,7 +290,7 @@ def cell_config(arm: ArmSpec, seed: int, grid_dir: Path, spec_path: Path) -> Tra
     if arm.steps is not None:
         grid_fields["total_steps"] = arm.steps
     if arm.wall_s is not None:
-        grid_fields[WALL_FIELD] = float(arm.wall_s)
+        grid_fields["max_wall_s"] = float(arm.wall_s)  # the run loop's stop on accumulated training time
         if arm.steps is None:  # the wall clock is the budget; the step count only bounds it
             grid_fields["total_steps"] = 10**12
     if cfg.device.startswith("cuda") and arm.gpus <= 0:

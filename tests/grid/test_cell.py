@@ -58,6 +58,14 @@ def test_states_from_the_folder(tmp_path: Path) -> None:
     assert cell_status(cell).state == "new"
     _write_config(cell, cell.config)
     assert cell_status(cell).state == "unstarted"  # config.json, no checkpoint: killed before the first
+    # a step budget not yet reached: interrupted, even beside a summary and an evaluation of that checkpoint
+    short = cell.config.num_iterations - 1
+    (cell.run_dir / "checkpoints").mkdir()
+    (cell.run_dir / "checkpoints" / f"ckpt_{short:07d}.pt").write_bytes(b"")
+    (cell.run_dir / "summary.txt").write_text("stopped early\n")
+    (cell.run_dir / "eval").mkdir()
+    (cell.run_dir / "eval" / f"eval_{short:07d}.json").write_text("{}")
+    assert cell_status(cell).state == "interrupted"
 
 
 def test_a_cell_trained_with_another_config_is_stale_and_says_how(tmp_path: Path) -> None:
