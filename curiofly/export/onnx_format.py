@@ -26,7 +26,7 @@ from curiofly.export.deployable import (
     check_outputs,
     metadata,
 )
-from curiofly.train.checkpoint import _atomic_replace
+from curiofly.train.checkpoint import atomic_write_bytes
 
 __all__ = ["OPSET", "onnx_bytes", "run_onnx", "write_onnx"]
 
@@ -87,5 +87,5 @@ def write_onnx(policy: DeployablePolicy, source: PolicySource, out: Path, obs: n
     with torch.no_grad():
         reference = policy(torch.from_numpy(obs)).numpy()
     worst = check_outputs(reference, run_onnx(data, obs), "the ONNX model (onnxruntime)")
-    _atomic_replace(out, lambda f: f.write(data))
+    atomic_write_bytes(out, lambda f: f.write(data))
     return worst

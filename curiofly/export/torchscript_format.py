@@ -19,7 +19,7 @@ import numpy as np
 import torch
 
 from curiofly.export.deployable import DeployablePolicy, PolicySource, check_outputs, metadata
-from curiofly.train.checkpoint import _atomic_replace
+from curiofly.train.checkpoint import atomic_write_bytes
 
 __all__ = ["METADATA_FILE", "read_torchscript", "torchscript_bytes", "write_torchscript"]
 
@@ -70,5 +70,5 @@ def write_torchscript(policy: DeployablePolicy, source: PolicySource, out: Path,
     x = torch.from_numpy(obs)
     with torch.no_grad():
         worst = check_outputs(policy(x).numpy(), module(x).numpy(), "the TorchScript module")
-    _atomic_replace(out, lambda f: f.write(data))
+    atomic_write_bytes(out, lambda f: f.write(data))
     return worst
