@@ -1,6 +1,7 @@
-"""What the verbs that parse with argparse (``curiofly export``, ``curiofly play``) share so that a user's
-mistake gets one clear line and exit status 2, not a usage block or a traceback: a parser whose usage
-errors are one line, and an early check that the output can be written."""
+"""What every verb's argument parser shares (``curiofly train`` and ``eval`` parse their config with tyro,
+after a first pass of this parser in train's case) so that a user's mistake gets one clear line and exit
+status 2, not a usage block or a traceback: a parser whose usage errors are one line, and an early check
+that the output can be written."""
 
 from __future__ import annotations
 

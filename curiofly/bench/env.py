@@ -24,6 +24,8 @@ import time
 
 import torch
 
+from curiofly.cli_parser import OneLineErrorParser
+
 __all__ = ["bench_env", "bench_single", "main"]
 
 DEFAULT_NUM_ENVS = (1, 64, 1024, 4096, 16384)
@@ -132,7 +134,7 @@ def bench_single(
 
 def main(argv: list[str] | None = None) -> int:
     """Parse ``argv``, run the benchmark for each N, print a table (and JSON on the last line)."""
-    parser = argparse.ArgumentParser(prog="curiofly bench env", description=__doc__.splitlines()[0])
+    parser = OneLineErrorParser(prog="curiofly bench env", description=__doc__.splitlines()[0])
     parser.add_argument("--task", choices=("l2fc", "hover"), default="l2fc")
     sizes_text = ", ".join(map(str, DEFAULT_NUM_ENVS))
     parser.add_argument(
@@ -150,7 +152,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--single", action="store_true", help=single_help)
     fast_help = "with --single: its fast path (default: where it can run) or, --no-fast, the batched one"
     parser.add_argument("--fast", action=argparse.BooleanOptionalAction, default=None, help=fast_help)
-    args = parser.parse_args(argv)
+    args = parser.parse_or_status(argv)
+    if isinstance(args, int):
+        return args
     if args.threads is not None:
         if args.threads < 1:
             parser.error("--threads must be >= 1")

@@ -2,12 +2,12 @@
 
 from __future__ import annotations
 
-import argparse
 import json
 import time
 
 import torch
 
+from curiofly.cli_parser import OneLineErrorParser
 from curiofly.config import MotorLayerConfig, SimConfig
 from curiofly.dynamics import Simulator
 from curiofly.envs.motor_layer import MotorLayer, motor_layer_step
@@ -73,7 +73,7 @@ def bench_sim(
 
 def main(argv: list[str] | None = None) -> int:
     """Entry point of `curiofly bench sim`."""
-    parser = argparse.ArgumentParser(
+    parser = OneLineErrorParser(
         prog="curiofly bench sim",
         description="Env-steps/s of the motor command layer + rigid-body physics (no task logic), median of "
         "3 timed repeats after a warm-up that includes torch.compile's first compilation.",
@@ -100,7 +100,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--dtype", choices=("float32", "float64"), default=SimConfig.dtype)
     parser.add_argument("--threads", type=int, default=None, help="torch.set_num_threads (default: torch's)")
     parser.add_argument("--json", action="store_true", help="print one JSON object on the last line")
-    args = parser.parse_args(argv)
+    args = parser.parse_or_status(argv)
+    if isinstance(args, int):
+        return args
     if args.threads:
         torch.set_num_threads(args.threads)
     sim_config = SimConfig(

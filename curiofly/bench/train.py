@@ -22,7 +22,6 @@ The Stable-Baselines3 comparison on the same env is ``benchmarks/sb3_ppo_compare
 
 from __future__ import annotations
 
-import argparse
 import dataclasses
 import json
 import time
@@ -30,6 +29,7 @@ from typing import Any, Literal
 
 import torch
 
+from curiofly.cli_parser import OneLineErrorParser
 from curiofly.curiosity.base import CuriosityBlock, CuriosityModule
 
 __all__ = ["ZeroCuriosity", "bench_train", "main", "matmul_peaks", "update_flops"]
@@ -222,7 +222,7 @@ def bench_train(
 
 def main(argv: list[str] | None = None) -> int:
     """Parse ``argv``, run the benchmark, print a summary (and JSON on the last line with --json)."""
-    parser = argparse.ArgumentParser(prog="curiofly bench train", description=__doc__.splitlines()[0])
+    parser = OneLineErrorParser(prog="curiofly bench train", description=__doc__.splitlines()[0])
     parser.add_argument(
         "--algo",
         choices=("ppo", "ppo-icm", "ppo-hcm"),
@@ -258,7 +258,9 @@ def main(argv: list[str] | None = None) -> int:
         help="HCM's background training (config: the HCMConfig default, 'overlap')",
     )
     parser.add_argument("--json", action="store_true", help="print one JSON object on the last line")
-    args = parser.parse_args(argv)
+    args = parser.parse_or_status(argv)
+    if isinstance(args, int):
+        return args
     if args.iterations < 1 or args.warmup < 0 or args.num_envs < 1 or args.steps_per_env < 1:
         parser.error("--iterations, --num-envs, --steps-per-env must be >= 1 and --warmup >= 0")
     background = None if args.background == "config" else args.background

@@ -14,13 +14,13 @@ stale, 2 for a bad spec or option, 130 after Ctrl-C.
 
 from __future__ import annotations
 
-import argparse
 import json
 import sys
 import time
 from pathlib import Path
 from typing import NamedTuple
 
+from curiofly.cli_parser import OneLineErrorParser
 from curiofly.grid.backends import default_workers, run_local, run_ray
 from curiofly.grid.cell import CellOutcome, CellStatus, cell_status
 from curiofly.grid.progress import GridProgress
@@ -141,7 +141,7 @@ def _summary(spec: GridSpec, root: Path, result: GridResult) -> str:
 
 def main(argv: list[str] | None = None) -> int:
     """Entry point of ``curiofly grid``."""
-    parser = argparse.ArgumentParser(
+    parser = OneLineErrorParser(
         prog="curiofly grid",
         description="Run every (arm, seed) of an experiment spec as a run folder; rerun to continue.",
     )
@@ -156,7 +156,9 @@ def main(argv: list[str] | None = None) -> int:
         "--dry-run", action="store_true", help="list the cells and their states; train nothing"
     )
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
-    args = parser.parse_args(argv)
+    args = parser.parse_or_status(argv)
+    if isinstance(args, int):
+        return args
     if args.workers < 0:
         print(f"curiofly grid: error: --workers must be >= 1, got {args.workers}", file=sys.stderr)
         return 2

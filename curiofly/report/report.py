@@ -12,7 +12,6 @@ per iteration). SPEC §9's five figures (`curiofly.report.figures`) and a table 
 
 from __future__ import annotations
 
-import argparse
 import json
 import math
 import sys
@@ -21,6 +20,7 @@ from typing import Any
 
 import numpy as np
 
+from curiofly.cli_parser import OneLineErrorParser
 from curiofly.report.collect import GridRuns, RunRecord, load_grid
 from curiofly.report.figures import (
     CURVE_FIGURES,
@@ -367,7 +367,7 @@ def write_report(
 
 def main(argv: list[str] | None = None) -> int:
     """Entry point of ``curiofly report``."""
-    parser = argparse.ArgumentParser(prog="curiofly report", description=__doc__.splitlines()[0])
+    parser = OneLineErrorParser(prog="curiofly report", description=__doc__.splitlines()[0])
     parser.add_argument("grid", help="a grid folder written by curiofly grid")
     parser.add_argument("--out", default="", help="report folder (default: GRID/report)")
     parser.add_argument(
@@ -378,7 +378,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument(
         "--smooth", type=int, default=5, help="trailing mean over this many iterations (curves)"
     )
-    args = parser.parse_args(argv)
+    args = parser.parse_or_status(argv)
+    if isinstance(args, int):
+        return args
     if args.reps < 100 or args.smooth < 1:
         print("curiofly report: error: --reps must be >= 100 and --smooth >= 1", file=sys.stderr)
         return 2

@@ -29,6 +29,7 @@ from typing import Annotated, Any, Literal
 import tyro
 
 from curiofly.algos.agent import NonFiniteError
+from curiofly.cli_parser import OneLineErrorParser
 from curiofly.train.checkpoint import read_json
 from curiofly.train.config import KINDS, PPOAlgo, TrainConfig, config_from_dict
 from curiofly.train.presets import ALGOS, PRESETS, TASK_DEFAULT_PRESET, TASKS, preset_config
@@ -48,7 +49,7 @@ def resume_config(resume: str) -> TrainConfig:
 
 def _selectors(argv: list[str]) -> argparse.Namespace:
     """The four selectors of argv (the rest is left to the generated flags)."""
-    parser = argparse.ArgumentParser(add_help=False, allow_abbrev=False)
+    parser = OneLineErrorParser(prog="curiofly train", add_help=False, allow_abbrev=False)
     for name in _SELECTORS:
         parser.add_argument(f"--{name}", default=None)
     return parser.parse_known_args(argv)[0]

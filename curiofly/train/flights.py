@@ -9,6 +9,7 @@ from pathlib import Path
 
 import numpy as np
 
+from curiofly.cli_parser import OneLineErrorParser
 from curiofly.train.evaluate import build_eval_env, eval_seed, evaluate_policy, load_policy
 from curiofly.viz.flights import FlightScene, draw_flights, outcome_text
 
@@ -80,7 +81,7 @@ def plot_flights(
 
 def main(argv: list[str] | None = None) -> int:
     """Entry point of ``curiofly plot flights``."""
-    parser = argparse.ArgumentParser(
+    parser = OneLineErrorParser(
         prog="curiofly plot flights",
         formatter_class=argparse.RawDescriptionHelpFormatter,
         description="Fly a run's deterministic policy (the Gaussian's mean; SAC: tanh of it) for K episodes\n"
@@ -98,7 +99,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument(
         "--out", default=None, metavar="PATH.png", help="figure; PATH.pdf beside it (RUN/figures/flights.png)"
     )
-    args = parser.parse_args(argv)
+    args = parser.parse_or_status(argv)
+    if isinstance(args, int):
+        return args
     if args.episodes < 1:
         parser.error(f"--episodes must be >= 1, got {args.episodes}")
     if args.out is not None and Path(args.out).suffix.lower() not in (".png", ".pdf"):

@@ -6,7 +6,6 @@ SPEC's formulas predict (or with the MuJoCo reference), within a tolerance.
 
 from __future__ import annotations
 
-import argparse
 import json
 import math
 from collections.abc import Callable
@@ -15,6 +14,7 @@ from dataclasses import asdict, dataclass
 import numpy as np
 import torch
 
+from curiofly.cli_parser import OneLineErrorParser
 from curiofly.config import SimConfig, VehicleConfig
 from curiofly.dynamics import Simulator, VehicleState
 from curiofly.dynamics.rotations import quat_angle, quat_from_euler
@@ -253,7 +253,7 @@ def _table(results: list[CheckResult]) -> str:
 
 def main(argv: list[str] | None = None) -> int:
     """Entry point of `curiofly validate physics`; exit status 1 when a check fails."""
-    parser = argparse.ArgumentParser(
+    parser = OneLineErrorParser(
         prog="curiofly validate physics",
         description="Check the simulator against SPEC §1's derived values and against a MuJoCo reference "
         "(a free body with the same rotor model stepped at 1 ms).",
@@ -290,7 +290,9 @@ def main(argv: list[str] | None = None) -> int:
         default=VehicleConfig.mass,
         help="vehicle mass in kg (default: %(default)s; Gazebo flew 0.731)",
     )
-    args = parser.parse_args(argv)
+    args = parser.parse_or_status(argv)
+    if isinstance(args, int):
+        return args
     steps = {"substeps": args.substeps, "motor_substeps": args.motor_substeps}
     sim_config = SimConfig(integrator=args.integrator, dtype=args.dtype, **steps)
     vehicle = VehicleConfig(mass=args.mass)

@@ -10,7 +10,6 @@ algorithm are cut to the shortest of them, so every point of a band has all its 
 
 from __future__ import annotations
 
-import argparse
 import json
 import math
 import sys
@@ -21,6 +20,7 @@ from typing import Any
 
 import numpy as np
 
+from curiofly.cli_parser import OneLineErrorParser
 from curiofly.viz.run_figure import read_metric_columns
 
 __all__ = [
@@ -189,7 +189,7 @@ def _table(summary: dict) -> str:
 
 def main(argv: list[str] | None = None) -> int:
     """Entry point of ``curiofly plot compare``."""
-    parser = argparse.ArgumentParser(
+    parser = OneLineErrorParser(
         prog="curiofly plot compare",
         description="Plot runs side by side, grouped by algorithm (mean over seeds, min-max band), and "
         "print each run's means over its last 10% of iterations.",
@@ -197,7 +197,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("runs", nargs="+", help="run folders written by curiofly train")
     parser.add_argument("--out", default="compare.png", help="figure path (a .json summary goes beside it)")
     parser.add_argument("--smooth", type=int, default=5, help="trailing mean over this many iterations")
-    args = parser.parse_args(argv)
+    args = parser.parse_or_status(argv)
+    if isinstance(args, int):
+        return args
     if args.smooth < 1:
         parser.error(f"--smooth must be >= 1, got {args.smooth}")
     try:
