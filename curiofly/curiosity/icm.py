@@ -27,6 +27,7 @@ torch.Size([5, 2])
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from typing import Any, NamedTuple
 
 import torch
@@ -46,7 +47,6 @@ from curiofly.curiosity.config import ICMConfig
 __all__ = ["ICM", "ICMLosses", "ICMNetwork"]
 
 _NAN = float("nan")
-_TRAIN_KEYS = ("train_inverse_loss", "train_forward_loss")
 
 
 class ICMLosses(NamedTuple):
@@ -117,7 +117,13 @@ class ICM(CuriosityModule):
         num_envs: N (ICM needs no per-copy state; kept for the common factory signature).
         device: where networks, buffer and computations live.
         seed: seeds the initial weights and the minibatch draws.
+
+    It trains in `update`; `curiofly.curiosity.background.BackgroundTraining` can move that training
+    into a thread, through the same hooks as HCM's (`training_due`, `train_now`, ...).
     """
+
+    train_keys = ("train_inverse_loss", "train_forward_loss")
+    """The metrics `train_now` returns."""
 
     def __init__(
         self,
@@ -135,11 +141,15 @@ class ICM(CuriosityModule):
         self.compute_dtype = resolve_compute_dtype(config.compute_dtype, self.device)
         """'float32' or 'bfloat16', as resolved from config.compute_dtype on this device."""
         init = torch.Generator().manual_seed(seed)
-        self.net = ICMNetwork(config, obs_dim, act_dim)
-        _init_linears_(self.net, init)
-        self.net.to(self.device)
+        self.nets = ICMNetwork(config, obs_dim, act_dim)
+        """The encoder(s), inverse and forward model (and decoder) that training updates."""
+        _init_linears_(self.nets, init)
+        self.nets.to(self.device)
+        self.scoring_nets = self.nets
+        """The networks the bonus is computed with: `nets` itself (BackgroundTraining's 'overlap' mode
+        puts a frozen copy here while a training updates `nets`)."""
         fused = fused_adam_supported(self.device)
-        self.optimiser = torch.optim.Adam(self.net.parameters(), lr=config.learning_rate, fused=fused)
+        self.optimiser = torch.optim.Adam(self.nets.parameters(), lr=config.learning_rate, fused=fused)
         self.generator = derived_generator(init, self.device)
         self.buffer = TransitionBuffer(config.buffer_size, 2 * obs_dim + act_dim, self.device)
         self.updates_trained = 0
@@ -163,7 +173,7 @@ class ICM(CuriosityModule):
         with torch.no_grad(), autocast(self.device, self.compute_dtype):
             for lo in range(0, t * n, self.config.inference_chunk):
                 hi = lo + self.config.inference_chunk
-                parts.append(self.net.losses(obs[lo:hi], action[lo:hi], next_obs[lo:hi]))
+                parts.append(self.scoring_nets.losses(obs[lo:hi], action[lo:hi], next_obs[lo:hi]))
         joined = ICMLosses(*(torch.cat(x) for x in zip(*parts, strict=True)))
         r_int = joined.bonus.reshape(t, n)
         self._block_metrics = {
@@ -178,27 +188,48 @@ class ICM(CuriosityModule):
 
     def observe(self, block: CuriosityBlock) -> None:
         """Append the block's T x N transitions (rounded inputs) to the FIFO."""
+        self.store(self.buffer_entries(block))
+
+    def buffer_entries(self, block: CuriosityBlock) -> tuple[Tensor, ...]:
+        """The block's T x N transition rows (s_t, a_t, s_{t+1}), as `TransitionBuffer.add` takes them."""
         self._clock.start("observe")
         t, n = block.rewards.shape
         obs, next_obs = self._inputs(block.obs.reshape(t * n, -1), block.next_obs.reshape(t * n, -1))
-        self.buffer.add(torch.cat([obs, block.actions.reshape(t * n, -1).float(), next_obs], -1))
+        rows = torch.cat([obs, block.actions.reshape(t * n, -1).float(), next_obs], -1)
+        self._clock.stop("observe")
+        return (rows,)
+
+    def store(self, entries: tuple[Tensor, ...]) -> None:
+        """Add what `buffer_entries` returned to the FIFO."""
+        self._clock.start("observe")
+        (rows,) = entries
+        self.buffer.add(rows)
         self._clock.stop("observe")
 
     def update(self, ppo_update: int) -> dict[str, float]:
         """Train if ``ppo_update % train_every == 0``; return this iteration's metrics."""
         self._clock.start("train")
-        cfg = self.config
-        train = ppo_update % cfg.train_every == 0 and len(self.buffer) > 0 and cfg.train_steps > 0
-        losses = self._train() if train else dict.fromkeys(_TRAIN_KEYS, _NAN)
-        self.updates_trained += int(train)
+        train = self.training_due(ppo_update)
+        losses = self.train_now() if train else dict.fromkeys(self.train_keys, _NAN)
         self._clock.stop("train")
+        return self.update_metrics(losses, train)
+
+    def training_due(self, ppo_update: int) -> bool:
+        """The schedule calls for a training at ``ppo_update`` and the FIFO holds transitions."""
+        cfg = self.config
+        return ppo_update % cfg.train_every == 0 and len(self.buffer) > 0 and cfg.train_steps > 0
+
+    def update_metrics(self, losses: dict[str, float], trained: bool) -> dict[str, float]:
+        """Count the update's training (if ``trained``); its metrics: the last block's, ``losses``, the
+        FIFO's fill and the seconds spent since the last call."""
+        self.updates_trained += int(trained)
         seconds = self._clock.pop()
         metrics = dict(self._block_metrics)
         metrics.update(losses)
+        metrics["trained"] = float(trained)
+        metrics.update(self.buffer_metrics())
         metrics.update(
             {
-                "trained": float(train),
-                "buffer_transitions": float(len(self.buffer)),
                 "time_reward_s": seconds.get("reward", 0.0),
                 "time_observe_s": seconds.get("observe", 0.0),
                 "time_train_s": seconds.get("train", 0.0),
@@ -207,15 +238,27 @@ class ICM(CuriosityModule):
         )
         return metrics
 
-    def _train(self) -> dict[str, float]:
+    def buffer_metrics(self, held: Sequence[tuple[Tensor, ...]] = ()) -> dict[str, float]:
+        """The FIFO's fill, with ``held`` entries (`buffer_entries` not stored yet) counted as if stored."""
+        count = len(self.buffer) + sum(rows.shape[0] for (rows,) in held)
+        return {"buffer_transitions": float(min(self.buffer.capacity, count))}
+
+    def train_now(self) -> dict[str, float]:
+        """One scheduled training: train_steps Adam steps; returns the mean losses (`train_keys`).
+
+        It reads the FIFO and changes `nets`, the optimiser and the minibatch generator only."""
+        with torch.enable_grad():  # a thread starts with grad on, but update() may run under no_grad
+            return self._train_steps()
+
+    def _train_steps(self) -> dict[str, float]:
         cfg = self.config
         o, a = self.obs_dim, self.act_dim
-        params = list(self.net.parameters())
+        params = list(self.nets.parameters())
         sums = torch.zeros(2, device=self.device)
         for _ in range(cfg.train_steps):
             rows = self.buffer.sample(cfg.batch_size, self.generator)
             with autocast(self.device, self.compute_dtype):
-                losses = self.net.losses(rows[:, :o], rows[:, o : o + a], rows[:, o + a :])
+                losses = self.nets.losses(rows[:, :o], rows[:, o : o + a], rows[:, o + a :])
             loss = ((1.0 - cfg.beta) * losses.inverse + cfg.beta * losses.forward).mean()
             self.optimiser.zero_grad(set_to_none=True)
             loss.backward()
@@ -223,13 +266,13 @@ class ICM(CuriosityModule):
             self.optimiser.step()
             sums += torch.stack([losses.inverse.mean(), losses.forward.mean()]).detach()
         inverse, forward = (sums / cfg.train_steps).tolist()
-        return dict(zip(_TRAIN_KEYS, (inverse, forward), strict=True))
+        return dict(zip(self.train_keys, (inverse, forward), strict=True))
 
     def state_dict(self) -> dict[str, Any]:
         """Network, optimiser, buffer contents and position, generator and counters."""
         return {
             "kind": "icm",
-            "net": self.net.state_dict(),
+            "net": self.nets.state_dict(),
             "optimiser": self.optimiser.state_dict(),
             "buffer": self.buffer.state_dict(),
             "generator": self.generator.get_state(),
@@ -240,7 +283,7 @@ class ICM(CuriosityModule):
         """Restore what `state_dict` returned (same config and dimensions)."""
         if state.get("kind") != "icm":
             raise ValueError(f"not an ICM state (kind={state.get('kind')!r})")
-        self.net.load_state_dict(state["net"])
+        self.nets.load_state_dict(state["net"])
         self.optimiser.load_state_dict(state["optimiser"])
         self.buffer.load_state_dict(state["buffer"])
         self.generator.set_state(state["generator"])

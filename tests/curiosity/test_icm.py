@@ -47,7 +47,7 @@ def test_bonus_forms() -> None:
     block = make_block(10, 2)
     obs, nxt = block.obs.reshape(20, 38), block.next_obs.reshape(20, 38)
     icm = ICM(ICMConfig(**SMALL), 38, 4, 2, "cpu", seed=0)
-    net = icm.net
+    net = icm.nets
     phi_hat = net.forward_model(
         torch.cat([net.encoder(obs.round(decimals=2)), block.actions.reshape(20, 4)], -1)
     )
@@ -59,9 +59,9 @@ def test_bonus_forms() -> None:
 
 def test_authors_variant_has_unshared_encoders_and_a_decoder() -> None:
     icm = ICM(ICMConfig(**SMALL, variant="authors"), 38, 4, 1, "cpu", seed=0)
-    assert icm.net.next_encoder is not None and icm.net.decoder is not None
+    assert icm.nets.next_encoder is not None and icm.nets.decoder is not None
     paper = ICM(ICMConfig(**SMALL), 38, 4, 1, "cpu", seed=0)
-    assert paper.net.next_encoder is None and paper.net.decoder is None
+    assert paper.nets.next_encoder is None and paper.nets.decoder is None
     with pytest.raises(ValueError, match="bonus_form"):
         ICMConfig(variant="authors", bonus_form="norm")
 
@@ -94,7 +94,7 @@ def test_save_load_round_trip() -> None:
     torch.testing.assert_close(b.intrinsic_reward(probe), a.intrinsic_reward(probe))
     a.update(2)
     b.update(2)
-    for pa, pb in zip(a.net.parameters(), b.net.parameters(), strict=True):
+    for pa, pb in zip(a.nets.parameters(), b.nets.parameters(), strict=True):
         torch.testing.assert_close(pa, pb)
     with pytest.raises(ValueError, match="not an ICM"):
         b.load_state_dict({"kind": "hcm"})
