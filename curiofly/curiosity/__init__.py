@@ -1,4 +1,5 @@
-"""Curiosity modules: ICM (Pathak et al. 2017) and the paper's HCM, behind one interface."""
+"""Curiosity modules: ICM (Pathak et al. 2017) and the paper's HCM, behind one interface; either may train
+in a background thread (`BackgroundTraining`)."""
 
 from __future__ import annotations
 
@@ -7,6 +8,7 @@ from typing import Literal
 
 import torch
 
+from curiofly.curiosity.background import BackgroundTraining
 from curiofly.curiosity.base import CuriosityBlock, CuriosityModule
 from curiofly.curiosity.config import HCMConfig, ICMConfig
 from curiofly.curiosity.hcm import HCM
@@ -14,6 +16,7 @@ from curiofly.curiosity.icm import ICM
 
 __all__ = [
     "HCM",
+    "BackgroundTraining",
     "ICM",
     "CuriosityBlock",
     "CuriosityModule",
@@ -65,11 +68,12 @@ def make_curiosity(
 
     ``action_repeat`` R: environment steps per agent step, i.e. per observation the module sees. HCM's
     segment length and spread count environment steps (SPEC §1), so HCM is built on agent steps with
-    `hcm_config_for_repeat`.
+    `hcm_config_for_repeat`. HCM trains as ``config.background_training`` says: 'off' gives the `HCM`
+    itself, 'exact' and 'overlap' the HCM wrapped in `BackgroundTraining`.
 
     >>> module = make_curiosity("hcm", None, obs_dim=38, act_dim=4, num_envs=16, device="cpu", seed=0)
-    >>> type(module).__name__, module.config.segment_length
-    ('HCM', 100)
+    >>> type(module).__name__, module.mode, type(module.inner).__name__, module.config.segment_length
+    ('BackgroundTraining', 'overlap', 'HCM', 100)
     """
     if kind == "icm":
         config = ICMConfig() if config is None else config
@@ -80,5 +84,7 @@ def make_curiosity(
         config = HCMConfig() if config is None else config
         if not isinstance(config, HCMConfig):
             raise TypeError(f"make_curiosity('hcm', ...) needs an HCMConfig, got {type(config).__name__}")
-        return HCM(hcm_config_for_repeat(config, action_repeat), obs_dim, act_dim, num_envs, device, seed)
+        hcm = HCM(hcm_config_for_repeat(config, action_repeat), obs_dim, act_dim, num_envs, device, seed)
+        mode = config.background_training
+        return hcm if mode == "off" else BackgroundTraining(hcm, mode)
     raise ValueError(f"make_curiosity kind must be 'icm' or 'hcm', got {kind!r}")

@@ -37,7 +37,7 @@ class CuriosityModule(ABC):
         Blocks arrive in order and do not overlap. With L = 0 these are the block's own steps; with
         L > 0 the previous block's last L steps and the block's first T - L (zeros for steps before the
         first block). It neither stores the block nor trains on it (a module may first complete a
-        training it has in flight, as HCM's background modes do).
+        training it has in flight, as `curiofly.curiosity.background.BackgroundTraining` does).
         """
 
     @abstractmethod

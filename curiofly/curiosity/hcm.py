@@ -17,6 +17,13 @@ complete; the run loop holds those L steps over to the next update. Without it, 
 block's own steps are returned, the last ones short of their future centres' bonus. Windows that would
 cross an episode end, or reach into the empty carry of the first rollout, are masked out.
 
+This module is the synchronous algorithm: `update` trains on the run loop's thread. The background
+modes of ``HCMConfig.background_training`` ('exact', 'overlap') live in `curiofly.curiosity.background`,
+whose `BackgroundTraining` wraps an HCM (`make_curiosity` does so) through its hooks: `training_due`,
+`train_now`, `buffer_entries` / `store` (``observe`` in two halves), `update_metrics`, `buffer_metrics`
+and `scoring_nets`. HCM's networks written plainly, one member at a time:
+`curiofly.curiosity.hcm_reference`.
+
 >>> import torch
 >>> from curiofly.curiosity.base import CuriosityBlock
 >>> cfg = HCMConfig(segment_length=4, ensemble_size=2, hidden=16, buffer_size=64, batch_size=8,
@@ -38,7 +45,7 @@ torch.Size([20, 2])
 
 from __future__ import annotations
 
-import copy
+from collections.abc import Sequence
 from typing import Any, NamedTuple
 
 import torch
@@ -64,7 +71,6 @@ from curiofly.curiosity.segments import (
     spread_kernel,
     valid_centres,
 )
-from curiofly.curiosity.training_thread import TrainingThread
 
 __all__ = ["HCM", "HCMBonus"]
 
@@ -102,7 +108,18 @@ class HCM(CuriosityModule):
         num_envs: N parallel copies of every block.
         device: where networks, buffer and computations live.
         seed: seeds the initial weights and the minibatch draws.
+
+    It trains in `update`, whatever ``config.background_training`` says: that setting is
+    `make_curiosity`'s, which wraps the module in `BackgroundTraining` for 'exact' and 'overlap'.
     """
+
+    train_keys = (
+        "train_inverse_loss_a",
+        "train_forward_loss_a",
+        "train_inverse_loss_b",
+        "train_forward_loss_b",
+    )
+    """The metrics `train_now` returns."""
 
     def __init__(
         self,
@@ -151,43 +168,11 @@ class HCM(CuriosityModule):
         )
         self._scored: Tensor | None = None  # (S, N) centre bonuses of the block last scored, for observe
         self.updates_trained = 0
-        self.overlap = cfg.background_training == "overlap"
-        """Score blocks with `scoring_nets` while a training runs on (see HCMConfig.background_training)."""
         self.scoring_nets = self.nets
-        """The networks the bonus uses: `nets` itself, or in 'overlap' mode a frozen copy of them as of
-        the newest training whose results are due (the training thread updates `nets` in place)."""
-        if self.overlap:
-            self.scoring_nets = copy.deepcopy(self.nets).requires_grad_(False)
-        self._scoring_stale = False  # nets hold a training the scoring copy does not have yet
-        self._lag = 0  # blocks still to score with the scoring copy before the training must be joined
-        self._pending: list[tuple[Tensor, Tensor]] = []  # buffer additions held back during a training
+        """The networks the bonus is computed with: `nets` itself (BackgroundTraining's 'overlap' mode
+        puts a frozen copy here while a training updates `nets`)."""
         self._clock = Stopwatch(self.device)
         self._block_metrics: dict[str, float] = {}
-        self._worker = TrainingThread("hcm-training", self.device)
-        self._finished: dict[str, float] = dict.fromkeys(_BACKGROUND_KEYS, _NAN)  # last background result
-
-    def _join(self) -> None:
-        """Wait for a background training (if one runs), re-raise its error, add the held-back segments."""
-        if not self._worker.running:
-            return
-        self._clock.start("wait")
-        try:
-            self._finished = self._worker.join()
-        finally:  # also after a failed training: the buffer stays complete
-            self._clock.stop("wait")
-            pending, self._pending = self._pending, []  # swapped first: an interrupt cannot add twice
-            for rows, starts in pending:
-                self.buffer.add(rows, starts)
-
-    def _refresh_scoring_nets(self) -> None:
-        """'overlap' mode: the joined training's networks become the ones that score."""
-        if self._scoring_stale:
-            self.scoring_nets.load_state_dict(self.nets.state_dict())  # parameters and any buffers
-            self._scoring_stale = False
-
-    def wait(self) -> None:
-        """Wait for a background training in flight (its train_* metrics still arrive on schedule)."""
-        self._join()
 
     @property
     def lookahead(self) -> int:
@@ -259,14 +244,8 @@ class HCM(CuriosityModule):
         """r_int (T, N) of the T steps ending `lookahead` steps before the block's end (zeros for steps
         before the first block): the spread bonuses of all valid centres.
 
-        The block is not stored (`observe` does that, after this call); a background training whose
-        results are due is joined first.
+        The block is not stored (`observe` does that, after this call).
         """
-        if not self.overlap:
-            self._join()
-        elif self._lag == 0:  # the running training's results are due from this block on
-            self._join()
-            self._refresh_scoring_nets()
         self._clock.start("reward")
         cfg = self.config
         n = cfg.segment_length
@@ -317,12 +296,14 @@ class HCM(CuriosityModule):
     # -------------------------------------------------------------------------------------- observe
 
     def observe(self, block: CuriosityBlock) -> None:
-        """Add the block's valid segments to the FIFO and keep each copy's last 2n - 1 steps.
+        """Add the block's valid segments to the FIFO and keep each copy's last steps (the carry)."""
+        entries = self.buffer_entries(block)
+        if entries is not None:
+            self.store(entries)
 
-        While an 'overlap' training runs, the segments are held back and join the FIFO when it ends.
-        """
-        if not self.overlap:
-            self._join()
+    def buffer_entries(self, block: CuriosityBlock) -> tuple[Tensor, ...] | None:
+        """The block's new segments as `SegmentBuffer.add` takes them, (rows, starts), or None if it has
+        none; keeps the carry for the next block. The FIFO is not touched (`store` does that)."""
         self._clock.start("observe")
         cfg = self.config
         seq = self._sequence(block)
@@ -332,72 +313,74 @@ class HCM(CuriosityModule):
         if self._scored is not None and self._scored.shape == seq.centre.shape:  # scored by intrinsic_reward
             seq = seq._replace(centre=self._scored)
         self._scored = None
+        entries: tuple[Tensor, ...] | None = None
         if valid.numel():
             covered = covered_steps(valid, cfg.segment_length).t()  # (N, S), copy-major
             rows = seq.rows.transpose(0, 1)[covered]  # (R, D + 2) the needed steps, copy by copy
             position = covered.flatten().long().cumsum(0) - 1  # (N S,) row of each covered step
             copy_index, start = valid.t().nonzero(as_tuple=True)  # copy-major: increasing rows
-            starts = position[copy_index * s + start]
-            if self._worker.running:  # the training thread is reading the buffer
-                self._pending.append((rows, starts))
-            else:
-                self.buffer.add(rows, starts)
-        self._lag = max(0, self._lag - 1)
+            entries = (rows, position[copy_index * s + start])
         length = cfg.carry_length
         self._carry = _Sequence(*(x[s - length :] for x in seq))
+        self._clock.stop("observe")
+        return entries
+
+    def store(self, entries: tuple[Tensor, ...]) -> None:
+        """Add what `buffer_entries` returned to the FIFO."""
+        self._clock.start("observe")
+        rows, starts = entries
+        self.buffer.add(rows, starts)
         self._clock.stop("observe")
 
     # --------------------------------------------------------------------------------------- update
 
     def update(self, ppo_update: int) -> dict[str, float]:
-        """Train all 2K networks if ``ppo_update % train_every == 0``; return this iteration's metrics.
-
-        In a background mode the training starts here and runs on; the train_* metrics returned are
-        those of the last training that has finished.
-        """
-        cfg = self.config
-        if not self.overlap:
-            self._join()
+        """Train all 2K networks if ``ppo_update % train_every == 0``; return this iteration's metrics."""
         self._clock.start("train")
-        due = ppo_update % cfg.train_every == 0 and cfg.train_steps > 0
-        if due and self.overlap:
-            self._join()  # normally joined already, by the bonus of this block
-            self._refresh_scoring_nets()
-        train = due and len(self.buffer) > 0
-        if cfg.background_training != "off":
-            # Released on a fixed schedule ('overlap': at the next due update; 'exact': the next update),
-            # so the logged numbers do not depend on when a checkpoint joined the training.
-            losses = dict.fromkeys(_BACKGROUND_KEYS, _NAN)
-            if due or not self.overlap:
-                losses, self._finished = self._finished, losses
-            if train:
-                self._scoring_stale = self.overlap  # set before the start: an interrupt saves them right
-                self._lag = cfg.train_every - 1 if self.overlap else 0
-                self._worker.start(self._train)
-        else:
-            losses = self._train() if train else dict.fromkeys(_TRAIN_KEYS, _NAN)
-        self.updates_trained += int(train)
+        train = self.training_due(ppo_update)
+        losses = self.train_now() if train else dict.fromkeys(self.train_keys, _NAN)
         self._clock.stop("train")
+        return self.update_metrics(losses, train)
+
+    def training_due(self, ppo_update: int) -> bool:
+        """The schedule calls for a training at ``ppo_update`` and the FIFO holds segments to train on."""
+        cfg = self.config
+        return ppo_update % cfg.train_every == 0 and cfg.train_steps > 0 and len(self.buffer) > 0
+
+    def update_metrics(self, losses: dict[str, float], trained: bool) -> dict[str, float]:
+        """Count the update's training (if ``trained``); its metrics: the last block's, ``losses``, the
+        FIFO's fill and the seconds spent since the last call."""
+        self.updates_trained += int(trained)
         seconds = self._clock.pop()
-        held = sum(s.numel() for _, s in self._pending)  # counted as if added: checkpoints change nothing
         metrics = dict(self._block_metrics)
         metrics.update(losses)
+        metrics["trained"] = float(trained)
+        metrics.update(self.buffer_metrics())
         metrics.update(
             {
-                "trained": float(train),
-                "buffer_segments": float(min(self.buffer.capacity, len(self.buffer) + held)),
-                "buffer_rows": float(self.buffer.stored_rows + sum(r.shape[0] for r, _ in self._pending)),
                 "time_reward_s": seconds.get("reward", 0.0),
                 "time_observe_s": seconds.get("observe", 0.0),
                 "time_train_s": seconds.get("train", 0.0),
-                "time_wait_s": seconds.get("wait", 0.0),
                 "time_s": sum(seconds.values()),
             }
         )
         return metrics
 
-    def _train(self) -> dict[str, float]:
-        """train_steps Adam steps; member k of A and of B share a minibatch, the K members do not."""
+    def buffer_metrics(self, held: Sequence[tuple[Tensor, ...]] = ()) -> dict[str, float]:
+        """The FIFO's fill, with ``held`` entries (`buffer_entries` not stored yet) counted as if stored."""
+        segments = len(self.buffer) + sum(starts.numel() for _, starts in held)
+        return {
+            "buffer_segments": float(min(self.buffer.capacity, segments)),
+            "buffer_rows": float(self.buffer.stored_rows + sum(rows.shape[0] for rows, _ in held)),
+        }
+
+    def train_now(self) -> dict[str, float]:
+        """One scheduled training: train_steps Adam steps on each of the 2K networks, member k of A and
+        of B on a shared minibatch, the K members on their own; returns the mean losses (`train_keys`).
+
+        It reads the FIFO and changes `nets`, the optimiser and the minibatch generator only, so it may
+        run in another thread while the bonus is computed with another `scoring_nets` and new entries
+        are held back (`curiofly.curiosity.background`)."""
         params = self.nets.kind_parameters()
         with torch.enable_grad():  # a thread starts with grad on, but update() may run under no_grad
             return self._train_steps(params)
@@ -422,23 +405,15 @@ class HCM(CuriosityModule):
             step = [la.inverse.mean(), la.forward.mean(), lb.inverse.mean(), lb.forward.mean()]
             sums += torch.stack(step).detach()
         means = (sums / cfg.train_steps).tolist()
-        return dict(zip(_TRAIN_KEYS, means, strict=True))
+        return dict(zip(self.train_keys, means, strict=True))
 
     # ---------------------------------------------------------------------------------- checkpoints
 
     def state_dict(self) -> dict[str, Any]:
-        """Networks (and the scoring copy), optimiser, buffer, carry, generator and counters.
-
-        Waits for a training in flight; that does not change what the run computes afterwards.
-        """
-        self._join()
+        """Networks, optimiser, buffer, carry, generator and counters."""
         return {
             "kind": "hcm",
             "nets": self.nets.state_dict(),
-            "scoring_nets": self.scoring_nets.state_dict() if self.overlap else None,
-            "scoring_stale": self._scoring_stale,
-            "lag": self._lag,
-            "finished": dict(self._finished),
             "optimiser": self.optimiser.state_dict(),
             "buffer": self.buffer.state_dict(),
             "carry": {name: value.clone() for name, value in self._carry._asdict().items()},
@@ -448,7 +423,6 @@ class HCM(CuriosityModule):
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
         """Restore what `state_dict` returned (same config, obs layout and num_envs)."""
-        self._join()
         if state.get("kind") != "hcm":
             raise ValueError(f"not an HCM state (kind={state.get('kind')!r})")
         carry = state["carry"]
@@ -458,22 +432,8 @@ class HCM(CuriosityModule):
                 f"{tuple(self._carry.rows.shape)}: segment_length, carry_over and num_envs must match"
             )
         self.nets.load_state_dict(state["nets"])
-        if self.overlap:  # a state saved in another mode scores with its trained networks
-            self.scoring_nets.load_state_dict(state.get("scoring_nets") or state["nets"])
-        self._scoring_stale = bool(state.get("scoring_stale", False)) and self.overlap
-        self._lag = int(state.get("lag", 0)) if self.overlap else 0
-        self._finished = dict(state.get("finished") or dict.fromkeys(_BACKGROUND_KEYS, _NAN))
         self.optimiser.load_state_dict(state["optimiser"])
         self.buffer.load_state_dict(state["buffer"])
         self._carry = _Sequence(*(carry[name].to(self.device) for name in _Sequence._fields))
         self.generator.set_state(state["generator"])
         self.updates_trained = int(state["updates_trained"])
-
-
-_TRAIN_KEYS = (
-    "train_inverse_loss_a",
-    "train_forward_loss_a",
-    "train_inverse_loss_b",
-    "train_forward_loss_b",
-)
-_BACKGROUND_KEYS = (*_TRAIN_KEYS, "background_train_s")

@@ -5,14 +5,23 @@ from __future__ import annotations
 import pytest
 import torch
 
-from curiofly.curiosity import HCM, ICM, CuriosityModule, HCMConfig, ICMConfig, make_curiosity
+from curiofly.curiosity import (
+    HCM,
+    ICM,
+    BackgroundTraining,
+    CuriosityModule,
+    HCMConfig,
+    ICMConfig,
+    make_curiosity,
+)
 
 
 def test_factory_builds_each_kind_with_defaults_or_a_config() -> None:
     icm = make_curiosity("icm", None, obs_dim=38, act_dim=4, num_envs=2, device="cpu", seed=0)
     hcm = make_curiosity("hcm", HCMConfig(segment_length=10), 38, 4, 2, torch.device("cpu"), seed=1)
     assert isinstance(icm, ICM) and isinstance(icm, CuriosityModule) and icm.config == ICMConfig()
-    assert isinstance(hcm, HCM) and hcm.config.segment_length == 10
+    assert isinstance(hcm, BackgroundTraining) and isinstance(hcm.inner, HCM)  # the default: overlap
+    assert hcm.config.segment_length == 10
 
 
 def test_factory_rejects_mismatched_configs_and_kinds() -> None:
