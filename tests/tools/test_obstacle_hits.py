@@ -1,0 +1,64 @@
+"""tools/obstacle_hits.py: a hit's geometry on hand-made flights, and a short run on the shipped model."""
+
+from __future__ import annotations
+
+import importlib.util
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+def load_tool():
+    spec = importlib.util.spec_from_file_location("obstacle_hits", ROOT / "tools" / "obstacle_hits.py")
+    assert spec is not None and spec.loader is not None
+    module = importlib.util.module_from_spec(spec)
+    sys.modules[spec.name] = module
+    spec.loader.exec_module(module)
+    return module
+
+
+def _flights() -> dict[str, np.ndarray]:
+    """Two flights from (10, 0) towards the goal at the origin along -x at 2 m/s (0.02 m per step).
+
+    Flight 0 hits obstacle 1, which stands 3 m ahead and 0.5 m across: it ends 0.6 m short of it.
+    Flight 1 arrives; its nearest obstacle at the spawn is 5 m away."""
+    steps = 400
+    x = 10.0 - 0.02 * np.arange(steps)
+    pos = np.zeros((2, steps, 3), np.float32)
+    pos[:, :, 0], pos[:, :, 2] = x, 1.5
+    hit_at = int(round((10.0 - (7.0 + np.sqrt(0.6**2 - 0.5**2))) / 0.02))  # 0.6 m from (7, 0.5)
+    pos[0, hit_at + 1 :] = np.nan
+    obstacles = np.array([[[5.0, 0.0], [7.0, 0.5], [6.0, -1.8]], [[5.0, 0.0], [4.0, 1.0], [3.0, -1.0]]])
+    return {
+        "positions": pos,
+        "obstacles": obstacles.astype(np.float32),
+        "lengths": np.array([hit_at + 1, steps]),
+        "obstacle_hit": np.array([True, False]),
+        "success": np.array([False, True]),
+    }
+
+
+def test_a_hit_is_placed_against_the_layout_it_started_from():
+    figures = load_tool().analyse(_flights())
+    assert figures["flights"] == 2 and figures["hits"] == 1
+    assert figures["hits_by_obstacle"] == [0, 1, 0]
+    assert figures["hit_obstacle_along_m_quartiles"][1] == 3.0
+    assert figures["hit_obstacle_across_m_quartiles"][1] == 0.5
+    assert abs(figures["hit_speed_m_s_quartiles"][1] - 2.0) < 0.01
+    assert figures["hit_time_s_quartiles"][1] == 1.34  # 134 steps at 100 Hz
+    bins = {tuple(b["clearance_m"]): b for b in figures["by_spawn_clearance"]}
+    near = bins[(2.0, 4.0)]  # flight 0: obstacle 1 at 3.04 m - 0.65 m = 2.39 m clearance
+    assert near["flights"] == 1 and near["hit_rate"] == 1.0 and near["success_rate"] == 0.0
+    far = bins[(4.0, None)]  # flight 1: 5 m - 0.65 m
+    assert far["flights"] == 1 and far["success_rate"] == 1.0
+
+
+def test_a_short_run_on_the_shipped_model(capsys):
+    assert load_tool().main([str(ROOT / "models" / "l2fc"), "--episodes", "4", "--seed", "3", "--json"]) == 0
+    figures = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert figures["flights"] == 4 and 0.0 <= figures["success_rate"] <= 1.0
+    assert sum(b["flights"] for b in figures["by_spawn_clearance"]) == 4

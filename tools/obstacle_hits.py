@@ -1,0 +1,102 @@
+"""Where a policy's obstacle hits happen (issue 12): one evaluation episode per env copy, every flight
+recorded, then the hits set against the layout each flight started from.
+
+    .venv/bin/python tools/obstacle_hits.py models/l2fc --episodes 400 --seed 424242 [--json]
+
+Per hit: the time into the flight, which obstacle (0 lies on the spawn-goal line, SPEC §3; 1 and 2 are
+offset from it by U([-2, 2]^2)), where it stood relative to the spawn (along the line to the goal and
+across it), and the horizontal speed at the hit. Per flight: the hit and success rates binned by the
+clearance of the nearest obstacle at the spawn (its XY distance minus the 0.65 m hit distance). The last
+line (with --json) is one JSON object of the same figures.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+
+import numpy as np
+import torch
+
+from curiofly.train.evaluate import build_eval_env, evaluate_policy, load_policy, scoring_config
+
+HIT_DISTANCE = 0.65  # m: SPEC §3, obstacle radius 0.25 + vehicle 0.40
+CLEARANCE_BINS = ((0.35, 1.0), (1.0, 2.0), (2.0, 4.0), (4.0, float("inf")))  # m; spawns are >= 1 m away
+
+
+def analyse(trajectories: dict[str, np.ndarray]) -> dict[str, object]:
+    """The figures of the module docstring from `evaluate_policy`'s trajectories (one per episode)."""
+    pos, obstacles, lengths = trajectories["positions"], trajectories["obstacles"], trajectories["lengths"]
+    hit, success = trajectories["obstacle_hit"], trajectories["success"]
+    flights = np.arange(len(lengths))
+    spawn = pos[:, 0, :2]
+    towards_goal = -spawn / np.linalg.norm(spawn, axis=1, keepdims=True)  # the goal is at the origin
+    rel = obstacles - spawn[:, None]  # (k, 3, 2)
+    along = (rel * towards_goal[:, None]).sum(-1)
+    across = np.abs(rel[..., 0] * towards_goal[:, None, 1] - rel[..., 1] * towards_goal[:, None, 0])
+    end = pos[flights, lengths - 1, :2]
+    to_end = np.linalg.norm(obstacles - end[:, None], axis=-1)
+    which = np.argmin(np.where(np.isnan(to_end), np.inf, to_end), 1)  # the obstacle a hit ended at
+    earlier = pos[flights, np.maximum(lengths - 11, 0), :2]
+    speed = np.linalg.norm(end - earlier, axis=1) / 0.1  # m/s over the last 10 steps (100 Hz)
+    clearance = np.nanmin(np.linalg.norm(rel, axis=-1), 1) - HIT_DISTANCE
+
+    def quartiles(values: np.ndarray) -> list[float]:
+        return [round(float(v), 2) for v in np.percentile(values, [25, 50, 75])] if len(values) else []
+
+    bins = []
+    for lo, hi in CLEARANCE_BINS:
+        m = (clearance >= lo) & (clearance < hi)
+        rates = (float(hit[m].mean()), float(success[m].mean())) if m.any() else (float("nan"),) * 2
+        bins.append(
+            {
+                "clearance_m": [lo, hi if np.isfinite(hi) else None],
+                "flights": int(m.sum()),
+                "hit_rate": rates[0],
+                "success_rate": rates[1],
+            }
+        )
+    return {
+        "flights": len(lengths),
+        "hits": int(hit.sum()),
+        "hit_time_s_quartiles": quartiles(lengths[hit] / 100.0),
+        "hits_by_obstacle": np.bincount(which[hit], minlength=3).tolist(),
+        "hit_obstacle_along_m_quartiles": quartiles(along[flights, which][hit]),
+        "hit_obstacle_across_m_quartiles": quartiles(across[flights, which][hit]),
+        "hit_speed_m_s_quartiles": quartiles(speed[hit]),
+        "by_spawn_clearance": bins,
+    }
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("run", help="a run folder or a model folder (models/l2fc)")
+    parser.add_argument("--episodes", type=int, default=400, help="flights, one per env copy (default 400)")
+    parser.add_argument("--seed", type=int, default=424242, help="evaluation seed (default 424242)")
+    parser.add_argument("--json", action="store_true", help="print the figures as one JSON line too")
+    args = parser.parse_args(argv)
+    if args.episodes < 1:
+        parser.error(f"--episodes must be >= 1, got {args.episodes}")
+    torch.set_num_threads(1)
+    cfg, policy, _ = load_policy(args.run)
+    cfg = scoring_config(cfg)
+    env = build_eval_env(cfg, args.episodes, args.seed)
+    result = evaluate_policy(policy, env, args.episodes, trajectories=args.episodes, seed=args.seed)
+    figures = analyse(result.trajectories)
+    figures["success_rate"] = result.summary["success_rate"]
+    figures["obstacle_hit_rate"] = result.summary["obstacle_hit_rate"]
+    for key, value in figures.items():
+        if key != "by_spawn_clearance":
+            print(f"{key:34s} {value}")
+    for row in figures["by_spawn_clearance"]:  # type: ignore[attr-defined]
+        lo, hi = row["clearance_m"]
+        print(f"  nearest obstacle clearance at spawn [{lo}, {hi or 'inf'}) m: {row['flights']:4d} flights, "
+              f"hit {row['hit_rate']:.2f}, success {row['success_rate']:.2f}")  # fmt: skip
+    if args.json:
+        print(json.dumps(figures))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
