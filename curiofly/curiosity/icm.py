@@ -36,6 +36,7 @@ from torch import Tensor, nn
 from curiofly.curiosity._common import (
     Stopwatch,
     autocast,
+    collect_update_metrics,
     derived_generator,
     fused_adam_supported,
     resolve_compute_dtype,
@@ -223,20 +224,9 @@ class ICM(CuriosityModule):
         """Count the update's training (if ``trained``); its metrics: the last block's, ``losses``, the
         FIFO's fill and the seconds spent since the last call."""
         self.updates_trained += int(trained)
-        seconds = self._clock.pop()
-        metrics = dict(self._block_metrics)
-        metrics.update(losses)
-        metrics["trained"] = float(trained)
-        metrics.update(self.buffer_metrics())
-        metrics.update(
-            {
-                "time_reward_s": seconds.get("reward", 0.0),
-                "time_observe_s": seconds.get("observe", 0.0),
-                "time_train_s": seconds.get("train", 0.0),
-                "time_s": sum(seconds.values()),
-            }
+        return collect_update_metrics(
+            self._block_metrics, losses, trained, self.buffer_metrics(), self._clock.pop()
         )
-        return metrics
 
     def buffer_metrics(self, held: Sequence[tuple[Tensor, ...]] = ()) -> dict[str, float]:
         """The FIFO's fill, with ``held`` entries (`buffer_entries` not stored yet) counted as if stored."""
