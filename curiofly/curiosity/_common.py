@@ -17,7 +17,6 @@ __all__ = [
     "derived_generator",
     "fused_adam_supported",
     "resolve_compute_dtype",
-    "collect_update_metrics",
 ]
 
 
@@ -73,23 +72,3 @@ class Stopwatch:
         """Return the accumulated seconds and start afresh."""
         out, self.seconds = self.seconds, {}
         return out
-
-
-def collect_update_metrics(
-    block: dict[str, float],
-    losses: dict[str, float],
-    trained: bool,
-    buffer: dict[str, float],
-    seconds: dict[str, float],
-) -> dict[str, float]:
-    """A curiosity module's metrics of one update, in the order the logs have always had: the last block's
-    (``block``), the training's ``losses``, whether it ``trained``, the ``buffer``'s fill and the
-    ``seconds`` per phase (reward, observe, train) since the last update."""
-    metrics = dict(block)
-    metrics.update(losses)
-    metrics["trained"] = float(trained)
-    metrics.update(buffer)
-    for phase in ("reward", "observe", "train"):
-        metrics[f"time_{phase}_s"] = seconds.get(phase, 0.0)
-    metrics["time_s"] = sum(seconds.values())
-    return metrics

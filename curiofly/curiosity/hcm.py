@@ -54,16 +54,16 @@ from torch import Tensor
 from curiofly.curiosity._common import (
     Stopwatch,
     autocast,
-    collect_update_metrics,
     derived_generator,
     fused_adam_supported,
     resolve_compute_dtype,
 )
-from curiofly.curiosity.base import CuriosityBlock, CuriosityModule
+from curiofly.curiosity.base import CuriosityBlock
 from curiofly.curiosity.buffer import SegmentBuffer
 from curiofly.curiosity.config import HCMConfig
 from curiofly.curiosity.ensemble import clip_grad_norm_per_member
 from curiofly.curiosity.hcm_nets import HCMNetworks, SubmoduleLosses
+from curiofly.curiosity.scheduled import ScheduledModule
 from curiofly.curiosity.segments import (
     covered_steps,
     curiosity_states,
@@ -99,7 +99,7 @@ class HCMBonus(NamedTuple):
     forward_b: Tensor
 
 
-class HCM(CuriosityModule):
+class HCM(ScheduledModule):
     """PPO+HCM's curiosity: 5 + 5 segment predictors, a 65536-segment FIFO, its own Adam.
 
     Args:
@@ -334,27 +334,6 @@ class HCM(CuriosityModule):
         self._clock.stop("observe")
 
     # --------------------------------------------------------------------------------------- update
-
-    def update(self, ppo_update: int) -> dict[str, float]:
-        """Train all 2K networks if ``ppo_update % train_every == 0``; return this iteration's metrics."""
-        self._clock.start("train")
-        train = self.training_due(ppo_update)
-        losses = self.train_now() if train else dict.fromkeys(self.train_keys, _NAN)
-        self._clock.stop("train")
-        return self.update_metrics(losses, train)
-
-    def training_due(self, ppo_update: int) -> bool:
-        """The schedule calls for a training at ``ppo_update`` and the FIFO holds segments to train on."""
-        cfg = self.config
-        return ppo_update % cfg.train_every == 0 and cfg.train_steps > 0 and len(self.buffer) > 0
-
-    def update_metrics(self, losses: dict[str, float], trained: bool) -> dict[str, float]:
-        """Count the update's training (if ``trained``); its metrics: the last block's, ``losses``, the
-        FIFO's fill and the seconds spent since the last call."""
-        self.updates_trained += int(trained)
-        return collect_update_metrics(
-            self._block_metrics, losses, trained, self.buffer_metrics(), self._clock.pop()
-        )
 
     def buffer_metrics(self, held: Sequence[tuple[Tensor, ...]] = ()) -> dict[str, float]:
         """The FIFO's fill, with ``held`` entries (`buffer_entries` not stored yet) counted as if stored."""

@@ -36,14 +36,14 @@ from torch import Tensor, nn
 from curiofly.curiosity._common import (
     Stopwatch,
     autocast,
-    collect_update_metrics,
     derived_generator,
     fused_adam_supported,
     resolve_compute_dtype,
 )
-from curiofly.curiosity.base import CuriosityBlock, CuriosityModule
+from curiofly.curiosity.base import CuriosityBlock
 from curiofly.curiosity.buffer import TransitionBuffer
 from curiofly.curiosity.config import ICMConfig
+from curiofly.curiosity.scheduled import ScheduledModule
 
 __all__ = ["ICM", "ICMLosses", "ICMNetwork"]
 
@@ -108,7 +108,7 @@ class ICMNetwork(nn.Module):
         return ICMLosses(inverse, forward, bonus)
 
 
-class ICM(CuriosityModule):
+class ICM(ScheduledModule):
     """PPO+ICM's curiosity: one ICM, a FIFO of transitions, its own Adam.
 
     Args:
@@ -206,27 +206,6 @@ class ICM(CuriosityModule):
         (rows,) = entries
         self.buffer.add(rows)
         self._clock.stop("observe")
-
-    def update(self, ppo_update: int) -> dict[str, float]:
-        """Train if ``ppo_update % train_every == 0``; return this iteration's metrics."""
-        self._clock.start("train")
-        train = self.training_due(ppo_update)
-        losses = self.train_now() if train else dict.fromkeys(self.train_keys, _NAN)
-        self._clock.stop("train")
-        return self.update_metrics(losses, train)
-
-    def training_due(self, ppo_update: int) -> bool:
-        """The schedule calls for a training at ``ppo_update`` and the FIFO holds transitions."""
-        cfg = self.config
-        return ppo_update % cfg.train_every == 0 and len(self.buffer) > 0 and cfg.train_steps > 0
-
-    def update_metrics(self, losses: dict[str, float], trained: bool) -> dict[str, float]:
-        """Count the update's training (if ``trained``); its metrics: the last block's, ``losses``, the
-        FIFO's fill and the seconds spent since the last call."""
-        self.updates_trained += int(trained)
-        return collect_update_metrics(
-            self._block_metrics, losses, trained, self.buffer_metrics(), self._clock.pop()
-        )
 
     def buffer_metrics(self, held: Sequence[tuple[Tensor, ...]] = ()) -> dict[str, float]:
         """The FIFO's fill, with ``held`` entries (`buffer_entries` not stored yet) counted as if stored."""
