@@ -88,7 +88,7 @@ def test_overrides_reach_nested_sections_and_keep_tuples() -> None:
     assert cfg.task.goal == (0.0, 0.0, 2.0)
 
 
-@pytest.mark.parametrize("name", ["smoke", "paper", "fast", "authors", "paper-wall"])
+@pytest.mark.parametrize("name", ["smoke", "paper", "fast", "authors", "paper-wall", "paper-1m"])
 def test_shipped_specs_load(name: str) -> None:
     spec = load_spec(EXPERIMENTS / f"{name}.toml")
     arms = {a.name: a for a in spec.arms}
@@ -96,7 +96,12 @@ def test_shipped_specs_load(name: str) -> None:
         assert len(spec.cells("/tmp/x")) == 4
         return
     assert {"ppo", "sac", "ppo-icm", "ppo-hcm", "ppo-2head"} <= set(arms)
-    assert all(len(a.seeds) == 6 for a in spec.arms)
+    assert all(len(a.seeds) == (3 if name == "paper-1m" else 6) for a in spec.arms)
     control = arms["ppo-2head"]
     assert control.algo == "ppo-hcm" and control.overrides["algo.curiosity.alpha"] == 0.0
-    assert all(a.preset == name.removesuffix("-wall") for a in spec.arms)
+    assert all(a.preset == name.removesuffix("-wall").removesuffix("-1m") for a in spec.arms)
+    if name == "paper-1m":  # equal steps for the PPO arms, a wall-clock budget for SAC
+        assert {a.name: (a.steps, a.wall_s) for a in spec.arms} == {
+            **{n: (1_000_000, None) for n in ("ppo", "ppo-icm", "ppo-hcm", "ppo-2head")},
+            "sac": (None, 600.0),
+        }
