@@ -16,7 +16,9 @@ wall time. Held entries count as stored in the buffer metrics. So neither a chec
 the training in flight) nor the training's speed changes a logged number. The checkpoint state is the
 inner module's plus the scoring copy, the schedule position and the unreleased metrics.
 
-The inner module needs the hooks of `Trainable`; HCM (`curiofly.curiosity.hcm`) and ICM have them.
+The inner module is a `curiofly.curiosity.scheduled.ScheduledModule` (HCM and ICM are), whose hooks the
+wrapper calls apart: `buffer_entries` / `store` (``observe`` in two halves), `training_due`, `train_now`,
+`update_metrics`, `buffer_metrics`, and `scoring_nets` / `nets`.
 
 >>> import torch
 >>> from curiofly.curiosity.base import CuriosityBlock
@@ -39,94 +41,31 @@ torch.Size([5, 2])
 from __future__ import annotations
 
 import copy
-from collections.abc import Sequence
-from typing import Any, Generic, Literal, Protocol, TypeVar
+from typing import Any, Literal
 
-import torch
-from torch import Tensor, nn
+from torch import Tensor
 
 from curiofly.curiosity._common import Stopwatch
 from curiofly.curiosity.base import CuriosityBlock, CuriosityModule
+from curiofly.curiosity.scheduled import ScheduledModule
 from curiofly.curiosity.training_thread import TrainingThread
 
-__all__ = ["BackgroundTraining", "Trainable"]
+__all__ = ["BackgroundTraining"]
 
 _NAN = float("nan")
 _STATE_KEYS = ("scoring_nets", "scoring_stale", "lag", "finished")
 """What BackgroundTraining adds to the inner module's checkpoint state (HCM's names before the split,
 so that older HCM checkpoints load)."""
 
-Nets = TypeVar("Nets", bound=nn.Module)
 
-
-class _Schedule(Protocol):
-    @property
-    def train_every(self) -> int: ...
-
-
-class Trainable(Protocol[Nets]):
-    """The hooks `BackgroundTraining` uses, besides the `CuriosityModule` interface.
-
-    The inner module's own ``observe(block)`` is ``store(buffer_entries(block))`` and its ``update`` is
-    ``update_metrics(train_now() if training_due(u) else NaNs, trained)``: the wrapper calls the halves
-    apart, so that a training can run between them.
-    """
-
-    scoring_nets: Nets
-    """The networks `intrinsic_reward` computes the bonus with: `nets` itself, or a frozen copy."""
-
-    @property
-    def nets(self) -> Nets:
-        """The networks `train_now` trains in place."""
-
-    @property
-    def config(self) -> _Schedule:
-        """``train_every``: updates from one scheduled training to the next."""
-
-    @property
-    def device(self) -> torch.device: ...
-
-    @property
-    def lookahead(self) -> int: ...
-
-    @property
-    def train_keys(self) -> tuple[str, ...]:
-        """The metrics `train_now` returns."""
-
-    def intrinsic_reward(self, block: CuriosityBlock) -> Tensor: ...
-
-    def buffer_entries(self, block: CuriosityBlock) -> tuple[Tensor, ...] | None:
-        """``observe`` without the storing: the block's new buffer entries (None: none)."""
-
-    def store(self, entries: tuple[Tensor, ...]) -> None:
-        """Add entries from `buffer_entries` to the buffer."""
-
-    def training_due(self, ppo_update: int) -> bool:
-        """A training runs at update ``ppo_update`` (schedule, and data to train on)."""
-
-    def train_now(self) -> dict[str, float]:
-        """One scheduled training; touches only `nets`, its optimiser and its generator, reads the buffer."""
-
-    def update_metrics(self, losses: dict[str, float], trained: bool) -> dict[str, float]:
-        """Count the training (if ``trained``) and return the update's metrics with ``losses``; they
-        include ``time_train_s`` and ``time_s``."""
-
-    def buffer_metrics(self, held: Sequence[tuple[Tensor, ...]] = ()) -> dict[str, float]:
-        """The buffer's fill, with ``held`` entries counted as if stored."""
-
-    def state_dict(self) -> dict[str, Any]: ...
-
-    def load_state_dict(self, state: dict[str, Any]) -> None: ...
-
-
-class BackgroundTraining(CuriosityModule, Generic[Nets]):
+class BackgroundTraining(CuriosityModule):
     """``inner``'s trainings in a background thread, in ``mode`` 'exact' or 'overlap' (module doc).
 
     Attributes that are not the `CuriosityModule` interface's (``config``, ``buffer``, ``nets``,
     ``updates_trained``, ...) are read from ``inner``.
     """
 
-    def __init__(self, inner: Trainable[Nets], mode: Literal["exact", "overlap"]):
+    def __init__(self, inner: ScheduledModule, mode: Literal["exact", "overlap"]):
         if mode not in ("exact", "overlap"):
             raise ValueError(f"BackgroundTraining mode must be 'exact' or 'overlap', got {mode!r}")
         self.inner = inner

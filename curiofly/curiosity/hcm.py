@@ -296,12 +296,6 @@ class HCM(ScheduledModule):
 
     # -------------------------------------------------------------------------------------- observe
 
-    def observe(self, block: CuriosityBlock) -> None:
-        """Add the block's valid segments to the FIFO and keep each copy's last steps (the carry)."""
-        entries = self.buffer_entries(block)
-        if entries is not None:
-            self.store(entries)
-
     def buffer_entries(self, block: CuriosityBlock) -> tuple[Tensor, ...] | None:
         """The block's new segments as `SegmentBuffer.add` takes them, (rows, starts), or None if it has
         none; keeps the carry for the next block. The FIFO is not touched (`store` does that)."""

@@ -187,10 +187,6 @@ class ICM(ScheduledModule):
         self._clock.stop("reward")
         return r_int
 
-    def observe(self, block: CuriosityBlock) -> None:
-        """Append the block's T x N transitions (rounded inputs) to the FIFO."""
-        self.store(self.buffer_entries(block))
-
     def buffer_entries(self, block: CuriosityBlock) -> tuple[Tensor, ...]:
         """The block's T x N transition rows (s_t, a_t, s_{t+1}), as `TransitionBuffer.add` takes them."""
         self._clock.start("observe")
