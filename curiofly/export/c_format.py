@@ -72,7 +72,17 @@ def _floats(values: torch.Tensor, per_line: int = 6, indent: str = "    ") -> st
 
 
 def c_sources(policy: DeployablePolicy, source: PolicySource, stem: str = DEFAULT_STEM) -> tuple[str, str]:
-    """(header text, source text) of ``policy``; the source includes ``"<stem>.h"``."""
+    """(header text, source text) of ``policy``; the source includes ``"<stem>.h"``.
+
+    Raises:
+        ValueError: the policy's input has goal-frame features (not written in C yet; ONNX and
+            TorchScript carry them).
+    """
+    if policy.features.goal_frame:
+        raise ValueError(
+            "the C export does not compute the goal-frame features (--net.goal-frame-features) yet: "
+            "export this policy as onnx or torchscript"
+        )
     net = policy.net
     obs_dim, act_dim, split, hidden = policy.obs_dim, policy.act_dim, net.split, net.first.out_features
     tail = obs_dim - split

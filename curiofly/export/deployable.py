@@ -27,7 +27,9 @@ import torch
 from torch import Tensor, nn
 
 from curiofly.algos.sac_config import SACAlgo
+from curiofly.envs.observation import OBS_DIM
 from curiofly.nets.normalizer import RunningMeanStd
+from curiofly.nets.obs_features import ObservationFeatures
 from curiofly.nets.split_mlp import SplitInputMLP
 from curiofly.train.evaluate import load_policy
 
@@ -67,13 +69,16 @@ class PolicySource:
 
 
 class DeployablePolicy(nn.Module):
-    """Raw observation (B, O) -> action (B, A) in [-1, 1]: normalise, policy mean, clip.
+    """Raw observation (B, O) -> action (B, A) in [-1, 1]: the network's input features, normalise,
+    policy mean, clip.
 
     Args:
         net: the policy network (its weights are used as they are).
-        obs_mean: the normaliser's mean (O,).
-        obs_inv_std: 1 / sqrt(max(var, var_floor)) (O,), as `RunningMeanStd.scale` gives it.
+        obs_mean: the normaliser's mean (I,), I the network's input length.
+        obs_inv_std: 1 / sqrt(max(var, var_floor)) (I,), as `RunningMeanStd.scale` gives it.
         obs_clip: bound of the normalised observation.
+        features: raw obs (B, O) -> the network's raw input (B, I) (`NetConfig.goal_frame_features`);
+            None: the observation itself (I = O).
 
     >>> net = SplitInputMLP(38, 28, 8, 4, generator=torch.Generator().manual_seed(0))
     >>> policy = DeployablePolicy(net, torch.zeros(38), torch.ones(38), 5.0)
@@ -84,7 +89,14 @@ class DeployablePolicy(nn.Module):
     obs_mean: Tensor
     obs_inv_std: Tensor
 
-    def __init__(self, net: SplitInputMLP, obs_mean: Tensor, obs_inv_std: Tensor, obs_clip: float) -> None:
+    def __init__(
+        self,
+        net: SplitInputMLP,
+        obs_mean: Tensor,
+        obs_inv_std: Tensor,
+        obs_clip: float,
+        features: ObservationFeatures | None = None,
+    ) -> None:
         super().__init__()
         if net.matmul_dtype is not None:
             raise ValueError(
@@ -94,18 +106,21 @@ class DeployablePolicy(nn.Module):
         self.register_buffer("obs_mean", obs_mean.detach().to(torch.float32).clone())  # (O,)
         self.register_buffer("obs_inv_std", obs_inv_std.detach().to(torch.float32).clone())  # (O,)
         self.obs_clip = float(obs_clip)
+        self.features = features if features is not None else ObservationFeatures(goal_frame=False)
 
     @property
     def obs_dim(self) -> int:
-        return int(self.obs_mean.shape[0])
+        """Length of the raw observation the policy takes (O)."""
+        extra = self.features.input_dim(OBS_DIM) - OBS_DIM
+        return int(self.obs_mean.shape[0]) - extra
 
     @property
     def act_dim(self) -> int:
         return int(self.net.out.out_features)
 
     def normalize(self, obs: Tensor) -> Tensor:
-        """(B, O) raw -> (B, O) normalised and clipped, as `RunningMeanStd.normalize` on float32."""
-        z = (obs - self.obs_mean) * self.obs_inv_std
+        """(B, O) raw -> (B, I) normalised and clipped, as `RunningMeanStd.normalize` on float32."""
+        z = (self.features(obs) - self.obs_mean) * self.obs_inv_std
         return torch.clamp(z, -self.obs_clip, self.obs_clip)
 
     def forward(self, obs: Tensor) -> Tensor:
@@ -135,7 +150,8 @@ def load_deployable(run: str | Path, checkpoint: str = "") -> tuple[DeployablePo
     rms = RunningMeanStd((obs_dim,), net_cfg.obs_clip, net_cfg.obs_var_floor)
     rms.load_state_dict(state["obs_rms"])
     mean, inv_std = rms.scale()
-    policy = DeployablePolicy(net, mean, inv_std, net_cfg.obs_clip).eval()
+    features = ObservationFeatures(net_cfg.goal_frame_features)
+    policy = DeployablePolicy(net, mean, inv_std, net_cfg.obs_clip, features).eval()
     counters = state.get("counters", {})
     source = PolicySource(str(run), cfg.algo_name, cfg.task_name, int(counters.get("iteration", -1)),
                           int(counters.get("env_steps", -1)))  # fmt: skip

@@ -42,6 +42,11 @@ class NetConfig:
     """Normalised observations are clipped to +-obs_clip."""
     obs_var_floor: float = ranged(1e-2, "[0, inf)")
     """Floor of the running variance used to normalise (Baselines' RunningMeanStd)."""
+    goal_frame_features: bool = False
+    """Append nine features computed from the observation -- each obstacle's offset along and across the
+    line to the goal, and the velocity in the goal frame (`curiofly.nets.obs_features`) -- to the networks'
+    input, after the observation's own entries (so they join at the second layer). No new information:
+    the paper's networks see the 38 entries only (False, default)."""
 
     def __post_init__(self) -> None:
         check_ranges(self)

@@ -252,6 +252,7 @@ def load_policy(run: str | Path, checkpoint: str = "", device: str = "") -> tupl
 
 def _ppo_policy(cfg: TrainConfig, state: dict[str, Any]) -> Callable[[Tensor], Tensor]:
     from curiofly.nets.normalizer import RunningMeanStd
+    from curiofly.nets.obs_features import ObservationFeatures
     from curiofly.train.trainer import build_model
 
     obs_dim = state["obs_rms"]["mean"].shape[0]
@@ -270,10 +271,11 @@ def _ppo_policy(cfg: TrainConfig, state: dict[str, Any]) -> Callable[[Tensor], T
     net = cfg.algo.net  # type: ignore[union-attr]  # a PPOAlgo
     rms = RunningMeanStd((obs_dim,), net.obs_clip, net.obs_var_floor).to(cfg.device)
     rms.load_state_dict(state["obs_rms"])
+    features = ObservationFeatures(net.goal_frame_features)
 
     @torch.no_grad()
     def policy(obs: Tensor) -> Tensor:
-        return model.action_mean(rms.normalize(obs.to(torch.float32)))
+        return model.action_mean(rms.normalize(features(obs.to(torch.float32))))
 
     return policy
 

@@ -39,6 +39,7 @@ from curiofly.curiosity.base import CuriosityModule
 from curiofly.envs.contract import BatchedEnv, env_state, load_env_state
 from curiofly.nets.actor_critic import ActorCritic
 from curiofly.nets.normalizer import RunningMeanStd
+from curiofly.nets.obs_features import ObservationFeatures
 from curiofly.nets.precision import resolve_matmul_dtype
 from curiofly.runtime import episode_seed
 from curiofly.storage.episode_stats import EpisodeStatsBuffer
@@ -169,8 +170,11 @@ class Trainer:
                 f"steps_per_env ({t}) must exceed the curiosity module's lookahead "
                 f"({self.lookahead} steps held over per update; HCM: 2 x segment_length - 2)"
             )
-        self.model = build_model(cfg, obs_dim, act_dim, heads)
-        self.obs_rms = RunningMeanStd((obs_dim,), algo.net.obs_clip, algo.net.obs_var_floor).to(self.device)
+        self.obs_features = ObservationFeatures(algo.net.goal_frame_features)
+        """Raw obs (..., O) -> the networks' raw input (..., I): the obs, or with features appended."""
+        in_dim = self.obs_features.input_dim(obs_dim)
+        self.model = build_model(cfg, in_dim, act_dim, heads)
+        self.obs_rms = RunningMeanStd((in_dim,), algo.net.obs_clip, algo.net.obs_var_floor).to(self.device)
         self.ppo = PPO(self.model, algo.ppo)
         self.generator = torch.Generator(device=self.device).manual_seed(cfg.seed + 1)  # actions, minibatches
         self.buffer = RolloutBuffer(t + self.lookahead, n, obs_dim, act_dim, self.device, torch.float32)
@@ -192,8 +196,9 @@ class Trainer:
 
     # ------------------------------------------------------------------------------------- rollout
     def _policy_mean(self, obs: Tensor, mean_obs: Tensor, inv_std: Tensor) -> Tensor:
-        """Raw obs (N, O) -> the Gaussian's mean (N, A) on the normalised observation."""
-        obs_n = (obs - mean_obs).mul_(inv_std).clamp_(-self.obs_rms.clip, self.obs_rms.clip)  # (N, O)
+        """Raw obs (N, O) -> the Gaussian's mean (N, A) on the normalised network input (N, I)."""
+        obs_n = self.obs_features(obs) - mean_obs  # (N, I)
+        obs_n.mul_(inv_std).clamp_(-self.obs_rms.clip, self.obs_rms.clip)
         return self.model.action_mean(obs_n)
 
     @property
@@ -257,6 +262,7 @@ class Trainer:
         buf = self.buffer.rows(0, self.algo.steps_per_env) if buf is None else buf
         t, n, o = buf.obs.shape
         both = torch.cat((buf.obs.reshape(t * n, o), buf.next_obs.reshape(t * n, o)))  # (2B, O)
+        both = self.obs_features(both)  # (2B, I)
         both_n = self.obs_rms.normalize(both)
         values_all = self.model.values(both_n)  # (2B, H)
         heads = values_all.shape[1]
@@ -308,7 +314,7 @@ class Trainer:
         cap = self.algo.net.log_std_max
         if cap is not None and self.algo.net.learn_log_std:
             self.model.log_std.data.clamp_(max=cap)
-        self.obs_rms.update(new.obs)
+        self.obs_rms.update(self.obs_features(new.obs))
         if self.lookahead:
             self.buffer.move_to_front(t)
             self._held = self.lookahead
@@ -347,7 +353,7 @@ class Trainer:
     def act(self, obs: Tensor, deterministic: bool = True) -> Tensor:
         """Actions (N, A) for raw observations (N, O): the Gaussian's mean (the evaluation action), or
         a sample of the Gaussian (from torch's global generator, not the run's)."""
-        mean = self.model.action_mean(self.obs_rms.normalize(obs.to(torch.float32)))
+        mean = self.model.action_mean(self.obs_rms.normalize(self.obs_features(obs.to(torch.float32))))
         return mean if deterministic else mean + torch.randn_like(mean) * self.model.log_std.exp()
 
     def env_steps_after(self, iterations: int) -> int:

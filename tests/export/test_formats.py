@@ -126,3 +126,23 @@ def tiny_policy() -> DeployablePolicy:
     return DeployablePolicy(
         net, torch.randn(38, generator=gen), torch.rand(38, generator=gen) + 0.1, 5.0
     ).eval()
+
+
+def test_goal_frame_features_travel_in_onnx_and_torchscript_and_c_refuses(l2fc_observations, tmp_path):
+    """A policy whose input has the goal-frame features (`--net.goal-frame-features`) takes the raw
+    38-entry observation in every format that computes them; the C export says it does not."""
+    from curiofly.nets.obs_features import GOAL_FRAME_DIM, ObservationFeatures
+
+    width = 38 + GOAL_FRAME_DIM
+    net = SplitInputMLP(width, 28, 16, 4, out_std=1.0, generator=torch.Generator().manual_seed(2))
+    gen = torch.Generator().manual_seed(3)
+    mean, inv_std = torch.randn(width, generator=gen), torch.rand(width, generator=gen) + 0.5
+    policy = DeployablePolicy(net, mean, inv_std, 5.0, ObservationFeatures(goal_frame=True)).eval()
+    assert policy.obs_dim == 38
+    obs = l2fc_observations[:300]
+    source = PolicySource("test", "ppo", "l2fc", 1, 1)
+    assert onnx_format.write_onnx(policy, source, tmp_path / "p.onnx", obs) <= TOLERANCE
+    assert np.abs(onnx_format.run_onnx(tmp_path / "p.onnx", obs) - reference(policy, obs)).max() <= TOLERANCE
+    assert write_torchscript(policy, source, tmp_path / "p.pt", obs) <= TOLERANCE
+    with pytest.raises(ValueError, match="goal-frame features"):
+        c_format.c_sources(policy, source)

@@ -1,0 +1,92 @@
+"""Goal-frame features: the obstacles and the velocity as seen from the line to the goal.
+
+The task's observation (SPEC §3, `curiofly.envs.observation`) mixes two frames: the attitude (9-17) is
+expressed relative to the heading that points at the goal (the yaw replaced by the yaw error), while the
+position (0-2) and the obstacle offsets (28-36) are world-frame, and the velocity (3-5) is body-frame.
+Whether an obstacle lies across the vehicle's path is then a product of a position-dependent rotation
+with the obstacle's offset -- a bilinear function that the paper's split MLP sees only one tanh layer
+deep (the obstacles join at its second layer). These nine features compute it exactly from the 38
+entries, so they add no information, only an easier form of it (a learner choice, off by default):
+
+| feature | content |
+|---|---|
+| 0-5 | per obstacle j: (along, across) = its XY offset in the goal frame: x towards the goal, y to the left |
+| 6-8 | linear velocity in the goal frame: rotation block (9-17) times body velocity (3-5) |
+
+The goal frame's x axis is u = -p / max(|p|, `GOAL_FRAME_MIN_RADIUS`) with p the XY position: the unit
+vector to the goal outside that radius, shrinking to zero inside it (where the direction to the goal
+swings with every centimetre), so the features stay continuous everywhere. Outside it, u is exactly the
+heading the observation's yaw error is measured from, so both blocks share one frame.
+"""
+
+from __future__ import annotations
+
+import torch
+from torch import Tensor, nn
+
+from curiofly.envs.observation import MAX_OBSTACLES, OBS_DIM, OBS_INDEX
+
+__all__ = ["GOAL_FRAME_DIM", "GOAL_FRAME_MIN_RADIUS", "ObservationFeatures", "goal_frame_features"]
+
+GOAL_FRAME_DIM = 2 * MAX_OBSTACLES + 3
+"""Features `goal_frame_features` appends: (along, across) per obstacle slot, then the velocity."""
+GOAL_FRAME_MIN_RADIUS = 0.5
+"""m: inside this XY distance from the goal the goal frame's axes shrink instead of swinging (the
+observation's heading is frozen within 0.5 m of the goal for the same reason, SPEC §3)."""
+
+
+def goal_frame_features(obs: Tensor) -> Tensor:
+    """Raw observations (..., 38) -> their goal-frame features (..., `GOAL_FRAME_DIM`) (module docstring).
+
+    >>> obs = torch.zeros(38)
+    >>> obs[0] = 5.0                           # at x = 5 m: the goal lies along -x
+    >>> obs[28:30] = torch.tensor([-2.0, 1.0])  # obstacle 0 at (3, 1): 2 m ahead, 1 m to the right
+    >>> obs[9:18] = torch.eye(3).flatten()      # level, facing the goal
+    >>> obs[3] = 1.5                            # flying forwards at 1.5 m/s
+    >>> goal_frame_features(obs)[[0, 1, 6, 7, 8]].tolist()
+    [2.0, -1.0, 1.5, 0.0, 0.0]
+    """
+    if not torch.jit.is_tracing() and obs.shape[-1] != OBS_DIM:  # (an export traces a fixed width)
+        raise ValueError(
+            f"goal_frame_features needs the {OBS_DIM}-entry observation, got shape {tuple(obs.shape)}"
+        )
+    p = obs[..., 0:2]  # (..., 2) world XY
+    radius = p.norm(dim=-1, keepdim=True).clamp_min(GOAL_FRAME_MIN_RADIUS)  # (..., 1)
+    ux, uy = (-p / radius).unbind(-1)  # (...,) x axis of the goal frame; its y axis is (-uy, ux)
+    obstacles = obs[..., OBS_INDEX["obstacles"]].unflatten(-1, (MAX_OBSTACLES, 3))  # (..., M, 3)
+    dx, dy = obstacles[..., 0], obstacles[..., 1]  # (..., M) world-frame offsets
+    along = dx * ux.unsqueeze(-1) + dy * uy.unsqueeze(-1)  # (..., M)
+    across = dy * ux.unsqueeze(-1) - dx * uy.unsqueeze(-1)  # (..., M)
+    rot = obs[..., OBS_INDEX["rotation"]].unflatten(-1, (3, 3))  # (..., 3, 3) body -> goal frame
+    vel = (rot @ obs[..., OBS_INDEX["lin_vel_body"]].unsqueeze(-1)).squeeze(-1)  # (..., 3)
+    return torch.cat((torch.stack((along, across), dim=-1).flatten(-2), vel), dim=-1)
+
+
+class ObservationFeatures(nn.Module):
+    """The networks' input before normalisation: the raw observation, with its goal-frame features
+    appended when ``goal_frame`` is set (`NetConfig.goal_frame_features`); no parameters.
+
+    >>> ObservationFeatures(goal_frame=True)(torch.zeros(4, 38)).shape
+    torch.Size([4, 47])
+    >>> ObservationFeatures(goal_frame=False).input_dim(38)
+    38
+    """
+
+    def __init__(self, goal_frame: bool) -> None:
+        super().__init__()
+        self.goal_frame = bool(goal_frame)
+
+    def input_dim(self, obs_dim: int) -> int:
+        """Length of the networks' input for an observation of ``obs_dim`` entries."""
+        if self.goal_frame and obs_dim != OBS_DIM:
+            raise ValueError(
+                f"NetConfig.goal_frame_features needs the task's {OBS_DIM}-entry observation, this env's has "
+                f"{obs_dim}"
+            )
+        return obs_dim + GOAL_FRAME_DIM if self.goal_frame else obs_dim
+
+    def forward(self, obs: Tensor) -> Tensor:
+        """Raw obs (..., O) -> the networks' raw input (..., `input_dim(O)`)."""
+        if not self.goal_frame:
+            return obs
+        return torch.cat((obs, goal_frame_features(obs)), dim=-1)

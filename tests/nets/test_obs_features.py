@@ -1,0 +1,125 @@
+"""Goal-frame features (`curiofly.nets.obs_features`): checked against the env's true state, invariant
+under a rotation of the whole scene about the goal, continuous at the goal, and wired into training."""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+import torch
+
+from curiofly.envs import OBS_DIM, make_env
+from curiofly.nets.obs_features import (
+    GOAL_FRAME_DIM,
+    GOAL_FRAME_MIN_RADIUS,
+    ObservationFeatures,
+    goal_frame_features,
+)
+
+
+def _flown_l2fc(steps: int = 40, n: int = 64, seed: int = 3):
+    """(obs, state) of an L2FC env after ``steps`` random-action steps: every copy moving and tilted."""
+    env = make_env("l2fc", num_envs=n, compile=False)
+    obs, _ = env.reset(seed=seed)
+    gen = torch.Generator().manual_seed(seed)
+    for _ in range(steps):
+        obs, *_ = env.step(torch.rand((n, 4), generator=gen) * 2 - 1)
+    return obs.double(), env.state
+
+
+def test_features_match_the_true_geometry() -> None:
+    """From the env's own state (world position, world velocity, obstacle centres), not from the
+    observation: the obstacle offsets and the velocity rotated into the frame whose x axis points from
+    the vehicle to the goal."""
+    obs, state = _flown_l2fc()
+    feats = goal_frame_features(obs)
+    pos = state.vehicle.pos.double()[:, :2]
+    vel_world = state.vehicle.vel.double()
+    shown = obs[:, :2]  # rounded to 0.01 m: the features' frame comes from what the observation shows
+    far = shown.norm(dim=-1) > GOAL_FRAME_MIN_RADIUS
+    assert far.sum() > 50
+    psi = torch.atan2(-shown[:, 1], -shown[:, 0])  # heading to the goal
+    c, s = torch.cos(psi), torch.sin(psi)
+    for j in range(3):
+        d = state.obstacles[:, j].double() - pos  # (N, 2) world offset of the centre (exact position)
+        along = d[:, 0] * c + d[:, 1] * s
+        across = -d[:, 0] * s + d[:, 1] * c
+        torch.testing.assert_close(feats[far, 2 * j], along[far], atol=1e-5, rtol=0)
+        torch.testing.assert_close(feats[far, 2 * j + 1], across[far], atol=1e-5, rtol=0)
+    vx, vy, vz = vel_world.unbind(-1)
+    v_goal = torch.stack((vx * c + vy * s, -vx * s + vy * c, vz), dim=-1)
+    # The observation's heading is the true bearing from the exact position (the features' from the
+    # rounded one): they agree to the rounding's angle, ~0.01 m / 5 m.
+    torch.testing.assert_close(feats[far, 6:9], v_goal[far], atol=5e-3 * (1 + v_goal.abs().max()), rtol=0)
+    assert v_goal[far].abs().max() > 0.1  # the check has something to compare
+
+
+def test_the_velocity_block_is_the_body_velocity_in_the_goal_frame() -> None:
+    obs = torch.zeros(OBS_DIM)
+    obs[0] = 5.0  # the goal lies along -x
+    yaw_error = math.radians(90.0)  # the nose points 90 degrees left of the goal
+    rot = torch.tensor(
+        [[math.cos(yaw_error), -math.sin(yaw_error), 0.0], [math.sin(yaw_error), math.cos(yaw_error), 0.0],
+         [0.0, 0.0, 1.0]]
+    )  # fmt: skip
+    obs[9:18] = rot.flatten()
+    obs[3:6] = torch.tensor([1.0, 0.0, 0.5])  # forwards and up, in the body frame
+    torch.testing.assert_close(goal_frame_features(obs)[6:], torch.tensor([0.0, 1.0, 0.5]), atol=1e-6, rtol=0)
+
+
+def test_invariant_under_a_rotation_of_the_scene_about_the_goal() -> None:
+    obs, _ = _flown_l2fc(steps=20, n=16)
+    a = 0.7
+    rz = torch.tensor([[math.cos(a), -math.sin(a)], [math.sin(a), math.cos(a)]], dtype=obs.dtype)
+    turned = obs.clone()
+    turned[:, 0:2] = obs[:, 0:2] @ rz.T  # world position; attitude and body velocity are goal-relative
+    for j in range(3):
+        turned[:, 28 + 3 * j : 30 + 3 * j] = obs[:, 28 + 3 * j : 30 + 3 * j] @ rz.T
+    torch.testing.assert_close(goal_frame_features(turned), goal_frame_features(obs), atol=1e-9, rtol=0)
+
+
+def test_continuous_at_the_goal() -> None:
+    """Inside the minimum radius the axes shrink to zero instead of swinging round."""
+    obs = torch.zeros(3, OBS_DIM, dtype=torch.float64)
+    obs[:, 28:30] = torch.tensor([1.0, 2.0], dtype=torch.float64)
+    obs[:, 0] = torch.tensor([1e-4, -1e-4, 0.0], dtype=torch.float64)  # either side of the goal, and on it
+    feats = goal_frame_features(obs)
+    assert feats.isfinite().all()
+    assert feats[:, :2].abs().max() < 1e-3
+    edge = obs[:1].clone()
+    edge[0, 0] = GOAL_FRAME_MIN_RADIUS
+    assert goal_frame_features(edge)[0, 0].item() == pytest.approx(-1.0)  # a unit axis from the radius out
+
+
+def test_module_appends_or_passes_through() -> None:
+    obs = torch.randn(5, OBS_DIM)
+    assert ObservationFeatures(goal_frame=False)(obs) is obs
+    out = ObservationFeatures(goal_frame=True)(obs)
+    assert out.shape == (5, OBS_DIM + GOAL_FRAME_DIM)
+    torch.testing.assert_close(out[:, :OBS_DIM], obs)
+    with pytest.raises(ValueError, match="38-entry observation"):
+        ObservationFeatures(goal_frame=True).input_dim(20)
+    with pytest.raises(ValueError, match="38-entry"):
+        goal_frame_features(torch.zeros(2, 20))
+
+
+def test_training_and_evaluation_see_the_features(tmp_path) -> None:
+    """A run with the flag trains on the 47-entry input and checkpoints it; its loaded policy (eval's
+    loader) acts on the raw 38-entry observation exactly as the trained agent does."""
+    from curiofly.train.cli import parse_config
+    from curiofly.train.evaluate import load_policy
+    from curiofly.train.runner import train
+
+    cfg = parse_config(
+        ["--algo", "ppo", "--task", "l2fc", "--seed", "0", "--total-steps", "1024", "--num-envs", "8",
+         "--steps-per-env", "128", "--ppo.epochs", "1", "--net.goal-frame-features", "--env-compile", "off",
+         "--threads", "1", "--out", str(tmp_path), "--name", "gf", "--output.eval-episodes", "0",
+         "--output.no-progress", "--output.no-tensorboard"]
+    )  # fmt: skip
+    result = train(cfg, echo=False)
+    agent = result.agent
+    assert agent.obs_rms.mean.shape == (OBS_DIM + GOAL_FRAME_DIM,)  # type: ignore[attr-defined]
+    assert agent.obs_rms.count > 1000  # type: ignore[attr-defined]  # it absorbed the rollout's inputs
+    _, policy, _ = load_policy(result.run_dir)
+    obs = agent.env.reset(seed=5)[0].to(torch.float32)
+    torch.testing.assert_close(policy(obs), agent.act(obs), atol=1e-6, rtol=0)
