@@ -9,6 +9,7 @@ included, so its ETA is that of the whole grid.
 from __future__ import annotations
 
 import json
+import math
 import sys
 import time
 from pathlib import Path
@@ -62,21 +63,26 @@ class GridProgress:
     def __init__(self, cells: list[Cell], done: set[str], enabled: bool = True) -> None:
         from tqdm import tqdm
 
+        from curiofly.train.progress import bar_interval
+
         self.cells = {c.key: c for c in cells}
         self.done = set(done)
         self.failed: set[str] = set()
         self.started = time.time()
+        self._interval = bar_interval(sys.stderr)  # s between redraws
         self.bar = tqdm(
             total=len(cells),
             initial=len(self.done),
             unit="cell",
             file=sys.stderr,
+            mininterval=self._interval,
             disable=not enabled,
             dynamic_ncols=True,
             bar_format="{desc} {percentage:3.0f}%|{bar}| {n:.1f}/{total} cells [{elapsed}<{remaining}]"
             "{postfix}",
         )
         self.bar.set_description("grid")
+        self._drawn = -math.inf  # time.monotonic() of the last redraw
 
     def _touched(self, cell: Cell) -> bool:
         """Whether the cell wrote to its folder during this invocation (it is running)."""
@@ -101,7 +107,12 @@ class GridProgress:
             running = {c.key for c in open_cells if self._touched(c)}
         partial = sum(cell_fraction(self.cells[k]) for k in running if k not in ended)
         self.bar.n = len(ended) + partial
-        self.bar.set_postfix_str(f"done {len(self.done)}, running {len(running)}, failed {len(self.failed)}")
+        postfix = f"done {len(self.done)}, running {len(running)}, failed {len(self.failed)}"
+        now = time.monotonic()
+        due = now - self._drawn >= self._interval
+        self.bar.set_postfix_str(postfix, refresh=due)  # redraw at most every mininterval
+        if due:
+            self._drawn = now
 
     def close(self) -> None:
         """Final draw."""

@@ -9,7 +9,19 @@ from typing import Any
 
 from tqdm import tqdm
 
-__all__ = ["Progress", "format_summary", "window_means"]
+__all__ = ["Progress", "bar_interval", "format_summary", "window_means"]
+
+LOG_INTERVAL_S = 30.0
+"""Seconds between two redraws of a bar whose stream is not a terminal (a log file, a pipe): each redraw
+writes a whole line there, where a terminal overwrites one."""
+
+
+def bar_interval(stream: Any = None) -> float:
+    """tqdm's ``mininterval`` for a bar on ``stream`` (default stderr): tqdm's 0.1 s on a terminal,
+    `LOG_INTERVAL_S` elsewhere."""
+    stream = sys.stderr if stream is None else stream
+    isatty = getattr(stream, "isatty", None)
+    return 0.1 if callable(isatty) and isatty() else LOG_INTERVAL_S
 
 
 def _fmt(value: float, spec: str, scale: float = 1.0, suffix: str = "") -> str:
@@ -34,6 +46,7 @@ class Progress:
             dynamic_ncols=True,
             smoothing=0.3,
             file=sys.stderr,
+            mininterval=bar_interval(sys.stderr),
             disable=not enabled,
             desc="train",
         )
