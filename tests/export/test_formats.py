@@ -128,9 +128,10 @@ def tiny_policy() -> DeployablePolicy:
     ).eval()
 
 
-def test_goal_frame_features_travel_in_onnx_and_torchscript_and_c_refuses(l2fc_observations, tmp_path):
+@NEEDS_CC
+def test_goal_frame_features_travel_in_every_format(l2fc_observations, tmp_path):
     """A policy whose input has the goal-frame features (`--net.goal-frame-features`) takes the raw
-    38-entry observation in every format that computes them; the C export says it does not."""
+    38-entry observation in ONNX, TorchScript and C, and each matches PyTorch."""
     from curiofly.nets.obs_features import GOAL_FRAME_DIM, ObservationFeatures
 
     width = 38 + GOAL_FRAME_DIM
@@ -144,5 +145,7 @@ def test_goal_frame_features_travel_in_onnx_and_torchscript_and_c_refuses(l2fc_o
     assert onnx_format.write_onnx(policy, source, tmp_path / "p.onnx", obs) <= TOLERANCE
     assert np.abs(onnx_format.run_onnx(tmp_path / "p.onnx", obs) - reference(policy, obs)).max() <= TOLERANCE
     assert write_torchscript(policy, source, tmp_path / "p.pt", obs) <= TOLERANCE
-    with pytest.raises(ValueError, match="goal-frame features"):
-        c_format.c_sources(policy, source)
+    header, source_text = c_format.c_sources(policy, source)
+    assert "#define CURIOFLY_POLICY_OBS_DIM 38" in header and "#define IN_DIM 47" in source_text
+    _, _, worst = c_format.write_c(policy, source, tmp_path / "fw/", obs)
+    assert worst is not None and worst <= TOLERANCE
