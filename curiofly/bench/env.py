@@ -24,6 +24,7 @@ import time
 
 import torch
 
+from curiofly.bench.machine import machine_info
 from curiofly.cli_parser import OneLineErrorParser
 
 __all__ = ["bench_env", "bench_single", "main"]
@@ -77,6 +78,7 @@ def bench_env(
         "env_steps_per_cpu_s": statistics.median(cpu_rates),
         "first_step_s": first_step_s,
         "threads": torch.get_num_threads(),
+        **machine_info(),
     }
 
 
@@ -129,6 +131,7 @@ def bench_single(
         "env_steps_per_cpu_s": statistics.median(cpu_rates),
         "first_step_s": first_step_s,
         "threads": torch.get_num_threads(),
+        **machine_info(),
     }
 
 

@@ -7,6 +7,7 @@ import time
 
 import torch
 
+from curiofly.bench.machine import machine_info
 from curiofly.cli_parser import OneLineErrorParser
 from curiofly.config import MotorLayerConfig, SimConfig
 from curiofly.dynamics import Simulator
@@ -133,6 +134,7 @@ def main(argv: list[str] | None = None) -> int:
                     "compiled": not args.no_compile,
                     "device": args.device,
                     "threads": torch.get_num_threads(),
+                    **machine_info(),
                     "all": rows,
                 }
             )

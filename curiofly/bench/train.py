@@ -29,6 +29,7 @@ from typing import Any, Literal
 
 import torch
 
+from curiofly.bench.machine import machine_info
 from curiofly.cli_parser import OneLineErrorParser
 from curiofly.curiosity.base import CuriosityBlock, CuriosityModule
 
@@ -217,6 +218,7 @@ def bench_train(
         "update_peak_gflop_per_s": peaks.get(str(mm_dtype).removeprefix("torch.")),
         "peak_float32_gflop_per_s": peaks.get("float32"),
         "peak_bfloat16_gflop_per_s": peaks.get("bfloat16"),
+        **machine_info(),
     }
 
 
@@ -274,6 +276,7 @@ def main(argv: list[str] | None = None) -> int:
     print(
         f"{head}, {r['epochs']} epochs x minibatch {r['minibatch_size']}, threads={r['threads']}, "
         f"matmuls {r['matmul_dtype']}\n"
+        f"  machine      {r['cpu']}, {r['cpu_count']} cores, bfloat16 native: {r['bf16_native']}\n"
         f"  end to end   {r['env_steps_per_s']:>9,.0f} env-steps/s\n"
         f"  rollout      {r['rollout_s_per_iter']:>9.2f} s/iter  "
         f"({r['rollout_env_steps_per_s']:,.0f} env-steps/s)\n"
