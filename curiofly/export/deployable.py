@@ -27,7 +27,6 @@ import torch
 from torch import Tensor, nn
 
 from curiofly.algos.sac_config import SACAlgo
-from curiofly.envs.observation import OBS_DIM
 from curiofly.nets.normalizer import RunningMeanStd
 from curiofly.nets.obs_features import ObservationFeatures
 from curiofly.nets.split_mlp import SplitInputMLP
@@ -103,16 +102,15 @@ class DeployablePolicy(nn.Module):
                 "DeployablePolicy: the policy network must multiply in float32 (matmul_dtype None)"
             )
         self.net = net.float()
-        self.register_buffer("obs_mean", obs_mean.detach().to(torch.float32).clone())  # (O,)
-        self.register_buffer("obs_inv_std", obs_inv_std.detach().to(torch.float32).clone())  # (O,)
+        self.register_buffer("obs_mean", obs_mean.detach().to(torch.float32).clone())  # (I,)
+        self.register_buffer("obs_inv_std", obs_inv_std.detach().to(torch.float32).clone())  # (I,)
         self.obs_clip = float(obs_clip)
         self.features = features if features is not None else ObservationFeatures(goal_frame=False)
 
     @property
     def obs_dim(self) -> int:
         """Length of the raw observation the policy takes (O)."""
-        extra = self.features.input_dim(OBS_DIM) - OBS_DIM
-        return int(self.obs_mean.shape[0]) - extra
+        return int(self.obs_mean.shape[0]) - self.features.extra_dim
 
     @property
     def act_dim(self) -> int:

@@ -76,6 +76,11 @@ class ObservationFeatures(nn.Module):
         super().__init__()
         self.goal_frame = bool(goal_frame)
 
+    @property
+    def extra_dim(self) -> int:
+        """Entries appended to the observation (0 without features)."""
+        return GOAL_FRAME_DIM if self.goal_frame else 0
+
     def input_dim(self, obs_dim: int) -> int:
         """Length of the networks' input for an observation of ``obs_dim`` entries."""
         if self.goal_frame and obs_dim != OBS_DIM:
@@ -83,7 +88,7 @@ class ObservationFeatures(nn.Module):
                 f"NetConfig.goal_frame_features needs the task's {OBS_DIM}-entry observation, this env's has "
                 f"{obs_dim}"
             )
-        return obs_dim + GOAL_FRAME_DIM if self.goal_frame else obs_dim
+        return obs_dim + self.extra_dim
 
     def forward(self, obs: Tensor) -> Tensor:
         """Raw obs (..., O) -> the networks' raw input (..., `input_dim(O)`)."""
