@@ -15,6 +15,8 @@ from typing import Any
 import torch
 from torch import Tensor
 
+from curiofly.envs.termination import CRASH_NONE, CRASH_REASONS
+
 __all__ = ["EPISODE_METRIC_NAMES", "EpisodeStatsBuffer"]
 
 # env key -> metric name ("failed fly" is the paper's name for a crash)
@@ -33,7 +35,10 @@ EPISODE_METRIC_NAMES: dict[str, str] = {
     "dist_goal": "episode/dist_goal",
     "dist_obstacles": "episode/dist_obstacles",
 }
-_SKIPPED = ("done", "crash_reason")
+_SKIPPED = ("done",)
+_REASON_KEY = "crash_reason"
+"""The env's crash-reason code (`curiofly.envs.termination.CRASH_REASONS`): reported as one rate per
+reason, episode/crash_<name>, not as a mean of codes."""
 
 
 class EpisodeStatsBuffer:
@@ -82,7 +87,8 @@ class EpisodeStatsBuffer:
         where none did) and over those steps.
 
         Keys: episode/count, the `EPISODE_METRIC_NAMES` values present in the env's info (unknown keys
-        as episode/<key>), and reward/<term> for each reward term.
+        as episode/<key>), episode/crash_<reason> (the fraction of the ended episodes that crashed for
+        each reason, where the env reports a ``crash_reason``), and reward/<term> for each reward term.
         """
         if self.episode is None or self.done is None or self.terms is None:
             return {}
@@ -92,13 +98,28 @@ class EpisodeStatsBuffer:
         sums = torch.where(valid, episode, torch.zeros((), device=self.device)).sum((0, 1))  # (M,)
         counts = valid.sum((0, 1))  # (M,)
         term_means = terms.mean((0, 1))  # (R,)
-        packed = torch.cat((sums, counts.to(sums.dtype), term_means, done.sum().reshape(1).to(sums.dtype)))
+        reasons = [code for code in CRASH_REASONS if code != CRASH_NONE]
+        if _REASON_KEY in self.episode_keys:
+            code = episode[..., self.episode_keys.index(_REASON_KEY)]  # (T, N)
+            codes = torch.tensor(reasons, dtype=code.dtype, device=self.device)
+            per_reason = ((code.unsqueeze(-1) == codes) & done.unsqueeze(-1)).sum((0, 1)).to(sums.dtype)
+        else:
+            per_reason = sums[:0]
+        packed = torch.cat(
+            (sums, counts.to(sums.dtype), term_means, per_reason, done.sum().reshape(1).to(sums.dtype))
+        )
         values = packed.tolist()
-        m = len(self.episode_keys)
-        out: dict[str, float] = {"episode/count": values[-1]}
+        m, r = len(self.episode_keys), len(self.term_keys)
+        ended = values[-1]
+        out: dict[str, float] = {"episode/count": ended}
         for i, key in enumerate(self.episode_keys):
+            if key == _REASON_KEY:
+                continue
             c = values[m + i]
             out[EPISODE_METRIC_NAMES.get(key, f"episode/{key}")] = values[i] / c if c > 0 else float("nan")
         for i, key in enumerate(self.term_keys):
             out[f"reward/{key}"] = values[2 * m + i]
+        for i in range(len(per_reason)):
+            rate = values[2 * m + r + i] / ended if ended > 0 else float("nan")
+            out[f"episode/crash_{CRASH_REASONS[reasons[i]]}"] = rate
         return out

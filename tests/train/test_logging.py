@@ -29,6 +29,28 @@ def test_episode_means_only_over_finished_episodes():
     assert out["reward/r_pos"] == 2.0
 
 
+def test_crash_reasons_become_one_rate_each_over_the_ended_episodes():
+    from curiofly.envs.termination import CRASH_GROUND, CRASH_OBSTACLE, CRASH_REASONS
+
+    stats = EpisodeStatsBuffer(2, 3)
+    steps = (
+        ([True, True, False], [CRASH_GROUND, 0, 0]),
+        ([False, True, True], [CRASH_GROUND, CRASH_OBSTACLE, 0]),
+    )
+    for t, (done, code) in enumerate(steps):
+        d = torch.tensor(done)
+        info = {"episode": {"done": d, "crashed": torch.tensor(code) > 0, "crash_reason": torch.tensor(code)}}
+        stats.record(t, info, d)
+    out = stats.summarize()
+    # four episodes ended: a ground crash, a success (code 0), an obstacle crash, a success; copy 0's
+    # code at t = 1 belongs to no ended episode
+    assert out["episode/count"] == 4.0
+    assert out["episode/crash_ground"] == 0.25 and out["episode/crash_obstacle"] == 0.25
+    assert out["episode/crash_tilt"] == 0.0 and "episode/crash_reason" not in out
+    assert {f"episode/crash_{name}" for name in CRASH_REASONS.values() if name != "none"} <= set(out)
+    assert out["episode/failed_fly"] == 0.5
+
+
 def test_logger_widens_csv_and_keeps_nan_empty(tmp_path):
     log = MetricsLogger(tmp_path, tensorboard=False)
     log.log(1, 100, 1.0, {"a": 1.0})
