@@ -10,7 +10,10 @@ Its state is read from that folder's files alone (so any process on any node rea
   resume from the newest checkpoint (``cfg.resume``);
 - ``trained``: trained and evaluated by the run, but the spec's own ``eval_seed`` evaluation is missing:
   evaluate only;
-- ``finished``: the final evaluation of the newest checkpoint exists (and the budget is reached);
+- ``finished``: the final evaluation of the newest checkpoint exists (and the budget is reached). A
+  finished cell stays finished when its ``checkpoints/`` folder is deleted (to keep a grid's results
+  without its training state, e.g. to carry them to another machine): its final evaluation file names
+  the iteration (`results_iteration`);
 - ``stale``: the folder's config (or the grid's record of the cell) differs from the spec's cell: the
   grid never mixes two configurations in one cell; the message lists the differences.
 """
@@ -41,6 +44,7 @@ __all__ = [
     "cell_status",
     "eval_tag",
     "final_eval_path",
+    "results_iteration",
     "run_cell",
 ]
 
@@ -94,6 +98,22 @@ def final_eval_path(cell: Cell, iteration: int) -> Path:
     return cell.run_dir / "eval" / f"eval_{tag}.json"
 
 
+def results_iteration(run: Path, episodes: int, eval_seed: int | None) -> int:
+    """The iteration a run folder's results stand at: its newest checkpoint's; where there is no
+    checkpoint, the newest final evaluation's (``eval_<eval_tag>.json`` for ``episodes`` at
+    ``eval_seed``); 0 if neither exists."""
+    ckpt = latest_checkpoint(run)
+    if ckpt is not None:
+        return int(ckpt.stem.split("_")[1])
+    suffix = eval_tag(0, episodes, eval_seed)[7:]  # what follows the 7-digit iteration
+    found = [
+        int(p.stem[5:12])
+        for p in (run / "eval").glob("eval_*.json")
+        if p.stem[12:] == suffix and p.stem[5:12].isdigit()
+    ]
+    return max(found, default=0)
+
+
 def _differences(saved: dict[str, Any], wanted: dict[str, Any]) -> list[str]:
     a, b = dotted(saved), dotted(wanted)
     keys = [k for k in dict.fromkeys([*b, *a]) if k not in RUNTIME_FIELDS and a.get(k) != b.get(k)]
@@ -130,6 +150,9 @@ def cell_status(cell: Cell) -> CellStatus:
         )
     ckpt = latest_checkpoint(run)
     if ckpt is None:
+        iteration = results_iteration(run, cell.arm.eval_episodes, cell.arm.eval_seed)
+        if iteration and _budget_reached(cell, iteration) and (run / "summary.txt").exists():
+            return CellStatus("finished", f"iteration {iteration} (checkpoints removed)", iteration)
         return CellStatus("unstarted", "config.json without a checkpoint", 0)
     iteration = int(ckpt.stem.split("_")[1])
     if _budget_reached(cell, iteration) and (run / "summary.txt").exists():

@@ -14,8 +14,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from curiofly.grid.cell import CELL_RECORD, eval_tag
-from curiofly.train.checkpoint import latest_checkpoint, read_json
+from curiofly.grid.cell import CELL_RECORD, eval_tag, results_iteration
+from curiofly.train.checkpoint import read_json
 from curiofly.viz.compare import RunCurves, load_run
 
 __all__ = ["GridRuns", "RunRecord", "load_grid"]
@@ -32,7 +32,7 @@ class RunRecord:
     curves: RunCurves | None  # None: no iteration logged yet
     final_eval: dict[str, Any] | None  # the final evaluation (None: not finished)
     trajectories: Path | None  # that evaluation's trajectories_<tag>.npz, if saved
-    iteration: int  # newest checkpoint's iteration (0: none)
+    iteration: int  # newest checkpoint's iteration, or the final evaluation's without one (0: none)
 
     @property
     def finished(self) -> bool:
@@ -61,11 +61,10 @@ class GridRuns:
 def _load_run(arm: str, path: Path) -> RunRecord:
     config = read_json(path / "config.json")
     record = read_json(path / CELL_RECORD) if (path / CELL_RECORD).exists() else {}
-    ckpt = latest_checkpoint(path)
-    iteration = int(ckpt.stem.split("_")[1]) if ckpt is not None else 0
+    episodes = int(record.get("eval_episodes") or config.get("output", {}).get("eval_episodes", 0))
+    iteration = results_iteration(path, episodes, record.get("eval_seed"))
     final_eval, trajectories = None, None
     if iteration:
-        episodes = int(record.get("eval_episodes") or config.get("output", {}).get("eval_episodes", 0))
         tag = eval_tag(iteration, episodes, record.get("eval_seed"))
         eval_file = path / "eval" / f"eval_{tag}.json"
         if eval_file.exists():

@@ -147,3 +147,31 @@ def test_report_on_the_smoke_grid(ray_grid: Path, tmp_path: Path) -> None:
         assert 0.0 <= p["ci_low"] <= p["value"] <= p["ci_high"] <= 1.0
     report = (tmp_path / "report.md").read_text()
     assert "fig5_flights.png" in report and report.count("| ppo") >= 3  # IQM table, runs table
+
+
+def test_a_grid_kept_without_its_checkpoints_is_still_finished_and_reports_alike(
+    ray_grid: Path, tmp_path: Path
+) -> None:
+    """Deleting every finished cell's checkpoints/ (a grid's results carried to another machine without
+    their training state): a rerun trains nothing, and the report's statistics are the same."""
+    import shutil
+
+    kept = tmp_path / "kept"
+    shutil.copytree(ray_grid, kept)
+    for folder in kept.glob("*/s*/checkpoints"):
+        shutil.rmtree(folder)
+    assert not list(kept.glob("*/s*/checkpoints"))
+    for cell in load_spec(SMOKE).cells(kept):
+        status = cell_status(cell)
+        assert status.state == "finished" and "checkpoints removed" in status.detail, status
+    events = (kept / "grid.jsonl").read_text()
+    assert cli(["grid", str(SMOKE), "--out", str(kept), "--no-progress"]) == 0
+    assert (kept / "grid.jsonl").read_text() == events  # no cell ran
+    assert not list(kept.glob("*/s*/checkpoints"))
+    for grid, out in ((ray_grid, tmp_path / "full"), (kept, tmp_path / "results-only")):
+        assert cli(["report", str(grid), "--out", str(out), "--reps", "300"]) == 0
+    full, results_only = (
+        json.loads((tmp_path / d / "stats.json").read_text()) for d in ("full", "results-only")
+    )
+    assert results_only["arms"] == full["arms"]
+    assert results_only["probability_of_improvement"] == full["probability_of_improvement"]
