@@ -128,7 +128,7 @@ def _cumulative_windows(runs: list[RunRecord], columns: int) -> list[tuple[np.nd
     for pick in picks:
         total, last, steps = None, 0, 0.0
         for run_files in files:
-            counts = sum(np.load(p)["counts"].astype(np.float64) for p in run_files[: pick + 1])
+            counts = np.stack([np.load(p)["counts"] for p in run_files[: pick + 1]]).sum(0, dtype=np.float64)
             meta = np.load(run_files[pick])
             total = counts if total is None else total + counts
             last, steps = int(meta["last_iteration"]), max(steps, float(meta["env_steps"]))
