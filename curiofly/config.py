@@ -351,6 +351,12 @@ class TaskConfig:
     potential-based like the horizontal part. A ground spawn must climb at full throttle from its first
     step to clear the ground rule (``grace_steps``); this term pays for the climb step by step. 0
     (default): not in the paper."""
+    reward_takeoff_weight: float = ranged(0.0, "[0, inf)")
+    """r_prog includes weight mean(u) while z <= ``ground_altitude``, u the four motor commands in [0, 1]:
+    the climb of a vehicle still on the ground, where v_z is 0 below lift-off throttle and the climb term
+    above has no gradient to give (a ground spawn needs u >= 0.9 on every motor from its first step).
+    Below ``ground_altitude`` the ground rule ends the episode after ``grace_steps``, so the term pays only
+    during a take-off. 0 (default): not in the paper."""
     crash_reward: float = ranged(-10.0, "(-inf, inf)")
     """Reward of a crash step; replaces the whole step reward (see ``terminal_reward``)."""
     success_reward: float = ranged(500.0, "(-inf, inf)")

@@ -298,8 +298,9 @@ def build_step_core(cfg: TaskConfig, vehicle: VehicleConfig, sim: SimConfig, geo
             if leaky:  # r_obs = w D_t / mean(D_1..D_t) of the never-cleared accumulator
                 d_num, d_mean, leak = _leaky_obstacle_mean(state.obstacle_leak, d_sum, mean_floor)
             terms = reward_terms(
-                pos_r, roll, pitch, e_psi, v1.vel, v1.omega, d_num, d_mean, cfg, dist, hit_distance
-            )
+                pos_r, roll, pitch, e_psi, v1.vel, v1.omega, d_num, d_mean, cfg, dist, hit_distance,
+                motor.command,
+            )  # fmt: skip
             rules = crash_rules(pos_r, roll, pitch, step, dist, cfg, hit_distance)
             crashed = rules.fired()
             hold = update_hold(state.hold, in_goal_region(pos_r, e_psi, cfg), cfg.hold_consecutive)

@@ -30,7 +30,7 @@ class RewardTerms(NamedTuple):
     r_yaw: Tensor  # -|e_psi| (rad)
     r_vel: Tensor  # +0.3 ||v|| + 0.06 ||omega||
     r_obs: Tensor  # 0.01 D / mean(D); zero without obstacles
-    r_prog: Tensor  # shaping: weighted horizontal and vertical speed towards the goal (0 by default)
+    r_prog: Tensor  # shaping: speed towards the goal, and the command on the ground (0 by default)
     r_near: Tensor  # shaping: -weight * sum of obstacle proximities (0 by default)
 
     def total(self) -> Tensor:
@@ -59,6 +59,7 @@ def reward_terms(
     cfg: TaskConfig,
     obstacle_dist: Tensor | None = None,
     hit_distance: float = 0.0,
+    command: Tensor | None = None,
 ) -> RewardTerms:
     """Evaluate the reward terms at one state.
 
@@ -73,6 +74,7 @@ def reward_terms(
         cfg: the task's constants.
         obstacle_dist: (N, M) XY distances to the obstacles' centres (for r_near; None: r_near = 0).
         hit_distance: obstacle radius + vehicle collision radius, m (for r_near).
+        command: (N, 4) the motor commands u in [0, 1] (for r_prog's take-off part; None: that part is 0).
     """
     goal = cfg.goal
     err_x = (pos[:, 0] - goal[0]).abs()
@@ -102,6 +104,10 @@ def reward_terms(
         r_prog = r_prog + w_xy * (vel[:, :2] * unit).sum(-1)
     if w_z != 0.0:
         r_prog = r_prog + w_z * vel[:, 2] * torch.sign(goal[2] - pos[:, 2])
+    w_takeoff = cfg.reward_takeoff_weight
+    if w_takeoff != 0.0 and command is not None:
+        on_ground = (pos[:, 2] <= cfg.ground_altitude).to(r_prog.dtype)
+        r_prog = r_prog + w_takeoff * command.mean(-1) * on_ground
     r_near = torch.zeros_like(r_pos)
     if obstacles is not None and obstacles.near_weight != 0.0 and obstacle_dist is not None:
         closeness = (1.0 - (obstacle_dist - hit_distance) / obstacles.near_margin).clamp(min=0.0)

@@ -169,6 +169,27 @@ def test_progress_term_is_the_weighted_speed_towards_the_goal_horizontally_and_v
     assert terms_at(vel=(1.0, 0.0, 1.0)).r_prog.item() == 0.0  # off by default
 
 
+def test_takeoff_term_pays_the_mean_command_only_at_or_below_the_ground_altitude() -> None:
+    cfg = L2FCConfig(reward_takeoff_weight=4.0)
+    pos = torch.tensor([[0.0, 0.0, 0.1], [0.0, 0.0, 0.2], [0.0, 0.0, 0.25], [0.0, 0.0, 0.1]])
+    command = torch.tensor([[1.0, 1.0, 1.0, 1.0], [0.9, 0.5, 0.7, 0.3], [1.0, 1.0, 1.0, 1.0], [0.0] * 4])
+    z4, z43 = torch.zeros(4), torch.zeros(4, 3)
+    r = reward_terms(pos, z4, z4, z4, z43, z43, z4 + 3, z4 + 3, cfg, command=command)
+    assert r.r_prog.tolist() == pytest.approx([4.0, 4.0 * 0.6, 0.0, 0.0], abs=1e-6)
+    off = reward_terms(pos, z4, z4, z4, z43, z43, z4 + 3, z4 + 3, CFG, command=command)
+    assert off.r_prog.tolist() == [0.0] * 4  # off by default
+
+
+def test_env_takeoff_term_sees_the_steps_command(make) -> None:
+    env = make(quiet_l2fc(reward_takeoff_weight=2.0))
+    place(env, pos=(4.0, 0.0, 0.1), heading_deg=180.0, step=0)  # a ground spawn, at rest
+    _, _, _, _, info = env.step(torch.full((1, 4), 0.6))  # u = 0.8 on every motor
+    assert info["reward_terms"]["r_prog"].item() == pytest.approx(2.0 * 0.8, abs=1e-5)
+    place(env, pos=(4.0, 0.0, 1.5), heading_deg=180.0, step=0)  # in the air: no take-off pay
+    _, _, _, _, info = env.step(torch.full((1, 4), 0.6))
+    assert info["reward_terms"]["r_prog"].item() == pytest.approx(0.0, abs=1e-6)
+
+
 def test_near_term_grows_linearly_inside_the_margin_and_sums_over_obstacles() -> None:
     cfg = L2FCConfig(reward_near_weight=3.0, reward_near_margin=1.0)
     hit = 0.65
