@@ -444,6 +444,46 @@ MUTATIONS: tuple[Mutation, ...] = (
         "--max-wall-s never stops the run: a wall-clock arm trains to total_steps",
         ("tests/train/test_run.py",),
     ),
+    Mutation(
+        "goal-frame-across-sign",
+        "curiofly/nets/obs_features.py",
+        "    across = dy * ux.unsqueeze(-1) - dx * uy.unsqueeze(-1)  # (..., M)",
+        "    across = dy * ux.unsqueeze(-1) + dx * uy.unsqueeze(-1)  # (..., M)",
+        "goal-frame features: an obstacle's offset across the line to the goal has a wrong term",
+        ("tests/nets/test_obs_features.py",),
+    ),
+    Mutation(
+        "goal-frame-velocity-transposed",
+        "curiofly/nets/obs_features.py",
+        '    vel = (rot @ obs[..., OBS_INDEX["lin_vel_body"]].unsqueeze(-1)).squeeze(-1)  # (..., 3)',
+        '    vel = (rot.transpose(-1, -2) @ obs[..., OBS_INDEX["lin_vel_body"]].unsqueeze(-1)).squeeze(-1)',
+        "goal-frame features: the velocity rotated the wrong way (goal frame to body instead of back)",
+        ("tests/nets/test_obs_features.py",),
+    ),
+    Mutation(
+        "eval-policy-without-features",
+        "curiofly/train/evaluate.py",
+        "        return model.action_mean(rms.normalize(features(obs.to(torch.float32))))",
+        "        return model.action_mean(rms.normalize(obs.to(torch.float32)))",
+        "curiofly eval feeds a goal-frame policy the bare observation",
+        ("tests/nets/test_obs_features.py",),
+    ),
+    Mutation(
+        "crash-rate-over-all-episodes",
+        "curiofly/storage/episode_stats.py",
+        "(code.unsqueeze(-1) == codes) & done.unsqueeze(-1)",
+        "(code.unsqueeze(-1) == codes)",
+        "episode/crash_<reason> counts steps whose episode did not end",
+        ("tests/train/test_logging.py",),
+    ),
+    Mutation(
+        "grid-results-only-cell-retrains",
+        "curiofly/grid/cell.py",
+        '        if iteration and _budget_reached(cell, iteration) and (run / "summary.txt").exists():',
+        "        if False and iteration and _budget_reached(cell, iteration):",
+        "a finished cell whose checkpoints were deleted is trained again",
+        ("tests/grid/test_grid_runs.py",),
+    ),
 )
 
 
