@@ -132,7 +132,8 @@ AUTHORS = Preset(
 # spawns, obstacles, dynamics, motor layer, 100 Hz, observation, crash rules and the success rule are
 # untouched, and evaluation scores the task's own success rule. Each change is one flag:
 # - a ground spawn (half of them) survives only at >= 90 % throttle on every motor from its first step
-#   (the 20-step grace period); the climb pays step by step (progress_z 5);
+#   (the 20-step grace period); the climb pays step by step (progress_z 5), and on L2FC the throttle
+#   pays while still on the ground (takeoff 50), where v_z is 0 and the climb term has no gradient;
 # - the horizontal speed towards the goal pays (progress_xy 1) and closing in on an obstacle costs
 #   (near 2 within 1 m of the hit distance): potential-like terms that pay for progress, not lingering;
 # - success is worth 20,000, far more than lingering near the goal (~10 / (1 - gamma) = 2,000), and
@@ -159,7 +160,7 @@ FAST = Preset(
     ppo=PPOConfig(epochs=5, gamma=0.995),
     net=NetConfig(learn_log_std=True, log_std_init=-1.0),
     hcm=HCMConfig(train_every=8, reward_segment_scale=500.0 / 20000.0),
-    l2fc=L2FCConfig(**_FAST_SHAPING, reward_near_weight=2.0),
+    l2fc=L2FCConfig(**_FAST_SHAPING, reward_near_weight=2.0, reward_takeoff_weight=50.0),
     hover=HoverConfig(**_FAST_SHAPING),
     output=OutputConfig(checkpoint_every=50, visitation_every=50, eval_episodes=100),
 )

@@ -68,3 +68,4 @@ def test_short_sac_run_with_the_fast_preset(tmp_path):
                       "--name", "run"]) == 0  # fmt: skip
     saved = json.loads((tmp_path / "run" / "config.json").read_text())
     assert saved["task"]["success_reward"] == 20000.0 and saved["task"]["reward_near_weight"] == 2.0
+    assert saved["task"]["reward_takeoff_weight"] == 50.0
