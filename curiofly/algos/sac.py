@@ -119,10 +119,19 @@ class SACAgent:
         device: torch device of SB3's networks.
         action_repeat: environment steps per agent step (SB3 counts agent steps; the budget, the window
             and the logs count environment steps, SPEC §1).
+        max_wall_s: the run's wall-clock budget (``TrainConfig.max_wall_s``; 0: none). A window of SB3's
+            SAC takes minutes (16,384 env steps at tens of steps per second), so the window ends early,
+            after the SB3 chunk that spends the budget, rather than overshooting it by up to a window.
     """
 
     def __init__(
-        self, config: SACAlgo, env: BatchedEnv, seed: int, device: str = "cpu", action_repeat: int = 1
+        self,
+        config: SACAlgo,
+        env: BatchedEnv,
+        seed: int,
+        device: str = "cpu",
+        action_repeat: int = 1,
+        max_wall_s: float = 0.0,
     ) -> None:
         unit = env.num_envs * config.sac.train_freq * action_repeat
         if config.window_steps % unit:
@@ -134,6 +143,7 @@ class SACAgent:
         self.vec = SB3VecEnv(env)
         self.sac_kwargs = config.sac.sb3_kwargs()
         self.repeat = action_repeat
+        self.max_wall_s = max_wall_s
         self.window = config.window_steps // action_repeat  # agent steps per metrics window
         train_unit = env.num_envs * config.sac.train_freq
         self.chunk = train_unit * max(1, _CHUNK_STEPS // train_unit)
@@ -160,7 +170,10 @@ class SACAgent:
         """Train to the end of the current metrics window; its metrics row (PPO's columns first)."""
         model = self._model()
         boundary = (model.num_timesteps // self.window + 1) * self.window
-        metrics = _train_window(model, self.vec, self.sb3_logger, boundary, self.chunk, on_steps, self.repeat)
+        time_left_s = self.max_wall_s - self.elapsed_s if self.max_wall_s > 0 else math.inf
+        metrics = _train_window(
+            model, self.vec, self.sb3_logger, boundary, self.chunk, on_steps, self.repeat, time_left_s
+        )
         _check_finite(model, self.sb3_logger, self.iteration + 1)
         self.iteration += 1
         self.episodes += int(metrics.get("episode/count", 0))
@@ -311,8 +324,10 @@ def _train_window(
     chunk: int,
     on_steps: StepsHook | None,
     repeat: int,
+    time_left_s: float = math.inf,
 ) -> dict[str, float]:
-    """Train until ``model.num_timesteps`` (agent steps) reaches ``boundary``; the window's metrics row
+    """Train until ``model.num_timesteps`` (agent steps) reaches ``boundary``, or until the chunk that
+    spends ``time_left_s`` (the window's row then covers the steps taken); the window's metrics row
     (PPO's columns; ``repeat`` environment steps per agent step)."""
     n = vec.num_envs
     vec.start_window((boundary - model.num_timesteps) // n)
@@ -323,9 +338,11 @@ def _train_window(
         model.learn(k, reset_num_timesteps=False, log_interval=None)  # type: ignore[arg-type]
         if on_steps is not None:
             on_steps(k * repeat)
+        if time.perf_counter() - t0 >= time_left_s:
+            break
     wall, env_s = time.perf_counter() - t0, vec.env_time_s - env0
     steps = (model.num_timesteps - steps0) * repeat
-    metrics = vec.summarize_window()
+    metrics = vec.summarize_window(partial=model.num_timesteps < boundary)
     metrics.update(dict.fromkeys(PPO_ONLY_COLUMNS, math.nan))
     metrics["time/curiosity_s"] = 0.0
     metrics["time/rollout_s"] = env_s

@@ -169,20 +169,21 @@ class SB3VecEnv(VecEnv):
         self._t = 0
         self._reward_sum.zero_()
 
-    def summarize_window(self) -> dict[str, float]:
-        """Close the open window: the PPO runner's episode and reward means over it (SPEC §3).
+    def summarize_window(self, partial: bool = False) -> dict[str, float]:
+        """Close the open window: the PPO runner's episode and reward means over it (SPEC §3), or with
+        ``partial`` over the steps recorded so far (a window cut short by a wall-clock budget).
 
         Keys: episode/count, episode/<metric> (NaN where no episode ended), reward/<term>, reward/ext.
 
         Raises:
-            RuntimeError: if no window is open or it is not full yet.
+            RuntimeError: if no window is open, it is not full yet (without ``partial``), or it is empty.
         """
         stats = self._stats
-        if stats is None or self._t != stats.num_steps:
+        if stats is None or self._t == 0 or (self._t != stats.num_steps and not partial):
             filled = 0 if stats is None else f"{self._t} of {stats.num_steps}"
             raise RuntimeError(f"summarize_window: the window is not full ({filled} steps recorded)")
-        out = stats.summarize()
-        out["reward/ext"] = float(self._reward_sum) / (stats.num_steps * self.num_envs)
+        out = stats.summarize(self._t)
+        out["reward/ext"] = float(self._reward_sum) / (self._t * self.num_envs)
         self._stats, self._t = None, 0
         return out
 

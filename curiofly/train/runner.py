@@ -83,7 +83,7 @@ def build_agent(
             raise ValueError("SAC takes no curiosity module")
         from curiofly.algos.sac import SACAgent
 
-        return SACAgent(cfg.algo, env, cfg.seed, cfg.device, cfg.task.action_repeat)
+        return SACAgent(cfg.algo, env, cfg.seed, cfg.device, cfg.task.action_repeat, cfg.max_wall_s)
     return Trainer(cfg, env, curiosity)
 
 

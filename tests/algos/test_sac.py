@@ -237,3 +237,14 @@ def test_interrupt_mid_window_checkpoints_and_resume_finishes_the_window(tmp_pat
     assert main(["--resume", str(tmp_path / "run"), "--output.eval-episodes", "0"]) == 0
     rows = read_metrics(tmp_path / "run")
     assert [(r["iteration"], r["env_steps"]) for r in rows] == [(1, 512), (2, 1024)]
+
+
+def test_wall_clock_budget_ends_the_window_after_the_chunk_that_spends_it(tmp_path):
+    # One SB3 chunk is 1,024 env steps here; a window of 4,096 would overshoot a spent budget 4x.
+    flags = [*SMOKE_FLAGS, "--window-steps", "4096", "--total-steps", "8192", "--max-wall-s", "1e-9"]
+    assert main([*flags, "--output.eval-episodes", "0", "--out", str(tmp_path), "--name", "run"]) == 0
+    rows = read_metrics(tmp_path / "run")
+    assert [(r["iteration"], r["env_steps"]) for r in rows] == [(1, 1024)]
+    assert rows[0]["episode/count"] >= 0 and np.isfinite(rows[0]["reward/ext"])
+    state = load_checkpoint(tmp_path / "run")
+    assert state["counters"]["env_steps"] == 1024
