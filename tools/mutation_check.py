@@ -136,14 +136,14 @@ MUTATIONS: tuple[Mutation, ...] = (
         "normaliser-updated-before-the-batch",
         TRAINER,
         "batch = self._advantages(r_int, trained)",
-        "self.obs_rms.update(new.obs); batch = self._advantages(r_int, trained)",
+        "self.obs_rms.update(self.obs_features(new.obs)); batch = self._advantages(r_int, trained)",
         "the batch is normalised with statistics that already include the rollout",
         (T_ADV,),
     ),
     Mutation(
         "normaliser-never-updated",
         TRAINER,
-        "self.obs_rms.update(new.obs)",
+        "self.obs_rms.update(self.obs_features(new.obs))",
         "pass",
         "the observation normaliser never absorbs a rollout",
         (T_ADV,),
@@ -483,6 +483,14 @@ MUTATIONS: tuple[Mutation, ...] = (
         "        if False and iteration and _budget_reached(cell, iteration):",
         "a finished cell whose checkpoints were deleted is trained again",
         ("tests/grid/test_grid_runs.py",),
+    ),
+    Mutation(
+        "sac-wall-budget-checked-per-window-only",
+        "curiofly/algos/sac.py",
+        "        if time.perf_counter() - t0 >= time_left_s:",
+        "        if False:",
+        "SAC overshoots a wall-clock budget by up to a whole window (minutes at SB3's rate)",
+        ("tests/algos/test_sac.py",),
     ),
 )
 
