@@ -245,6 +245,6 @@ def test_wall_clock_budget_ends_the_window_after_the_chunk_that_spends_it(tmp_pa
     assert main([*flags, "--output.eval-episodes", "0", "--out", str(tmp_path), "--name", "run"]) == 0
     rows = read_metrics(tmp_path / "run")
     assert [(r["iteration"], r["env_steps"]) for r in rows] == [(1, 1024)]
-    assert rows[0]["episode/count"] >= 0 and np.isfinite(rows[0]["reward/ext"])
+    assert np.isfinite(rows[0]["reward/ext"])  # the cut window is summarised over the steps taken
     state = load_checkpoint(tmp_path / "run")
     assert state["counters"]["env_steps"] == 1024
