@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import dataclasses
 from pathlib import Path
+from typing import Any
 
 import pytest
 
@@ -105,3 +107,30 @@ def test_shipped_specs_load(name: str) -> None:
             **{n: (1_000_000, None) for n in ("ppo", "ppo-icm", "ppo-hcm", "ppo-2head")},
             "sac": (None, 600.0),
         }
+
+
+def _leaves(obj: Any, prefix: str = "") -> dict[str, Any]:
+    """A config's every leaf field under its dotted path (the paths a spec's overrides use)."""
+    if not dataclasses.is_dataclass(obj):
+        return {prefix.removesuffix("."): obj}
+    out: dict[str, Any] = {}
+    for f in dataclasses.fields(obj):
+        out.update(_leaves(getattr(obj, f.name), f"{prefix}{f.name}."))
+    return out
+
+
+def test_the_fast_ablation_puts_back_each_change_of_the_preset_to_the_papers_value() -> None:
+    # Holds experiments/fast-ablation.toml to the preset: a change added to --preset fast without its
+    # ablation arm, an arm that ablates nothing, or a value that is not the paper's, fails here.
+    spec = load_spec(EXPERIMENTS / "fast-ablation.toml")
+    fast, paper = (_leaves(preset_config(p, "ppo", "l2fc")) for p in ("fast", "paper"))
+    changes = {k for k in fast if fast[k] != paper[k] and k != "preset" and not k.startswith("output.")}
+    arms = {a.name: a for a in spec.arms}
+    assert arms.pop("fast").overrides == {}
+    ablated: set[str] = set()
+    for arm in arms.values():
+        assert arm.algo == "ppo" and arm.preset == "fast" and arm.overrides, arm.name
+        assert {k: paper[k] for k in arm.overrides} == arm.overrides, arm.name
+        assert not ablated & set(arm.overrides), arm.name  # each change in one arm only
+        ablated |= set(arm.overrides)
+    assert ablated == changes
