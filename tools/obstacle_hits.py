@@ -5,7 +5,9 @@ recorded, then the hits set against the layout each flight started from.
 
 Per hit: the time into the flight, which obstacle (0 lies on the spawn-goal line, SPEC §3; 1 and 2 are
 offset from it by U([-2, 2]^2)), where it stood relative to the spawn (along the line to the goal and
-across it), and the horizontal speed at the hit. Per flight: the hit and success rates binned by the
+across it), and the horizontal speed at the hit. Per obstacle slot: how often it stands in the way (the
+straight spawn-goal segment passes within the hit distance of it; always for obstacle 0) and how often it
+is hit when it does and when it does not. Per flight: the hit and success rates binned by the
 clearance of the nearest obstacle at the spawn (its XY distance minus the 0.65 m hit distance). The last
 line (with --json) is one JSON object of the same figures.
 """
@@ -41,6 +43,9 @@ def analyse(trajectories: dict[str, np.ndarray]) -> dict[str, object]:
     earlier = pos[flights, np.maximum(lengths - 11, 0), :2]
     speed = np.linalg.norm(end - earlier, axis=1) / 0.1  # m/s over the last 10 steps (100 Hz)
     clearance = np.nanmin(np.linalg.norm(rel, axis=-1), 1) - HIT_DISTANCE
+    length = np.linalg.norm(spawn, axis=1)[:, None]  # (k, 1) the straight flight's length
+    in_the_way = (along > 0) & (along < length) & (across < HIT_DISTANCE)  # (k, 3)
+    hit_on = hit[:, None] & (which[:, None] == np.arange(3))  # (k, 3) which slot each flight hit
 
     def quartiles(values: np.ndarray) -> list[float]:
         return [round(float(v), 2) for v in np.percentile(values, [25, 50, 75])] if len(values) else []
@@ -66,7 +71,20 @@ def analyse(trajectories: dict[str, np.ndarray]) -> dict[str, object]:
         "hit_obstacle_across_m_quartiles": quartiles(across[flights, which][hit]),
         "hit_speed_m_s_quartiles": quartiles(speed[hit]),
         "by_spawn_clearance": bins,
+        "by_obstacle": [
+            {
+                "obstacle": j,
+                "in_the_way": int(in_the_way[:, j].sum()),
+                "hit_rate_in_the_way": _rate(hit_on[in_the_way[:, j], j]),
+                "hit_rate_not_in_the_way": _rate(hit_on[~in_the_way[:, j], j]),
+            }
+            for j in range(3)
+        ],
     }
+
+
+def _rate(flags: np.ndarray) -> float:
+    return float(flags.mean()) if len(flags) else float("nan")
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -87,12 +105,15 @@ def main(argv: list[str] | None = None) -> int:
     figures["success_rate"] = result.summary["success_rate"]
     figures["obstacle_hit_rate"] = result.summary["obstacle_hit_rate"]
     for key, value in figures.items():
-        if key != "by_spawn_clearance":
+        if key not in ("by_spawn_clearance", "by_obstacle"):
             print(f"{key:34s} {value}")
     for row in figures["by_spawn_clearance"]:  # type: ignore[attr-defined]
         lo, hi = row["clearance_m"]
         print(f"  nearest obstacle clearance at spawn [{lo}, {hi or 'inf'}) m: {row['flights']:4d} flights, "
               f"hit {row['hit_rate']:.2f}, success {row['success_rate']:.2f}")  # fmt: skip
+    for row in figures["by_obstacle"]:  # type: ignore[attr-defined]
+        rates = f"hit then {row['hit_rate_in_the_way']:.2f}, otherwise {row['hit_rate_not_in_the_way']:.2f}"
+        print(f"  obstacle {row['obstacle']}: in the way of {row['in_the_way']:4d} flights, {rates}")
     if args.json:
         print(json.dumps(figures))
     return 0

@@ -148,7 +148,7 @@ def load_deployable(run: str | Path, checkpoint: str = "") -> tuple[DeployablePo
     rms = RunningMeanStd((obs_dim,), net_cfg.obs_clip, net_cfg.obs_var_floor)
     rms.load_state_dict(state["obs_rms"])
     mean, inv_std = rms.scale()
-    features = ObservationFeatures(net_cfg.goal_frame_features)
+    features = ObservationFeatures.of(net_cfg)
     policy = DeployablePolicy(net, mean, inv_std, net_cfg.obs_clip, features).eval()
     counters = state.get("counters", {})
     source = PolicySource(str(run), cfg.algo_name, cfg.task_name, int(counters.get("iteration", -1)),

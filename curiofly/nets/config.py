@@ -48,8 +48,19 @@ class NetConfig:
     input, after the observation's own entries (so they join at the second layer). No new information:
     the paper's networks see the 38 entries only (False, default)."""
 
+    obstacle_order: Literal["task", "nearest"] = "task"
+    """Order of the three obstacle slots (28-36) in the networks' input. 'task' (default): the
+    observation's own, where slot 0 always lies on the spawn-goal line (SPEC §3), so the network learns
+    that slot's obstacle apart from the others. 'nearest': the slots sorted by XY distance, nearest
+    first (`curiofly.nets.obs_features`), so that what is learned about the obstacle in the way serves
+    whichever slot it came from. A permutation of the observation: no new information."""
+
     def __post_init__(self) -> None:
         check_ranges(self)
+        if self.obstacle_order not in ("task", "nearest"):
+            raise ValueError(
+                f"NetConfig.obstacle_order must be 'task' or 'nearest', got {self.obstacle_order!r}"
+            )
         if self.matmul_dtype not in ("auto", "float32", "bfloat16"):
             raise ValueError(
                 f"NetConfig.matmul_dtype must be 'auto', 'float32' or 'bfloat16', got {self.matmul_dtype!r}"

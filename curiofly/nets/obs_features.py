@@ -1,4 +1,16 @@
-"""Goal-frame features: the obstacles and the velocity as seen from the line to the goal.
+"""The networks' input features: the obstacles nearest first, and the goal-frame features.
+
+Both are learner choices computed from the task's observation (off by default), so they add no
+information; the trainer, evaluation, the model folder and the exports all apply them to the raw
+observation before normalisation.
+
+**Obstacles nearest first** (`NetConfig.obstacle_order` 'nearest'). The task's observation keeps its
+obstacles in their spawn order, and slot 0 is always the one on the spawn-goal line (SPEC §3). A policy
+then learns a manoeuvre for slot 0 and little for slots 1 and 2, which stand in its way less often
+(docs/results.md). Sorting the three (dx, dy, dist) triplets by dist puts the obstacle nearest the
+vehicle in slot 0 whichever it is; a stable sort, so ties keep the task's order.
+
+**Goal-frame features** (`NetConfig.goal_frame_features`).
 
 The task's observation (SPEC §3, `curiofly.envs.observation`) mixes two frames: the attitude (9-17) is
 expressed relative to the heading that points at the goal (the yaw replaced by the yaw error), while the
@@ -25,14 +37,49 @@ import torch
 from torch import Tensor, nn
 
 from curiofly.envs.observation import MAX_OBSTACLES, OBS_DIM, OBS_INDEX
+from curiofly.nets.config import NetConfig
 
-__all__ = ["GOAL_FRAME_DIM", "GOAL_FRAME_MIN_RADIUS", "ObservationFeatures", "goal_frame_features"]
+__all__ = [
+    "GOAL_FRAME_DIM",
+    "GOAL_FRAME_MIN_RADIUS",
+    "ObservationFeatures",
+    "goal_frame_features",
+    "obstacles_nearest_first",
+]
 
 GOAL_FRAME_DIM = 2 * MAX_OBSTACLES + 3
 """Features `goal_frame_features` appends: (along, across) per obstacle slot, then the velocity."""
 GOAL_FRAME_MIN_RADIUS = 0.5
 """m: inside this XY distance from the goal the goal frame's axes shrink instead of swinging (the
 observation's heading is frozen within 0.5 m of the goal for the same reason, SPEC §3)."""
+
+
+def _check_width(obs: Tensor, what: str) -> None:
+    if not torch.jit.is_tracing() and obs.shape[-1] != OBS_DIM:  # (an export traces a fixed width)
+        raise ValueError(f"{what} needs the {OBS_DIM}-entry observation, got shape {tuple(obs.shape)}")
+
+
+def obstacles_nearest_first(obs: Tensor) -> Tensor:
+    """Raw observations (..., 38) -> the same with the obstacle slots (28-36) sorted by XY distance.
+
+    >>> obs = torch.zeros(38)
+    >>> obs[28:37] = torch.tensor([3.0, 0.0, 3.0, 0.0, 1.0, 1.0, 2.0, 0.0, 2.0])
+    >>> obstacles_nearest_first(obs)[28:37].tolist()
+    [0.0, 1.0, 1.0, 2.0, 0.0, 2.0, 3.0, 0.0, 3.0]
+    """
+    _check_width(obs, "obstacles_nearest_first")
+    index = OBS_INDEX["obstacles"]
+    slots = obs[..., index].unflatten(-1, (MAX_OBSTACLES, 3))  # (..., M, 3) (dx, dy, dist)
+    # Ranks by comparisons rather than a sort (ONNX has no stable sort): slot j's rank is the number of
+    # slots nearer than it, or as near and before it; the one-hot of the ranks then permutes the slots.
+    dist = slots[..., 2]  # (..., M)
+    before = torch.ones(MAX_OBSTACLES, MAX_OBSTACLES, device=obs.device).tril(-1)  # [j, k] = k < j
+    nearer = (dist.unsqueeze(-1) > dist.unsqueeze(-2)).to(obs.dtype)  # (..., M, M) [j, k]: d_k < d_j
+    tied = (dist.unsqueeze(-1) == dist.unsqueeze(-2)).to(obs.dtype) * before
+    rank = (nearer + tied).sum(-1)  # (..., M)
+    to_rank = (rank.unsqueeze(-1) == torch.arange(MAX_OBSTACLES, device=obs.device)).to(obs.dtype)
+    slots = to_rank.transpose(-1, -2) @ slots  # (..., M, 3): row r is the slot of rank r
+    return torch.cat((obs[..., : index.start], slots.flatten(-2), obs[..., index.stop :]), dim=-1)
 
 
 def goal_frame_features(obs: Tensor) -> Tensor:
@@ -46,10 +93,7 @@ def goal_frame_features(obs: Tensor) -> Tensor:
     >>> goal_frame_features(obs)[[0, 1, 6, 7, 8]].tolist()
     [2.0, -1.0, 1.5, 0.0, 0.0]
     """
-    if not torch.jit.is_tracing() and obs.shape[-1] != OBS_DIM:  # (an export traces a fixed width)
-        raise ValueError(
-            f"goal_frame_features needs the {OBS_DIM}-entry observation, got shape {tuple(obs.shape)}"
-        )
+    _check_width(obs, "goal_frame_features")
     p = obs[..., 0:2]  # (..., 2) world XY
     radius = p.norm(dim=-1, keepdim=True).clamp_min(GOAL_FRAME_MIN_RADIUS)  # (..., 1)
     ux, uy = (-p / radius).unbind(-1)  # (...,) x axis of the goal frame; its y axis is (-uy, ux)
@@ -63,7 +107,8 @@ def goal_frame_features(obs: Tensor) -> Tensor:
 
 
 class ObservationFeatures(nn.Module):
-    """The networks' input before normalisation: the raw observation, with its goal-frame features
+    """The networks' input before normalisation: the raw observation, its obstacles sorted nearest
+    first when ``nearest_first`` is set (`NetConfig.obstacle_order`), with its goal-frame features
     appended when ``goal_frame`` is set (`NetConfig.goal_frame_features`); no parameters.
 
     >>> ObservationFeatures(goal_frame=True)(torch.zeros(4, 38)).shape
@@ -72,9 +117,15 @@ class ObservationFeatures(nn.Module):
     38
     """
 
-    def __init__(self, goal_frame: bool) -> None:
+    def __init__(self, goal_frame: bool, nearest_first: bool = False) -> None:
         super().__init__()
         self.goal_frame = bool(goal_frame)
+        self.nearest_first = bool(nearest_first)
+
+    @classmethod
+    def of(cls, net: NetConfig) -> ObservationFeatures:
+        """The features a network config asks for."""
+        return cls(net.goal_frame_features, net.obstacle_order == "nearest")
 
     @property
     def extra_dim(self) -> int:
@@ -83,15 +134,18 @@ class ObservationFeatures(nn.Module):
 
     def input_dim(self, obs_dim: int) -> int:
         """Length of the networks' input for an observation of ``obs_dim`` entries."""
-        if self.goal_frame and obs_dim != OBS_DIM:
-            raise ValueError(
-                f"NetConfig.goal_frame_features needs the task's {OBS_DIM}-entry observation, this env's has "
-                f"{obs_dim}"
-            )
+        for on, field in ((self.goal_frame, "goal_frame_features"), (self.nearest_first, "obstacle_order")):
+            if on and obs_dim != OBS_DIM:
+                raise ValueError(
+                    f"NetConfig.{field} needs the task's {OBS_DIM}-entry observation (L2FC), this env's has "
+                    f"{obs_dim}"
+                )
         return obs_dim + self.extra_dim
 
     def forward(self, obs: Tensor) -> Tensor:
         """Raw obs (..., O) -> the networks' raw input (..., `input_dim(O)`)."""
+        if self.nearest_first:
+            obs = obstacles_nearest_first(obs)
         if not self.goal_frame:
             return obs
         return torch.cat((obs, goal_frame_features(obs)), dim=-1)

@@ -271,7 +271,7 @@ def _ppo_policy(cfg: TrainConfig, state: dict[str, Any]) -> Callable[[Tensor], T
     net = cfg.algo.net  # type: ignore[union-attr]  # a PPOAlgo
     rms = RunningMeanStd((obs_dim,), net.obs_clip, net.obs_var_floor).to(cfg.device)
     rms.load_state_dict(state["obs_rms"])
-    features = ObservationFeatures(net.goal_frame_features)
+    features = ObservationFeatures.of(net)
 
     @torch.no_grad()
     def policy(obs: Tensor) -> Tensor:

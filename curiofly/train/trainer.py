@@ -170,7 +170,7 @@ class Trainer:
                 f"steps_per_env ({t}) must exceed the curiosity module's lookahead "
                 f"({self.lookahead} steps held over per update; HCM: 2 x segment_length - 2)"
             )
-        self.obs_features = ObservationFeatures(algo.net.goal_frame_features)
+        self.obs_features = ObservationFeatures.of(algo.net)
         """Raw obs (..., O) -> the networks' raw input (..., I): the obs, or with features appended."""
         in_dim = self.obs_features.input_dim(obs_dim)
         self.model = build_model(cfg, in_dim, act_dim, heads)

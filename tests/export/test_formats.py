@@ -129,23 +129,30 @@ def tiny_policy() -> DeployablePolicy:
 
 
 @NEEDS_CC
-def test_goal_frame_features_travel_in_every_format(l2fc_observations, tmp_path):
-    """A policy whose input has the goal-frame features (`--net.goal-frame-features`) takes the raw
-    38-entry observation in ONNX, TorchScript and C, and each matches PyTorch."""
+@pytest.mark.parametrize(("goal_frame", "nearest_first"), [(True, False), (False, True), (True, True)])
+def test_input_features_travel_in_every_format(l2fc_observations, tmp_path, goal_frame, nearest_first):
+    """A policy whose input has the goal-frame features (`--net.goal-frame-features`) or its obstacles
+    nearest first (`--net.obstacle-order nearest`) takes the raw 38-entry observation in ONNX,
+    TorchScript and C, and each matches PyTorch."""
     from curiofly.nets.obs_features import GOAL_FRAME_DIM, ObservationFeatures
 
-    width = 38 + GOAL_FRAME_DIM
+    width = 38 + (GOAL_FRAME_DIM if goal_frame else 0)
     net = SplitInputMLP(width, 28, 16, 4, out_std=1.0, generator=torch.Generator().manual_seed(2))
     gen = torch.Generator().manual_seed(3)
     mean, inv_std = torch.randn(width, generator=gen), torch.rand(width, generator=gen) + 0.5
-    policy = DeployablePolicy(net, mean, inv_std, 5.0, ObservationFeatures(goal_frame=True)).eval()
+    features = ObservationFeatures(goal_frame, nearest_first)
+    policy = DeployablePolicy(net, mean, inv_std, 5.0, features).eval()
     assert policy.obs_dim == 38
     obs = l2fc_observations[:300]
+    if nearest_first:  # the flights' obstacles come in every order, so the sort is exercised
+        dist = torch.as_tensor(obs[:, 30:37:3])
+        assert (dist.argsort(dim=1) != torch.arange(3)).any(1).float().mean() > 0.3
     source = PolicySource("test", "ppo", "l2fc", 1, 1)
     assert onnx_format.write_onnx(policy, source, tmp_path / "p.onnx", obs) <= TOLERANCE
     assert np.abs(onnx_format.run_onnx(tmp_path / "p.onnx", obs) - reference(policy, obs)).max() <= TOLERANCE
     assert write_torchscript(policy, source, tmp_path / "p.pt", obs) <= TOLERANCE
     header, source_text = c_format.c_sources(policy, source)
-    assert "#define CURIOFLY_POLICY_OBS_DIM 38" in header and "#define IN_DIM 47" in source_text
+    assert "#define CURIOFLY_POLICY_OBS_DIM 38" in header and f"#define IN_DIM {width}" in source_text
+    assert ("obstacles_nearest_first(z)" in source_text) == nearest_first
     _, _, worst = c_format.write_c(policy, source, tmp_path / "fw/", obs)
     assert worst is not None and worst <= TOLERANCE

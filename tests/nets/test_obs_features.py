@@ -1,5 +1,7 @@
-"""Goal-frame features (`curiofly.nets.obs_features`): checked against the env's true state, invariant
-under a rotation of the whole scene about the goal, continuous at the goal, and wired into training."""
+"""The networks' input features (`curiofly.nets.obs_features`). Goal-frame features: checked against the
+env's true state, invariant under a rotation of the whole scene about the goal, continuous at the goal,
+and wired into training. Obstacles nearest first: a stable sort of the slots, and an input that no longer
+depends on the order the task lists its obstacles in."""
 
 from __future__ import annotations
 
@@ -14,6 +16,7 @@ from curiofly.nets.obs_features import (
     GOAL_FRAME_MIN_RADIUS,
     ObservationFeatures,
     goal_frame_features,
+    obstacles_nearest_first,
 )
 
 
@@ -103,23 +106,71 @@ def test_module_appends_or_passes_through() -> None:
         goal_frame_features(torch.zeros(2, 20))
 
 
-def test_training_and_evaluation_see_the_features(tmp_path) -> None:
-    """A run with the flag trains on the 47-entry input and checkpoints it; its loaded policy (eval's
-    loader) acts on the raw 38-entry observation exactly as the trained agent does."""
+@pytest.mark.parametrize(
+    ("flags", "width"),
+    [
+        (["--net.goal-frame-features"], OBS_DIM + GOAL_FRAME_DIM),
+        (["--net.obstacle-order", "nearest"], OBS_DIM),
+    ],
+)
+def test_training_and_evaluation_see_the_features(tmp_path, flags: list[str], width: int) -> None:
+    """A run with the flag trains on its input (47 entries with the goal-frame features) and checkpoints
+    it; its loaded policy (eval's loader) acts on the raw 38-entry observation exactly as the trained
+    agent does."""
     from curiofly.train.cli import parse_config
     from curiofly.train.evaluate import load_policy
     from curiofly.train.runner import train
 
     cfg = parse_config(
         ["--algo", "ppo", "--task", "l2fc", "--seed", "0", "--total-steps", "1024", "--num-envs", "8",
-         "--steps-per-env", "128", "--ppo.epochs", "1", "--net.goal-frame-features", "--env-compile", "off",
+         "--steps-per-env", "128", "--ppo.epochs", "1", *flags, "--env-compile", "off",
          "--threads", "1", "--out", str(tmp_path), "--name", "gf", "--output.eval-episodes", "0",
          "--output.no-progress", "--output.no-tensorboard"]
     )  # fmt: skip
     result = train(cfg, echo=False)
     agent = result.agent
-    assert agent.obs_rms.mean.shape == (OBS_DIM + GOAL_FRAME_DIM,)  # type: ignore[attr-defined]
+    assert agent.obs_rms.mean.shape == (width,)  # type: ignore[attr-defined]
+    assert agent.obs_features.nearest_first == ("nearest" in flags)  # type: ignore[attr-defined]
     assert agent.obs_rms.count > 1000  # type: ignore[attr-defined]  # it absorbed the rollout's inputs
     _, policy, _ = load_policy(result.run_dir)
     obs = agent.env.reset(seed=5)[0].to(torch.float32)
     torch.testing.assert_close(policy(obs), agent.act(obs), atol=1e-6, rtol=0)
+
+
+def test_nearest_first_sorts_the_slots_by_distance_stably() -> None:
+    gen = torch.Generator().manual_seed(0)
+    obs = torch.randn(500, OBS_DIM, generator=gen)
+    obs[:, 30:37:3] = torch.randint(0, 3, (500, 3), generator=gen).double()  # distances with many ties
+    out = obstacles_nearest_first(obs)
+    slots, got = obs[:, 28:37].unflatten(1, (3, 3)), out[:, 28:37].unflatten(1, (3, 3))
+    order = torch.argsort(slots[..., 2], dim=1, stable=True)
+    expected = torch.gather(slots, 1, order[..., None].expand(-1, -1, 3))
+    torch.testing.assert_close(got, expected, atol=0, rtol=0)
+    assert (got[..., 2].diff(dim=1) >= 0).all()
+    torch.testing.assert_close(out[:, :28], obs[:, :28], atol=0, rtol=0)  # the rest untouched
+    torch.testing.assert_close(out[:, 37:], obs[:, 37:], atol=0, rtol=0)
+
+
+def test_nearest_first_input_ignores_the_tasks_obstacle_order() -> None:
+    """The point of the option: swapping the task's obstacle slots (slot 0 is always the one on the
+    spawn-goal line) leaves the network's input -- goal-frame features included -- unchanged."""
+    obs, _ = _flown_l2fc()
+    swapped = obs.clone()
+    for perm in ([1, 0, 2], [2, 1, 0], [1, 2, 0]):
+        cols = torch.tensor([28 + 3 * j + k for j in perm for k in range(3)])
+        swapped[:, 28:37] = obs[:, cols]
+        for goal_frame in (False, True):
+            features = ObservationFeatures(goal_frame, nearest_first=True)
+            torch.testing.assert_close(features(swapped), features(obs), atol=0, rtol=0)
+    assert not torch.equal(ObservationFeatures(False)(swapped), ObservationFeatures(False)(obs))
+
+
+def test_obstacle_order_comes_from_the_net_config() -> None:
+    from curiofly.nets.config import NetConfig
+
+    assert ObservationFeatures.of(NetConfig(obstacle_order="nearest")).nearest_first
+    assert not ObservationFeatures.of(NetConfig()).nearest_first
+    with pytest.raises(ValueError, match="obstacle_order must be 'task' or 'nearest'"):
+        NetConfig(obstacle_order="sorted")  # type: ignore[arg-type]
+    with pytest.raises(ValueError, match="obstacle_order needs the task's 38-entry"):
+        ObservationFeatures(False, nearest_first=True).input_dim(26)
