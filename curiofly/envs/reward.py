@@ -66,7 +66,7 @@ def reward_terms(
     Args:
         pos: (N, 3) world position.
         roll, pitch, yaw_err: (N,) attitude in rad, with the yaw error (wrapped) in place of the yaw.
-        vel: (N, 3) linear velocity (any frame: only its norm is used).
+        vel: (N, 3) world-frame linear velocity (r_vel takes its norm, r_prog its components).
         omega: (N, 3) angular velocity.
         obstacle_dist_sum: (N,) D, the sum of the XY distances to the obstacles.
         obstacle_dist_mean: (N,) running mean of D over the episode so far, floored (ignored without
@@ -98,10 +98,14 @@ def reward_terms(
         r_obs = torch.zeros_like(r_pos)
     r_prog = torch.zeros_like(r_pos)
     w_xy, w_z = cfg.reward_progress_xy_weight, cfg.reward_progress_z_weight
-    if w_xy != 0.0:  # settled when the step is built: no cost when off
+    w_across = cfg.reward_across_speed_weight
+    if w_xy != 0.0 or w_across != 0.0:  # settled when the step is built: no cost when off
         to_goal = pos.new_tensor(goal[:2]) - pos[:, :2]
         unit = to_goal / to_goal.norm(dim=-1, keepdim=True).clamp(min=1e-3)
-        r_prog = r_prog + w_xy * (vel[:, :2] * unit).sum(-1)
+        towards = (vel[:, :2] * unit).sum(-1)  # (N,) m/s
+        r_prog = r_prog + w_xy * towards
+        if w_across != 0.0:
+            r_prog = r_prog - w_across * (vel[:, :2] - towards.unsqueeze(-1) * unit).norm(dim=-1)
     if w_z != 0.0:
         r_prog = r_prog + w_z * vel[:, 2] * torch.sign(goal[2] - pos[:, 2])
     w_takeoff = cfg.reward_takeoff_weight

@@ -169,6 +169,20 @@ def test_progress_term_is_the_weighted_speed_towards_the_goal_horizontally_and_v
     assert terms_at(vel=(1.0, 0.0, 1.0)).r_prog.item() == 0.0  # off by default
 
 
+def test_across_speed_term_costs_the_horizontal_speed_across_the_line_to_the_goal() -> None:
+    cfg = L2FCConfig(reward_progress_xy_weight=2.0, reward_across_speed_weight=0.5)
+    pos = torch.tensor([[3.0, 4.0, 1.5], [3.0, 4.0, 1.5], [3.0, 4.0, 1.5], [0.0, 4.0, 1.5]])
+    vel = torch.tensor(
+        [[-0.6, -0.8, 0.0], [0.8, -0.6, 0.0], [0.0, 0.0, 3.0], [1.0, -1.0, 0.0]]
+    )  # towards the goal, across it, vertical only, 1 m/s towards and 1 m/s across
+    z4 = torch.zeros(4)
+    r = reward_terms(pos, z4, z4, z4, vel, torch.zeros(4, 3), z4 + 3, z4 + 3, cfg)
+    assert r.r_prog.tolist() == pytest.approx([2.0, -0.5, 0.0, 2.0 - 0.5], abs=1e-6)
+    alone = reward_terms(pos, z4, z4, z4, vel, torch.zeros(4, 3), z4 + 3, z4 + 3,
+                         L2FCConfig(reward_across_speed_weight=0.5))  # fmt: skip
+    assert alone.r_prog.tolist() == pytest.approx([0.0, -0.5, 0.0, -0.5], abs=1e-6)  # on without progress
+
+
 def test_takeoff_term_pays_the_mean_command_only_at_or_below_the_ground_altitude() -> None:
     cfg = L2FCConfig(reward_takeoff_weight=4.0)
     pos = torch.tensor([[0.0, 0.0, 0.1], [0.0, 0.0, 0.2], [0.0, 0.0, 0.25], [0.0, 0.0, 0.1]])
