@@ -424,6 +424,11 @@ def main(argv: list[str] | None = None) -> int:
     except ValueError as err:  # as `curiofly train`: a message that says what to do, exit status 2
         print(f"curiofly eval: error: {err}", file=sys.stderr)
         return 2
+    run = Path(args.run)
+    if (run / "checkpoints").is_dir() and not (run / "summary.txt").exists():  # still training, or killed
+        steps = int(result.summary["train_env_steps"])
+        note = f"{run} has not finished training (no summary.txt): this is the policy of its checkpoint"
+        print(f"curiofly eval: note: {note} at {steps:,} env steps", file=sys.stderr)
     print(format_eval(result.summary))
     print(f"written: {path}", file=sys.stderr if args.json else sys.stdout)
     if args.json:

@@ -164,6 +164,15 @@ def test_eval_of_a_run_whose_checkpoint_is_garbage_exits_2_naming_it(run3, capsy
     assert len(err) == 1 and "ckpt_0000003.pt is unreadable" in err[0]
 
 
+def test_eval_of_an_unfinished_run_says_which_checkpoint_it_scored(run3, capsys) -> None:
+    assert curiofly(["eval", str(run3), "--episodes", "4"]) == 0
+    assert "has not finished" not in capsys.readouterr().err  # a finished run: no note
+    (run3 / "summary.txt").unlink()  # as a run still training, or killed before its end
+    assert curiofly(["eval", str(run3), "--episodes", "4"]) == 0
+    err = capsys.readouterr().err
+    assert f"{run3} has not finished training" in err and f"checkpoint at {3 * 64:,} env steps" in err
+
+
 def test_resume_falls_back_to_the_previous_good_checkpoint_and_says_so(run3, capsys) -> None:
     _truncate(ckpt.latest_checkpoint(run3))
     capsys.readouterr()
