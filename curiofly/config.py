@@ -349,7 +349,7 @@ class TaskConfig:
     reward_across_speed_weight: float = ranged(0.0, "[0, inf)")
     """r_prog includes -weight |v_xy - (v_xy . u_xy) u_xy|: the horizontal speed across the line to the
     goal costs. A policy paid only for the speed towards the goal (above) can fly sideways at no cost, and
-    the fast preset's learns to spiral in, sweeping wide arcs (and obstacles) around the goal
+    the fast preset's policies spiral in, sweeping wide arcs (and obstacles) around the goal
     (docs/results.md). 0 (default): not in the paper."""
     reward_progress_z_weight: float = ranged(0.0, "(-inf, inf)")
     """r_prog includes weight v_z sign(goal z - z): the climb (or descent) towards the goal's altitude,

@@ -55,6 +55,13 @@ def test_a_hit_is_placed_against_the_layout_it_started_from():
     assert near["flights"] == 1 and near["hit_rate"] == 1.0 and near["success_rate"] == 0.0
     far = bins[(4.0, None)]  # flight 1: 5 m - 0.65 m
     assert far["flights"] == 1 and far["success_rate"] == 1.0
+    # per slot, against the straight segment from (10, 0) to the goal: obstacle 0 in both flights' way,
+    # obstacle 1 in flight 0's (0.5 m across, inside the 0.65 m hit distance) and hit there, 2 in neither
+    slots = figures["by_obstacle"]
+    assert [r["in_the_way"] for r in slots] == [2, 1, 0]
+    assert slots[0]["hit_rate_in_the_way"] == 0.0 and np.isnan(slots[0]["hit_rate_not_in_the_way"])
+    assert slots[1]["hit_rate_in_the_way"] == 1.0 and slots[1]["hit_rate_not_in_the_way"] == 0.0
+    assert np.isnan(slots[2]["hit_rate_in_the_way"]) and slots[2]["hit_rate_not_in_the_way"] == 0.0
 
 
 def test_a_short_run_on_the_shipped_model(capsys):
