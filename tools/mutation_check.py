@@ -213,6 +213,22 @@ MUTATIONS: tuple[Mutation, ...] = (
         "the learning rates decay even with anneal_lr off (the paper: constant)",
         (T_ADV,),
     ),
+    Mutation(
+        "ppo-adaptive-lr-inverted",
+        PPO,
+        "if approx_kl > 2.0 * target:",
+        "if approx_kl < 2.0 * target:",
+        "desired_kl's schedule lowers the rate when the policy has barely moved",
+        (T_PPO,),
+    ),
+    Mutation(
+        "ppo-adaptive-lr-unbounded",
+        PPO,
+        "min(max(lr, low), high)",
+        "lr",
+        "desired_kl's schedule lets the rate leave [1e-5, 1e-2]",
+        (T_PPO,),
+    ),
     # ---- HCM's configuration reaching its computation
     Mutation(
         "hcm-kappa-squared",

@@ -25,7 +25,21 @@ from curiofly.storage.rollout import (
     pack_batch,
 )
 
-__all__ = ["PPO", "LossStats", "clip_grad_per_tensor_", "clipped_surrogate", "explained_variance", "ppo_loss"]
+ADAPTIVE_LR_STEP = 1.5
+"""Factor by which `PPOConfig.desired_kl`'s schedule raises or lowers the learning rates."""
+ADAPTIVE_LR_RANGE = (1e-5, 1e-2)
+"""Bounds of the (main) learning rate under `PPOConfig.desired_kl`'s schedule (RSL-RL's)."""
+
+__all__ = [
+    "ADAPTIVE_LR_RANGE",
+    "ADAPTIVE_LR_STEP",
+    "PPO",
+    "LossStats",
+    "clip_grad_per_tensor_",
+    "clipped_surrogate",
+    "explained_variance",
+    "ppo_loss",
+]
 
 
 class LossStats(NamedTuple):
@@ -49,6 +63,9 @@ class LossStats(NamedTuple):
         """Name the entries of a packed (5 + H + 1,) vector."""
         policy, entropy, approx_kl, clip_frac, total = vector[:5]
         return cls(policy, entropy, approx_kl, clip_frac, total, tuple(vector[5:-1]), vector[-1])
+
+
+_APPROX_KL = LossStats._fields.index("approx_kl")
 
 
 def clipped_surrogate(logp_new: Tensor, logp_old: Tensor, advantages: Tensor, clip_eps: float) -> Tensor:
@@ -185,6 +202,25 @@ class PPO:
             for group in opt.param_groups:
                 group["lr"] = lr * fraction
 
+    @property
+    def learning_rate(self) -> float:
+        """The main optimiser's current learning rate (lr_int follows it in proportion)."""
+        return float(self.optimizers[0].param_groups[0]["lr"])
+
+    def _adapt_learning_rate(self, approx_kl: float) -> None:
+        """`PPOConfig.desired_kl`'s step: the rates follow the policy's drift since the rollout.
+        The state is the optimisers' own lr (saved and restored with them), so a resumed run goes on
+        with the rate it had."""
+        target = self.cfg.desired_kl
+        if approx_kl > 2.0 * target:
+            lr = self.learning_rate / ADAPTIVE_LR_STEP
+        elif approx_kl < 0.5 * target:
+            lr = self.learning_rate * ADAPTIVE_LR_STEP
+        else:
+            return
+        low, high = ADAPTIVE_LR_RANGE
+        self.set_learning_rate(min(max(lr, low), high) / self.cfg.lr)
+
     def _clip(self) -> Tensor:
         cfg = self.cfg
         if cfg.grad_clip == "per-tensor":  # per tensor: one pass over both optimisers' tensors at once
@@ -205,7 +241,8 @@ class PPO:
 
         Keys: loss/policy, loss/entropy, ppo/approx_kl, ppo/clip_frac, loss/total, loss/value
         (and loss/value_int with two heads), ppo/grad_norm (before clipping), ppo/explained_var
-        (and ppo/explained_var_int), ppo/std (the Gaussian's mean sigma), ppo/minibatches.
+        (and ppo/explained_var_int), ppo/std (the Gaussian's mean sigma), ppo/minibatches, ppo/lr (the
+        learning rate at the end of the update).
         """
         cfg = self.cfg
         heads = batch.returns.shape[1]
@@ -215,12 +252,15 @@ class PPO:
         batch = batch._replace(advantages=adv)
         totals = torch.zeros(5 + heads + 1, device=adv.device)
         count = 0
+        adaptive = cfg.desired_kl > 0
         if self.fused is not None:  # hand-written backward: the same gradients, set directly
             plan = self._adam_plan()
             for rows in iterate_packed_minibatches(
                 pack_batch(batch), cfg.minibatch_size, cfg.epochs, generator
             ):
                 stats = self.fused(rows)
+                if adaptive:
+                    self._adapt_learning_rate(float(stats[_APPROX_KL]))  # (a host read per minibatch)
                 grad_norm = self._clip()
                 self._adam_step(plan)
                 if plan is None:
@@ -231,6 +271,8 @@ class PPO:
         else:  # the reference: ppo_loss + autograd
             for mb in iterate_minibatches(batch, cfg.minibatch_size, cfg.epochs, generator):
                 loss, stats = ppo_loss(self.model, mb, cfg)
+                if adaptive:
+                    self._adapt_learning_rate(float(stats[_APPROX_KL]))
                 for opt in self.optimizers:
                     opt.zero_grad(set_to_none=True)
                 loss.backward()
@@ -261,6 +303,7 @@ class PPO:
             "ppo/explained_var": ev[0],
             "ppo/std": float(self.model.log_std.detach().exp().mean()),
             "ppo/minibatches": float(count),
+            "ppo/lr": self.learning_rate,
         }
         if heads == 2:
             out["loss/value_int"] = means.value[1]

@@ -29,13 +29,19 @@ class PPOConfig:
     minibatch_size: int = ranged(512, "[1, inf)")
     """Samples per Adam step."""
     lr: float = ranged(3e-4, "(0, inf)")
-    """Adam learning rate of the policy and the extrinsic value (constant unless anneal_lr)."""
+    """Adam learning rate of the policy and the extrinsic value (constant unless anneal_lr or desired_kl)."""
     lr_int: float = ranged(3e-4, "(0, inf)")
     """Adam learning rate of the curiosity value head, which has its own optimiser."""
     adam_eps: float = ranged(1e-5, "(0, inf)")
     """Adam epsilon of both optimisers."""
     anneal_lr: bool = False
     """Decay both learning rates linearly to 0 over the run (the paper: constant)."""
+    desired_kl: float = ranged(0.0, "[0, inf)")
+    """Adapt both learning rates to the policy's drift (RSL-RL's 'adaptive' schedule): before each
+    minibatch step, divide them by 1.5 when the approximate KL from the rollout's policy exceeds
+    2 x desired_kl, multiply them by 1.5 when it is below desired_kl / 2, keeping lr in [1e-5, 1e-2]
+    (lr_int keeps its ratio to lr). The rate carries over from update to update. 0: off (the paper:
+    constant). Not with anneal_lr."""
     grad_clip: Literal["per-tensor", "global", "none"] = "per-tensor"
     """'per-tensor': each parameter tensor's gradient clipped to max_grad_norm separately (the authors'
     code) [choice]; 'global': one norm over each optimiser's parameters; 'none'."""
@@ -62,6 +68,8 @@ class PPOConfig:
 
     def __post_init__(self) -> None:
         check_ranges(self)
+        if self.desired_kl > 0 and self.anneal_lr:
+            raise ValueError("PPOConfig.desired_kl > 0 (an adaptive learning rate) excludes anneal_lr")
         if self.grad_clip not in ("per-tensor", "global", "none"):
             raise ValueError(
                 f"PPOConfig.grad_clip must be 'per-tensor', 'global' or 'none', got {self.grad_clip!r}"

@@ -60,6 +60,7 @@ PPO_ONLY_COLUMNS = (
     "ppo/explained_var",
     "ppo/std",
     "ppo/minibatches",
+    "ppo/lr",
 )
 """The PPO update's metric columns (curiofly.algos.ppo), written as NaN by SAC so both share columns."""
 

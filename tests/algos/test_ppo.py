@@ -216,3 +216,56 @@ def test_gradient_clip_follows_the_configured_mode(monkeypatch, mode: str) -> No
     else:
         assert total == pytest.approx(out["ppo/grad_norm"], rel=1e-4) and total > 1.0
     assert out["ppo/grad_norm"] > 1.0  # before clipping
+
+
+@pytest.mark.parametrize("fused", [True, False])
+def test_desired_kl_adapts_both_rates_minibatch_by_minibatch(monkeypatch, fused: bool) -> None:
+    """desired_kl: each minibatch's approximate KL sets the rate of its own step and those after it:
+    / 1.5 above 2 x desired, x 1.5 below desired / 2, kept otherwise; lr within [1e-5, 1e-2], lr_int in
+    proportion; the rate survives state_dict / load_state_dict (a resumed run)."""
+    import curiofly.algos.ppo as ppo_module
+    import curiofly.algos.ppo_fused as fused_module
+
+    kls = iter([0.0, 0.0, 0.03, 0.015, 0.5, 0.001, 0.019, 0.021])  # desired 0.01: x, x, /, =, /, x, =, /
+    rates: list[tuple[float, float]] = []
+    original, original_call = ppo_module.ppo_loss, fused_module.FusedPPOStep.__call__
+
+    def scripted(stats: torch.Tensor) -> torch.Tensor:
+        stats = stats.clone()
+        stats[2] = next(kls)
+        return stats
+
+    def spy(model, mb, cfg):
+        rates.append(tuple(opt.param_groups[0]["lr"] for opt in ppo.optimizers))
+        loss, stats = original(model, mb, cfg)
+        return loss, scripted(stats)
+
+    def spy_call(self, rows):
+        rates.append(tuple(opt.param_groups[0]["lr"] for opt in ppo.optimizers))
+        return scripted(original_call(self, rows))
+
+    monkeypatch.setattr(ppo_module, "ppo_loss", spy)
+    monkeypatch.setattr(fused_module.FusedPPOStep, "__call__", spy_call)
+    model = ActorCritic(num_value_heads=2, generator=torch.Generator().manual_seed(0))
+    cfg = PPOConfig(epochs=2, minibatch_size=64, lr=6e-3, lr_int=3e-3, desired_kl=0.01, fused_update=fused)
+    ppo = PPO(model, cfg)
+    out = ppo.update(_batch(), torch.Generator().manual_seed(1))  # 2 epochs x 4 minibatches
+    main = [6e-3, 9e-3, 1e-2, 1e-2 / 1.5, 1e-2 / 1.5, 1e-2 / 1.5**2, 1e-2 / 1.5, 1e-2 / 1.5]
+    assert [r[0] for r in rates] == pytest.approx(main)  # the rate as each minibatch begins
+    assert [r[1] for r in rates] == pytest.approx([m / 2 for m in main])
+    assert out["ppo/lr"] == pytest.approx(1e-2 / 1.5**2)
+    resumed = PPO(ActorCritic(num_value_heads=2), cfg)
+    resumed.load_state_dict(ppo.state_dict())
+    assert resumed.learning_rate == pytest.approx(1e-2 / 1.5**2)
+
+
+def test_desired_kl_floors_the_rate_and_excludes_annealing() -> None:
+    model = ActorCritic(num_value_heads=1, generator=torch.Generator().manual_seed(0))
+    ppo = PPO(model, PPOConfig(lr=2e-5, desired_kl=0.01))
+    ppo._adapt_learning_rate(1.0)
+    ppo._adapt_learning_rate(1.0)
+    assert ppo.learning_rate == pytest.approx(1e-5)
+    with pytest.raises(ValueError, match="desired_kl"):
+        PPOConfig(desired_kl=0.01, anneal_lr=True)
+    with pytest.raises(ValueError, match="PPOConfig.desired_kl"):
+        PPOConfig(desired_kl=-1.0)
