@@ -501,6 +501,14 @@ MUTATIONS: tuple[Mutation, ...] = (
         ("tests/nets/test_obs_features.py",),
     ),
     Mutation(
+        "collision-course-behind-counts",
+        "curiofly/nets/obs_features.py",
+        "    t = ((offsets * vel).sum(-1) / speed_sq).clamp(0.0, COLLISION_HORIZON)  # (..., M)",
+        "    t = ((offsets * vel).sum(-1).abs() / speed_sq).clamp(0.0, COLLISION_HORIZON)  # (..., M)",
+        "collision-course features: an obstacle behind the vehicle is predicted ahead of it",
+        ("tests/nets/test_obs_features.py",),
+    ),
+    Mutation(
         "across-speed-pays",
         "curiofly/envs/reward.py",
         "            r_prog = r_prog - w_across * (vel[:, :2] - towards.unsqueeze(-1) * unit).norm(dim=-1)",

@@ -81,6 +81,11 @@ def c_sources(policy: DeployablePolicy, source: PolicySource, stem: str = DEFAUL
     in_dim = int(policy.obs_mean.shape[0])
     tail = in_dim - split
     goal_frame, nearest_first = policy.features.goal_frame, policy.features.nearest_first
+    if policy.features.collision:
+        raise ValueError(
+            "the C export does not compute NetConfig.collision_features yet: export this policy as onnx, "
+            "torchscript or model instead"
+        )
     libm = "tanhf and sqrtf" if goal_frame else "tanhf"
     input_is = "the observation, then its goal-frame features" if goal_frame else "the observation"
     tail_is = "obstacles, goal distance, features" if goal_frame else "obstacles, goal distance"

@@ -47,6 +47,10 @@ class NetConfig:
     line to the goal, and the velocity in the goal frame (`curiofly.nets.obs_features`) -- to the networks'
     input, after the observation's own entries (so they join at the second layer). No new information:
     the paper's networks see the 38 entries only (False, default)."""
+    collision_features: bool = False
+    """Append six features computed from the observation -- per obstacle, the miss distance and the time
+    of closest approach if the vehicle held its present XY velocity (`curiofly.nets.obs_features`) -- after
+    the goal-frame features when both are on. No new information (False, default: the paper's input)."""
 
     obstacle_order: Literal["task", "nearest"] = "task"
     """Order of the three obstacle slots (28-36) in the networks' input. 'task' (default): the

@@ -1,4 +1,5 @@
-"""The networks' input features: the obstacles nearest first, and the goal-frame features.
+"""The networks' input features: the obstacles nearest first, the goal-frame features and the
+collision-course features.
 
 Both are learner choices computed from the task's observation (off by default), so they add no
 information; the trainer, evaluation, the model folder and the exports all apply them to the raw
@@ -29,6 +30,13 @@ The goal frame's x axis is u = -p / max(|p|, `GOAL_FRAME_MIN_RADIUS`) with p the
 vector to the goal outside that radius, shrinking to zero inside it (where the direction to the goal
 swings with every centimetre), so the features stay continuous everywhere. Outside it, u is exactly the
 heading the observation's yaw error is measured from, so both blocks share one frame.
+
+**Collision-course features** (`NetConfig.collision_features`). Whether the vehicle will hit obstacle j
+on its present course is a further nonlinear step from the goal-frame features: with o_j its XY offset
+and v the XY velocity (both in the goal frame), the time of closest approach t_j = o_j . v / |v|^2
+(clipped to [0, `COLLISION_HORIZON`] s: 0 for an obstacle behind, the horizon when hovering) and the
+miss distance |o_j - v t_j| at that time. Six entries, (miss, time) per obstacle slot, appended after
+the goal-frame features when both are on; a straight-line prediction, again no new information.
 """
 
 from __future__ import annotations
@@ -40,15 +48,24 @@ from curiofly.envs.observation import MAX_OBSTACLES, OBS_DIM, OBS_INDEX
 from curiofly.nets.config import NetConfig
 
 __all__ = [
+    "COLLISION_DIM",
+    "COLLISION_HORIZON",
     "GOAL_FRAME_DIM",
     "GOAL_FRAME_MIN_RADIUS",
     "ObservationFeatures",
+    "collision_features",
     "goal_frame_features",
     "obstacles_nearest_first",
 ]
 
 GOAL_FRAME_DIM = 2 * MAX_OBSTACLES + 3
 """Features `goal_frame_features` appends: (along, across) per obstacle slot, then the velocity."""
+COLLISION_DIM = 2 * MAX_OBSTACLES
+"""Features `collision_features` appends: (miss distance, time of closest approach) per obstacle slot."""
+COLLISION_HORIZON = 3.0
+"""s: the time of closest approach is clipped to [0, this]: beyond it a straight line predicts nothing."""
+_MIN_SPEED_SQ = 1e-4
+"""(m/s)^2: below it the vehicle counts as hovering (t -> the horizon, the miss -> the obstacle's offset)."""
 GOAL_FRAME_MIN_RADIUS = 0.5
 """m: inside this XY distance from the goal the goal frame's axes shrink instead of swinging (the
 observation's heading is frozen within 0.5 m of the goal for the same reason, SPEC §3)."""
@@ -106,10 +123,35 @@ def goal_frame_features(obs: Tensor) -> Tensor:
     return torch.cat((torch.stack((along, across), dim=-1).flatten(-2), vel), dim=-1)
 
 
+def collision_features(obs: Tensor, goal_frame: Tensor | None = None) -> Tensor:
+    """Raw observations (..., 38) -> their collision-course features (..., `COLLISION_DIM`) (module
+    docstring); ``goal_frame``: their `goal_frame_features`, when already computed.
+
+    >>> obs = torch.zeros(38)
+    >>> obs[0] = 5.0                            # at x = 5 m: the goal lies along -x
+    >>> obs[28:30] = torch.tensor([-2.0, 0.5])  # obstacle 0 at (3, 0.5): 2 m ahead, 0.5 m to the right
+    >>> obs[31:33] = torch.tensor([1.0, 0.0])   # obstacle 1 1 m behind
+    >>> obs[34:36] = torch.tensor([-9.0, 0.0])  # obstacle 2 9 m ahead
+    >>> obs[9:18] = torch.eye(3).flatten()      # level, facing the goal
+    >>> obs[3] = 1.0                            # flying forwards at 1 m/s
+    >>> [round(v, 3) for v in collision_features(obs).tolist()]
+    [0.5, 2.0, 1.0, 0.0, 6.0, 3.0]
+    """
+    if goal_frame is None:
+        goal_frame = goal_frame_features(obs)
+    offsets = goal_frame[..., : 2 * MAX_OBSTACLES].unflatten(-1, (MAX_OBSTACLES, 2))  # (..., M, 2)
+    vel = goal_frame[..., 2 * MAX_OBSTACLES : 2 * MAX_OBSTACLES + 2].unsqueeze(-2)  # (..., 1, 2) XY
+    speed_sq = vel.square().sum(-1).clamp_min(_MIN_SPEED_SQ)  # (..., 1)
+    t = ((offsets * vel).sum(-1) / speed_sq).clamp(0.0, COLLISION_HORIZON)  # (..., M)
+    miss = (offsets - vel * t.unsqueeze(-1)).square().sum(-1).sqrt()  # (..., M)
+    return torch.stack((miss, t), dim=-1).flatten(-2)
+
+
 class ObservationFeatures(nn.Module):
     """The networks' input before normalisation: the raw observation, its obstacles sorted nearest
     first when ``nearest_first`` is set (`NetConfig.obstacle_order`), with its goal-frame features
-    appended when ``goal_frame`` is set (`NetConfig.goal_frame_features`); no parameters.
+    appended when ``goal_frame`` is set (`NetConfig.goal_frame_features`) and then its collision-course
+    features when ``collision`` is set (`NetConfig.collision_features`); no parameters.
 
     >>> ObservationFeatures(goal_frame=True)(torch.zeros(4, 38)).shape
     torch.Size([4, 47])
@@ -117,24 +159,29 @@ class ObservationFeatures(nn.Module):
     38
     """
 
-    def __init__(self, goal_frame: bool, nearest_first: bool = False) -> None:
+    def __init__(self, goal_frame: bool, nearest_first: bool = False, collision: bool = False) -> None:
         super().__init__()
         self.goal_frame = bool(goal_frame)
         self.nearest_first = bool(nearest_first)
+        self.collision = bool(collision)
 
     @classmethod
     def of(cls, net: NetConfig) -> ObservationFeatures:
         """The features a network config asks for."""
-        return cls(net.goal_frame_features, net.obstacle_order == "nearest")
+        return cls(net.goal_frame_features, net.obstacle_order == "nearest", net.collision_features)
 
     @property
     def extra_dim(self) -> int:
         """Entries appended to the observation (0 without features)."""
-        return GOAL_FRAME_DIM if self.goal_frame else 0
+        return (GOAL_FRAME_DIM if self.goal_frame else 0) + (COLLISION_DIM if self.collision else 0)
 
     def input_dim(self, obs_dim: int) -> int:
         """Length of the networks' input for an observation of ``obs_dim`` entries."""
-        for on, field in ((self.goal_frame, "goal_frame_features"), (self.nearest_first, "obstacle_order")):
+        for on, field in (
+            (self.goal_frame, "goal_frame_features"),
+            (self.nearest_first, "obstacle_order"),
+            (self.collision, "collision_features"),
+        ):
             if on and obs_dim != OBS_DIM:
                 raise ValueError(
                     f"NetConfig.{field} needs the task's {OBS_DIM}-entry observation (L2FC), this env's has "
@@ -146,6 +193,8 @@ class ObservationFeatures(nn.Module):
         """Raw obs (..., O) -> the networks' raw input (..., `input_dim(O)`)."""
         if self.nearest_first:
             obs = obstacles_nearest_first(obs)
-        if not self.goal_frame:
+        if not (self.goal_frame or self.collision):
             return obs
-        return torch.cat((obs, goal_frame_features(obs)), dim=-1)
+        frame = goal_frame_features(obs)
+        parts = [obs] + [frame] * self.goal_frame + [collision_features(obs, frame)] * self.collision
+        return torch.cat(parts, dim=-1)

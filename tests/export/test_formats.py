@@ -128,6 +128,25 @@ def tiny_policy() -> DeployablePolicy:
     ).eval()
 
 
+def test_collision_features_travel_in_onnx_and_torchscript_and_the_c_export_says_it_lacks_them(
+    l2fc_observations, tmp_path
+):
+    from curiofly.nets.obs_features import COLLISION_DIM, GOAL_FRAME_DIM, ObservationFeatures
+
+    width = 38 + GOAL_FRAME_DIM + COLLISION_DIM
+    net = SplitInputMLP(width, 28, 16, 4, out_std=1.0, generator=torch.Generator().manual_seed(2))
+    gen = torch.Generator().manual_seed(3)
+    mean, inv_std = torch.randn(width, generator=gen), torch.rand(width, generator=gen) + 0.5
+    features = ObservationFeatures(goal_frame=True, collision=True)
+    policy = DeployablePolicy(net, mean, inv_std, 5.0, features).eval()
+    obs = l2fc_observations[:300]
+    source = PolicySource("test", "ppo", "l2fc", 1, 1)
+    assert onnx_format.write_onnx(policy, source, tmp_path / "p.onnx", obs) <= TOLERANCE
+    assert write_torchscript(policy, source, tmp_path / "p.pt", obs) <= TOLERANCE
+    with pytest.raises(ValueError, match="collision_features"):
+        c_format.c_sources(policy, source)
+
+
 @NEEDS_CC
 @pytest.mark.parametrize(("goal_frame", "nearest_first"), [(True, False), (False, True), (True, True)])
 def test_input_features_travel_in_every_format(l2fc_observations, tmp_path, goal_frame, nearest_first):

@@ -1,7 +1,8 @@
 """The networks' input features (`curiofly.nets.obs_features`). Goal-frame features: checked against the
 env's true state, invariant under a rotation of the whole scene about the goal, continuous at the goal,
 and wired into training. Obstacles nearest first: a stable sort of the slots, and an input that no longer
-depends on the order the task lists its obstacles in."""
+depends on the order the task lists its obstacles in. Collision-course features: the closest approach
+of a straight flight, against a brute-force search from the env's true state."""
 
 from __future__ import annotations
 
@@ -12,9 +13,12 @@ import torch
 
 from curiofly.envs import OBS_DIM, make_env
 from curiofly.nets.obs_features import (
+    COLLISION_DIM,
+    COLLISION_HORIZON,
     GOAL_FRAME_DIM,
     GOAL_FRAME_MIN_RADIUS,
     ObservationFeatures,
+    collision_features,
     goal_frame_features,
     obstacles_nearest_first,
 )
@@ -111,6 +115,7 @@ def test_module_appends_or_passes_through() -> None:
     [
         (["--net.goal-frame-features"], OBS_DIM + GOAL_FRAME_DIM),
         (["--net.obstacle-order", "nearest"], OBS_DIM),
+        (["--net.collision-features", "--net.goal-frame-features"], OBS_DIM + GOAL_FRAME_DIM + COLLISION_DIM),
     ],
 )
 def test_training_and_evaluation_see_the_features(tmp_path, flags: list[str], width: int) -> None:
@@ -174,3 +179,41 @@ def test_obstacle_order_comes_from_the_net_config() -> None:
         NetConfig(obstacle_order="sorted")  # type: ignore[arg-type]
     with pytest.raises(ValueError, match="obstacle_order needs the task's 38-entry"):
         ObservationFeatures(False, nearest_first=True).input_dim(26)
+
+
+def test_collision_features_are_the_closest_approach_of_a_straight_flight() -> None:
+    """From the env's true state (world position and velocity, obstacle centres), by brute force over
+    t in [0, horizon]: the smallest XY distance to each centre while flying on at the present velocity,
+    and when it happens."""
+    obs, state = _flown_l2fc()
+    got = collision_features(obs).unflatten(-1, (3, 2))  # (N, 3, (miss, t))
+    far = obs[:, :2].norm(dim=-1) > GOAL_FRAME_MIN_RADIUS  # where the goal frame is a rotation
+    moving = state.vehicle.vel.double()[:, :2].norm(dim=-1) > 0.05
+    keep = far & moving
+    assert keep.sum() > 30
+    t = torch.linspace(0.0, COLLISION_HORIZON, 30001, dtype=torch.float64)  # (K,) 0.1 ms steps
+    pos, vel = state.vehicle.pos.double()[:, :2], state.vehicle.vel.double()[:, :2]
+    path = pos[:, None, :] + vel[:, None, :] * t[None, :, None]  # (N, K, 2)
+    for j in range(3):
+        dist = (path - state.obstacles[:, j].double()[:, None, :]).norm(dim=-1)  # (N, K)
+        miss, at = dist.min(dim=1)
+        # the features see the observation's rounded position and its goal frame (to ~0.01 m / 5 m)
+        torch.testing.assert_close(got[keep, j, 0], miss[keep], atol=0.05, rtol=0)
+        torch.testing.assert_close(got[keep, j, 1], t[at][keep], atol=0.05, rtol=0.02)
+    assert (got[keep, :, 1] > 0).any() and (got[keep, :, 1] < COLLISION_HORIZON).any()
+
+
+def test_collision_features_when_hovering_and_in_the_module() -> None:
+    """At rest the miss distance is the obstacle's distance (no course to predict from); the module
+    appends the six entries after the goal-frame features, or alone."""
+    obs, _ = _flown_l2fc()
+    still = obs.clone()
+    still[:, 3:6] = 0.0
+    got = collision_features(still).unflatten(-1, (3, 2))
+    torch.testing.assert_close(got[..., 0], still[:, 30:37:3], atol=1e-5, rtol=0)  # (float32 entries)
+    both = ObservationFeatures(goal_frame=True, collision=True)
+    out = both(obs)
+    assert out.shape[-1] == both.input_dim(OBS_DIM) == OBS_DIM + GOAL_FRAME_DIM + COLLISION_DIM
+    torch.testing.assert_close(out[:, OBS_DIM + GOAL_FRAME_DIM :], collision_features(obs), atol=0, rtol=0)
+    alone = ObservationFeatures(goal_frame=False, collision=True)(obs)
+    torch.testing.assert_close(alone[:, OBS_DIM:], collision_features(obs), atol=0, rtol=0)
