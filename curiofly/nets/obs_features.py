@@ -50,6 +50,7 @@ from curiofly.nets.config import NetConfig
 __all__ = [
     "COLLISION_DIM",
     "COLLISION_HORIZON",
+    "COLLISION_MIN_SPEED_SQ",
     "GOAL_FRAME_DIM",
     "GOAL_FRAME_MIN_RADIUS",
     "ObservationFeatures",
@@ -64,7 +65,7 @@ COLLISION_DIM = 2 * MAX_OBSTACLES
 """Features `collision_features` appends: (miss distance, time of closest approach) per obstacle slot."""
 COLLISION_HORIZON = 3.0
 """s: the time of closest approach is clipped to [0, this]: beyond it a straight line predicts nothing."""
-_MIN_SPEED_SQ = 1e-4
+COLLISION_MIN_SPEED_SQ = 1e-4
 """(m/s)^2: below it the vehicle counts as hovering (t -> the horizon, the miss -> the obstacle's offset)."""
 GOAL_FRAME_MIN_RADIUS = 0.5
 """m: inside this XY distance from the goal the goal frame's axes shrink instead of swinging (the
@@ -141,7 +142,7 @@ def collision_features(obs: Tensor, goal_frame: Tensor | None = None) -> Tensor:
         goal_frame = goal_frame_features(obs)
     offsets = goal_frame[..., : 2 * MAX_OBSTACLES].unflatten(-1, (MAX_OBSTACLES, 2))  # (..., M, 2)
     vel = goal_frame[..., 2 * MAX_OBSTACLES : 2 * MAX_OBSTACLES + 2].unsqueeze(-2)  # (..., 1, 2) XY
-    speed_sq = vel.square().sum(-1).clamp_min(_MIN_SPEED_SQ)  # (..., 1)
+    speed_sq = vel.square().sum(-1).clamp_min(COLLISION_MIN_SPEED_SQ)  # (..., 1)
     t = ((offsets * vel).sum(-1) / speed_sq).clamp(0.0, COLLISION_HORIZON)  # (..., M)
     miss = (offsets - vel * t.unsqueeze(-1)).square().sum(-1).sqrt()  # (..., M)
     return torch.stack((miss, t), dim=-1).flatten(-2)

@@ -128,38 +128,31 @@ def tiny_policy() -> DeployablePolicy:
     ).eval()
 
 
-def test_collision_features_travel_in_onnx_and_torchscript_and_the_c_export_says_it_lacks_them(
-    l2fc_observations, tmp_path
+@NEEDS_CC
+@pytest.mark.parametrize(
+    ("goal_frame", "nearest_first", "collision"),
+    [
+        (True, False, False),
+        (False, True, False),
+        (True, True, False),
+        (False, False, True),
+        (True, True, True),
+    ],
+)
+def test_input_features_travel_in_every_format(
+    l2fc_observations, tmp_path, goal_frame, nearest_first, collision
 ):
+    """A policy whose input has the goal-frame features (`--net.goal-frame-features`), its obstacles
+    nearest first (`--net.obstacle-order nearest`) or the collision-course features
+    (`--net.collision-features`) takes the raw 38-entry observation in ONNX, TorchScript and C, and each
+    matches PyTorch."""
     from curiofly.nets.obs_features import COLLISION_DIM, GOAL_FRAME_DIM, ObservationFeatures
 
-    width = 38 + GOAL_FRAME_DIM + COLLISION_DIM
+    width = 38 + (GOAL_FRAME_DIM if goal_frame else 0) + (COLLISION_DIM if collision else 0)
     net = SplitInputMLP(width, 28, 16, 4, out_std=1.0, generator=torch.Generator().manual_seed(2))
     gen = torch.Generator().manual_seed(3)
     mean, inv_std = torch.randn(width, generator=gen), torch.rand(width, generator=gen) + 0.5
-    features = ObservationFeatures(goal_frame=True, collision=True)
-    policy = DeployablePolicy(net, mean, inv_std, 5.0, features).eval()
-    obs = l2fc_observations[:300]
-    source = PolicySource("test", "ppo", "l2fc", 1, 1)
-    assert onnx_format.write_onnx(policy, source, tmp_path / "p.onnx", obs) <= TOLERANCE
-    assert write_torchscript(policy, source, tmp_path / "p.pt", obs) <= TOLERANCE
-    with pytest.raises(ValueError, match="collision_features"):
-        c_format.c_sources(policy, source)
-
-
-@NEEDS_CC
-@pytest.mark.parametrize(("goal_frame", "nearest_first"), [(True, False), (False, True), (True, True)])
-def test_input_features_travel_in_every_format(l2fc_observations, tmp_path, goal_frame, nearest_first):
-    """A policy whose input has the goal-frame features (`--net.goal-frame-features`) or its obstacles
-    nearest first (`--net.obstacle-order nearest`) takes the raw 38-entry observation in ONNX,
-    TorchScript and C, and each matches PyTorch."""
-    from curiofly.nets.obs_features import GOAL_FRAME_DIM, ObservationFeatures
-
-    width = 38 + (GOAL_FRAME_DIM if goal_frame else 0)
-    net = SplitInputMLP(width, 28, 16, 4, out_std=1.0, generator=torch.Generator().manual_seed(2))
-    gen = torch.Generator().manual_seed(3)
-    mean, inv_std = torch.randn(width, generator=gen), torch.rand(width, generator=gen) + 0.5
-    features = ObservationFeatures(goal_frame, nearest_first)
+    features = ObservationFeatures(goal_frame, nearest_first, collision)
     policy = DeployablePolicy(net, mean, inv_std, 5.0, features).eval()
     assert policy.obs_dim == 38
     obs = l2fc_observations[:300]
@@ -173,5 +166,6 @@ def test_input_features_travel_in_every_format(l2fc_observations, tmp_path, goal
     header, source_text = c_format.c_sources(policy, source)
     assert "#define CURIOFLY_POLICY_OBS_DIM 38" in header and f"#define IN_DIM {width}" in source_text
     assert ("obstacles_nearest_first(z)" in source_text) == nearest_first
+    assert ("append_collision_features(z" in source_text) == collision
     _, _, worst = c_format.write_c(policy, source, tmp_path / "fw/", obs)
     assert worst is not None and worst <= TOLERANCE
