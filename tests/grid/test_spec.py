@@ -134,3 +134,19 @@ def test_the_fast_ablation_puts_back_each_change_of_the_preset_to_the_papers_val
         assert not ablated & set(arm.overrides), arm.name  # each change in one arm only
         ablated |= set(arm.overrides)
     assert ablated == changes
+
+
+def test_the_collision_spec_pairs_the_features_with_the_preset_seed_by_seed() -> None:
+    """experiments/fast-collision.toml: the same seeds, budget and evaluation in every arm; the features
+    on in the two collision arms only, nothing else changed from --preset fast."""
+    spec = load_spec(EXPERIMENTS / "fast-collision.toml")
+    arms = {a.name: a for a in spec.arms}
+    assert set(arms) == {"ppo", "ppo-collision", "ppo-hcm-collision"}
+    assert {(a.preset, a.seeds, a.steps) for a in spec.arms} == {("fast", (0, 1, 2, 3), 16_000_000)}
+    assert arms["ppo"].overrides == {}
+    for name in ("ppo-collision", "ppo-hcm-collision"):
+        assert arms[name].overrides == {"algo.net.collision_features": True}
+    assert arms["ppo-hcm-collision"].algo == "ppo-hcm"
+    for cell in spec.cells("/tmp/x"):  # the override reaches the config each run trains with
+        assert cell.config.algo.net.collision_features == (cell.arm.name != "ppo"), cell.key  # type: ignore[union-attr]
+        assert cell.arm.eval_seed == 424242 and cell.config.seed == cell.seed
