@@ -34,7 +34,7 @@ heading the observation's yaw error is measured from, so both blocks share one f
 **Collision-course features** (`NetConfig.collision_features`). Whether the vehicle will hit obstacle j
 on its present course is a further nonlinear step from the goal-frame features: with o_j its XY offset
 and v the XY velocity (both in the goal frame), the time of closest approach t_j = o_j . v / |v|^2
-(clipped to [0, `COLLISION_HORIZON`] s: 0 for an obstacle behind, the horizon when hovering) and the
+(clipped to [0, `COLLISION_HORIZON`] s: 0 for an obstacle behind, the horizon for one far ahead) and the
 miss distance |o_j - v t_j| at that time. Six entries, (miss, time) per obstacle slot, appended after
 the goal-frame features when both are on; a straight-line prediction, again no new information.
 """
@@ -66,7 +66,8 @@ COLLISION_DIM = 2 * MAX_OBSTACLES
 COLLISION_HORIZON = 3.0
 """s: the time of closest approach is clipped to [0, this]: beyond it a straight line predicts nothing."""
 COLLISION_MIN_SPEED_SQ = 1e-4
-"""(m/s)^2: below it the vehicle counts as hovering (t -> the horizon, the miss -> the obstacle's offset)."""
+"""(m/s)^2: |v|^2 is floored here, so that a hovering vehicle gets t at 0 or the horizon and a miss distance
+equal to the obstacle's distance, continuously."""
 GOAL_FRAME_MIN_RADIUS = 0.5
 """m: inside this XY distance from the goal the goal frame's axes shrink instead of swinging (the
 observation's heading is frozen within 0.5 m of the goal for the same reason, SPEC §3)."""
