@@ -141,6 +141,9 @@ AUTHORS = Preset(
 #   bobbing);
 # - a learned state-independent log-std from sigma = 0.37 (the paper's fixed sigma = 1 on [-1, 1]
 #   actions is too loud for motor-level control);
+# - the collision-course features (per obstacle, the miss distance and the time of closest approach at
+#   the present XY velocity) appended to the networks' input: computed from the observation, so no new
+#   information, but "on course to hit it" one number away (constant, so inert, on Hover);
 # - 64 x 256 rollouts (the paper's 16,384 steps per update) and 5 epochs: 3x cheaper updates;
 # - HCM trains every 8 updates (paper: 2), so that its training (13 s of CPU each) stays in proportion to
 #   the 3x cheaper PPO update (its speed with either schedule: docs/paper-vs-code.md);
@@ -158,7 +161,7 @@ FAST = Preset(
     num_envs=64,
     steps_per_env=256,
     ppo=PPOConfig(epochs=5, gamma=0.995),
-    net=NetConfig(learn_log_std=True, log_std_init=-1.0),
+    net=NetConfig(learn_log_std=True, log_std_init=-1.0, collision_features=True),
     hcm=HCMConfig(train_every=8, reward_segment_scale=500.0 / 20000.0),
     l2fc=L2FCConfig(**_FAST_SHAPING, reward_near_weight=2.0, reward_takeoff_weight=50.0),
     hover=HoverConfig(**_FAST_SHAPING),

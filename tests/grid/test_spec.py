@@ -136,17 +136,17 @@ def test_the_fast_ablation_puts_back_each_change_of_the_preset_to_the_papers_val
     assert ablated == changes
 
 
-def test_the_collision_spec_pairs_the_features_with_the_preset_seed_by_seed() -> None:
+def test_the_collision_spec_pairs_the_preset_with_and_without_the_features_seed_by_seed() -> None:
     """experiments/fast-collision.toml: the same seeds, budget and evaluation in every arm; the features
-    on in the two collision arms only, nothing else changed from --preset fast."""
+    (part of --preset fast) off in the one arm that ablates them, nothing else changed from the preset."""
     spec = load_spec(EXPERIMENTS / "fast-collision.toml")
     arms = {a.name: a for a in spec.arms}
-    assert set(arms) == {"ppo", "ppo-collision", "ppo-hcm-collision"}
+    assert set(arms) == {"ppo", "ppo-no-collision", "ppo-hcm"}
     assert {(a.preset, a.seeds, a.steps) for a in spec.arms} == {("fast", (0, 1, 2, 3), 16_000_000)}
-    assert arms["ppo"].overrides == {}
-    for name in ("ppo-collision", "ppo-hcm-collision"):
-        assert arms[name].overrides == {"algo.net.collision_features": True}
-    assert arms["ppo-hcm-collision"].algo == "ppo-hcm"
+    assert arms["ppo"].overrides == arms["ppo-hcm"].overrides == {}
+    assert arms["ppo-no-collision"].overrides == {"algo.net.collision_features": False}
+    assert arms["ppo-hcm"].algo == "ppo-hcm"
     for cell in spec.cells("/tmp/x"):  # the override reaches the config each run trains with
-        assert cell.config.algo.net.collision_features == (cell.arm.name != "ppo"), cell.key  # type: ignore[union-attr]
+        want = cell.arm.name != "ppo-no-collision"
+        assert cell.config.algo.net.collision_features == want, cell.key  # type: ignore[union-attr]
         assert cell.arm.eval_seed == 424242 and cell.config.seed == cell.seed
