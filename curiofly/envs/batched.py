@@ -41,7 +41,7 @@ from curiofly.envs.observation import ACT_DIM, OBS_DIM
 from curiofly.envs.reward import REWARD_TERMS
 from curiofly.envs.spawn import NUM_SECTORS, sample_starts
 
-__all__ = ["EPISODE_KEYS", "METRIC_KEYS", "BatchedQuadEnv", "make_env"]
+__all__ = ["DEFAULT_POOL_SIZE", "EPISODE_KEYS", "METRIC_KEYS", "BatchedQuadEnv", "make_env"]
 
 METRIC_KEYS = ("err_x", "err_y", "err_z", "err_roll", "err_pitch", "err_yaw", "dist_goal", "dist_obstacles")
 """Episode means in ``info["episode"]`` (m and rad): |x|, |y|, |z - z_goal| errors, |roll|, |pitch|,
@@ -59,6 +59,10 @@ EPISODE_KEYS = (
 """Keys of ``info["episode"]``, each (N,); valid where ``done``."""
 assert len(METRIC_KEYS) == NUM_METRICS
 
+
+DEFAULT_POOL_SIZE = 16
+"""Pre-drawn episode starts per copy (`BatchedQuadEnv`'s ``pool_size``) unless told: what a seed's episodes
+are drawn with, so every evaluation since the first has used it (training takes a larger pool)."""
 
 COMPILE_MIN_ENVS = 256
 """With ``compile=None`` the step core is compiled from this many copies on (below, eager is faster
@@ -79,7 +83,9 @@ class BatchedQuadEnv:
             (fullgraph). None: on when ``sim.compile`` asks for it, else from 256 copies. The first step
             then compiles (tens of seconds on CPU); if compiling fails the env warns and runs eager.
         check_actions: validate shape, dtype and finiteness of the actions at every step.
-        pool_size: K, pre-drawn episode starts per copy (and steps per motor-noise block).
+        pool_size: K, pre-drawn episode starts per copy (and steps per motor-noise block). Every K steps
+            the used starts are redrawn in one batch, whose cost is mostly fixed: a larger K spreads it
+            over more steps (docs/performance.md).
 
     >>> env = make_env("hover", num_envs=2, compile=False)
     >>> obs, info = env.reset(seed=0)
@@ -103,7 +109,7 @@ class BatchedQuadEnv:
         vehicle: VehicleConfig | None = None,
         compile: bool | None = None,
         check_actions: bool = True,
-        pool_size: int = 16,
+        pool_size: int = DEFAULT_POOL_SIZE,
     ) -> None:
         if not isinstance(config, (L2FCConfig, HoverConfig)):
             raise TypeError(f"config must be an L2FCConfig or HoverConfig, got {type(config).__name__}")
@@ -366,17 +372,20 @@ class BatchedQuadEnv:
         }
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
-        """Restore what `state_dict` returned (an env of the same task config, num_envs and pool_size)."""
+        """Restore what `state_dict` returned (an env of the same task config and num_envs). The pool size
+        is the saved one: it is a buffer size, not part of the task, and a state saved with another (an
+        older default) continues exactly as it would have."""
         if state.get("kind") != "batched_quad_env":
             raise ValueError(f"not a BatchedQuadEnv state (kind={state.get('kind')!r})")
-        for name in ("num_envs", "pool_size"):
-            if state[name] != getattr(self, name):
-                raise ValueError(f"env state has {name}={state[name]}, this env {getattr(self, name)}")
-        if tuple(state["noise"].shape) != tuple(self._noise.shape):
+        if state["num_envs"] != self.num_envs:
+            raise ValueError(f"env state has num_envs={state['num_envs']}, this env {self.num_envs}")
+        noise_shape = (state["pool_size"], self.config.action_repeat, self.num_envs, 4)
+        if tuple(state["noise"].shape) != noise_shape:
             raise ValueError(
                 f"env state's motor-noise block {tuple(state['noise'].shape)} does not fit this env's "
-                f"{tuple(self._noise.shape)} (action_repeat must match)"
+                f"{noise_shape} (action_repeat must match)"
             )
+        self.pool_size = int(state["pool_size"])
         kw = {"device": self.device}
         self._pool = state["pool"].to(dtype=self.dtype, **kw)
         self._noise = state["noise"].to(dtype=self.dtype, **kw)
@@ -433,6 +442,7 @@ def make_env(
     sim: SimConfig | None = None,
     vehicle: VehicleConfig | None = None,
     compile: bool | None = None,
+    pool_size: int = DEFAULT_POOL_SIZE,
 ) -> BatchedQuadEnv:
     """Build the batched env of a task.
 
@@ -444,6 +454,7 @@ def make_env(
         config: the task's config (default: its defaults); must match ``task``.
         sim: time stepping; vehicle: vehicle constants.
         compile: torch.compile the step core (None: on from 256 copies).
+        pool_size: pre-drawn episode starts per copy (`BatchedQuadEnv`).
 
     >>> env = make_env("l2fc", num_envs=4, compile=False)
     >>> obs, _ = env.reset(seed=1)
@@ -458,4 +469,5 @@ def make_env(
         raise ValueError(
             f"config for task {task!r} must be a {expected[task].__name__}, got {type(cfg).__name__}"
         )
-    return BatchedQuadEnv(cfg, num_envs, device=device, seed=seed, sim=sim, vehicle=vehicle, compile=compile)
+    kwargs: dict[str, Any] = {"sim": sim, "vehicle": vehicle, "compile": compile, "pool_size": pool_size}
+    return BatchedQuadEnv(cfg, num_envs, device=device, seed=seed, **kwargs)

@@ -332,10 +332,12 @@ def eval_seed(cfg: TrainConfig, seed: int = -1) -> int:
 
 def build_eval_env(cfg: TrainConfig, num_envs: int, seed: int) -> Any:
     """The env evaluation runs on: the run's task scored by its own success rule (`scoring_config`),
-    eager (an evaluation is a few thousand steps, shorter than a compile of the step core)."""
+    eager (an evaluation is a few thousand steps, shorter than a compile of the step core), with the env's
+    default pool of starts: a seed's episodes are those of every earlier evaluation."""
+    from curiofly.envs.batched import DEFAULT_POOL_SIZE
     from curiofly.train.trainer import build_env
 
-    return build_env(scoring_config(cfg), num_envs=num_envs, seed=seed, compile=False)
+    return build_env(scoring_config(cfg), num_envs, seed, compile=False, pool_size=DEFAULT_POOL_SIZE)
 
 
 def evaluate_run(

@@ -53,8 +53,19 @@ CuriosityFactory = Callable[[BatchedEnv], CuriosityModule]
 """Builds a curiosity module for the run's env (called once, after the env exists)."""
 
 
+TRAINING_POOL_SIZE = 64
+"""Pre-drawn episode starts per copy of a training env (`BatchedQuadEnv`'s ``pool_size``). The used starts
+are redrawn every ``pool_size`` steps at a mostly fixed cost; every 64 steps instead of the env's default
+16 that is about a third of the env step less (docs/performance.md). Evaluation keeps the default
+(`build_eval_env`), so a seed's evaluation episodes stay those of every earlier evaluation."""
+
+
 def build_env(
-    cfg: TrainConfig, num_envs: int | None = None, seed: int | None = None, compile: bool | None = None
+    cfg: TrainConfig,
+    num_envs: int | None = None,
+    seed: int | None = None,
+    compile: bool | None = None,
+    pool_size: int = TRAINING_POOL_SIZE,
 ) -> BatchedEnv:
     """The run's task env from its config (``num_envs``, ``seed`` and ``compile`` override the config's)."""
     from curiofly.envs import make_env
@@ -71,6 +82,7 @@ def build_env(
         sim=cfg.sim,
         vehicle=cfg.vehicle,
         compile=compile,
+        pool_size=pool_size,
     )
 
 

@@ -191,6 +191,31 @@ def test_same_seed_gives_identical_rollouts() -> None:
     assert not torch.equal(a[0], c[0])
 
 
+def test_a_state_saved_with_another_pool_size_continues_exactly() -> None:
+    # The pool size is a buffer size (training envs took a larger one): a checkpoint's env state brings
+    # its own, so a run saved with the env's default resumes into a training env and steps exactly as
+    # before, refills and motor-noise blocks included (random actions end episodes every ~20 steps; 80
+    # steps > both sizes).
+    from curiofly.config import L2FCConfig
+    from curiofly.envs.batched import BatchedQuadEnv
+    from curiofly.train.trainer import TRAINING_POOL_SIZE
+
+    old = BatchedQuadEnv(L2FCConfig(), 4, seed=3, compile=False, pool_size=16)
+    old.reset(seed=3)
+    gen = torch.Generator().manual_seed(0)
+    actions = [torch.rand(4, 4, generator=gen) * 2 - 1 for _ in range(100)]
+    for a in actions[:20]:
+        old.step(a)
+    resumed = make_env("l2fc", 4, compile=False, pool_size=TRAINING_POOL_SIZE)
+    assert TRAINING_POOL_SIZE != 16
+    resumed.load_state_dict(old.state_dict())
+    assert resumed.pool_size == 16
+    for a in actions[20:]:
+        x, y = old.step(a), resumed.step(a)
+        assert all(torch.equal(p, q) for p, q in zip(x[:4], y[:4], strict=True))
+        assert torch.equal(x[4]["final_obs"], y[4]["final_obs"])
+
+
 def test_reset_with_the_same_seed_reproduces_the_episode(make) -> None:
     env = make(quiet_l2fc(), n=4, seed=0)
     first, _ = env.reset(seed=21)

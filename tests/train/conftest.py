@@ -125,7 +125,7 @@ def _patch_build_env(monkeypatch, env_cls):
     """Make `curiofly.train.trainer.build_env` (used by train and eval) build ``env_cls`` envs."""
     import curiofly.train.trainer as trainer
 
-    def build(cfg, num_envs=None, seed=None, compile=None):
+    def build(cfg, num_envs=None, seed=None, compile=None, pool_size=None):
         return env_cls(cfg.num_envs if num_envs is None else num_envs, cfg.seed if seed is None else seed)
 
     monkeypatch.setattr(trainer, "build_env", build)

@@ -151,9 +151,9 @@ def test_horizon_reset_starts_every_rollout_on_the_ground_with_yaw_zero():
         psi_d = torch.atan2(-first[:, 1], -first[:, 0])  # yaw 0: the yaw error is -psi_d
         assert torch.allclose(first[:, 9], torch.cos(psi_d), atol=1e-2)
         assert torch.allclose(first[:, 12], torch.sin(-psi_d), atol=1e-2)
-    plain = Trainer(tiny_config(task="l2fc", num_envs=3, steps_per_env=8))
+    plain = Trainer(tiny_config(task="l2fc", num_envs=16, steps_per_env=8))
     plain.collect()
-    assert not torch.allclose(plain.buffer.obs[0, :, 2], torch.full((3,), 0.1))  # half spawn in the air
+    assert not torch.allclose(plain.buffer.obs[0, :, 2], torch.full((16,), 0.1))  # half spawn in the air
 
 
 def test_reward_scale_scales_value_targets_but_not_logged_returns(fake_env_cls):
@@ -183,3 +183,15 @@ def test_log_std_max_caps_the_learned_sigma(fake_env_cls):
     assert float(trainer.model.log_std.detach().max()) <= -0.5
     with pytest.raises(ValueError, match="log_std_max"):
         NetConfig(log_std_max=5.0)
+
+
+def test_training_envs_take_the_larger_pool_and_evaluation_the_envs_default():
+    # Evaluation draws a seed's episodes with the env's default pool, as every earlier evaluation did;
+    # training amortises the refills over a larger one (docs/performance.md).
+    from curiofly.envs.batched import DEFAULT_POOL_SIZE
+    from curiofly.train.evaluate import build_eval_env
+    from curiofly.train.trainer import TRAINING_POOL_SIZE
+
+    cfg = tiny_config(task="l2fc", num_envs=2, steps_per_env=8)
+    assert Trainer(cfg).env.pool_size == TRAINING_POOL_SIZE > DEFAULT_POOL_SIZE
+    assert build_eval_env(cfg, 2, seed=5).pool_size == DEFAULT_POOL_SIZE
