@@ -42,6 +42,7 @@ import torch
 from torch import Tensor, nn
 
 from curiofly.nets.actor_critic import ActorCritic
+from curiofly.nets.tanh import tanh_
 
 __all__ = ["FusedPPOStep", "fused_loss_and_grads", "fused_loss_and_grads_lowp", "mkldnn_epilogues_available"]
 
@@ -102,7 +103,7 @@ def _stats(
 def _forward(h1: Tensor, x2: Tensor, w: NetWeights) -> tuple[Tensor, Tensor, Tensor]:
     w2, b2, wo, bo = w
     z = torch.cat((h1, x2), 1).to(w2.dtype)  # (b, Hd + O - S)
-    h2 = torch.add(torch.mm(z, w2.t()), b2).tanh_()  # (b, Hd) float32: bf16 product + f32 bias
+    h2 = tanh_(torch.add(torch.mm(z, w2.t()), b2))  # (b, Hd) float32: bf16 product + f32 bias
     return z, h2, torch.addmm(bo, h2, wo.t())  # out (b, P)
 
 
@@ -157,7 +158,7 @@ def fused_loss_and_grads(
     logp_old = rows[:, obs_dim + act_dim]  # (b,)
     adv = rows[:, obs_dim + act_dim + 1]  # (b,)
     returns = rows[:, obs_dim + act_dim + 2 :]  # (b, H)
-    h1_all = torch.addmm(b1, x1, w1.t()).tanh_()  # (b, K Hd)
+    h1_all = tanh_(torch.addmm(b1, x1, w1.t()))  # (b, K Hd)
     h1s = h1_all.split(hidden, 1)
 
     # policy: forward, surrogate, backward (ppo_loss's clipped_surrogate and log_prob)
@@ -281,7 +282,7 @@ def fused_loss_and_grads_lowp(
     if epilogues:
         h1 = torch.ops.mkldnn._linear_pointwise(bufs.xa, st.w1a, None, "tanh", [], "")  # (b, K Hd)
     else:
-        h1 = torch.tanh(torch.mm(bufs.xa, st.w1a.t()).float()).to(dtype)
+        h1 = tanh_(torch.mm(bufs.xa, st.w1a.t()).float()).to(dtype)
     bufs.zs_h1.copy_(h1.view(b, k, hidden).transpose(0, 1))
     value_losses: list[Tensor] = []
     g_log_std = log_std
@@ -289,7 +290,7 @@ def fused_loss_and_grads_lowp(
     for i in range(k):
         z = bufs.z[i]
         wo, wo_t, bo = st.outs[i]
-        h2 = torch.mm(z, st.w2a_t[i]).float().tanh_()  # (b, Hd) float32
+        h2 = tanh_(torch.mm(z, st.w2a_t[i]).float())  # (b, Hd) float32
         out = torch.addmm(bo, h2, wo_t)  # (b, P)
         if i == 0:
             policy, g_out, g_log_std = _surrogate(out, actions, logp_old, adv, log_std, clip_eps, ent_coef)

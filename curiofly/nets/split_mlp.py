@@ -2,7 +2,7 @@
 
 The first ``split`` observation entries (odometry and the previous motor command, 28) go through
 Linear(28 -> 256) + tanh; its output is concatenated with the remaining entries (obstacles and goal, 10)
-and goes through Linear(266 -> 256) + tanh, then a linear output layer.
+and goes through Linear(266 -> 256) + tanh, then a linear output layer. (tanh: `curiofly.nets.tanh`.)
 """
 
 from __future__ import annotations
@@ -10,6 +10,8 @@ from __future__ import annotations
 import torch
 import torch.nn.functional as F
 from torch import Tensor, nn
+
+from curiofly.nets.tanh import tanh
 
 __all__ = ["LOW_PRECISION_MIN_ROWS", "SplitInputMLP", "normc_"]
 
@@ -76,11 +78,11 @@ class SplitInputMLP(nn.Module):
     def forward(self, obs: Tensor) -> Tensor:
         """obs (B, O), already normalised -> (B, out_dim)."""
         head, tail = obs[..., : self.split], obs[..., self.split :]  # (B, 28), (B, 10)
-        h = torch.tanh(F.linear(head, self.first.weight, self.first.bias))  # (B, 256)
+        h = tanh(F.linear(head, self.first.weight, self.first.bias))  # (B, 256)
         z = torch.cat((h, tail), dim=-1)  # (B, 266)
         if self.matmul_dtype is None or obs.shape[0] < LOW_PRECISION_MIN_ROWS:
-            h = torch.tanh(F.linear(z, self.second.weight, self.second.bias))  # (B, 256)
+            h = tanh(F.linear(z, self.second.weight, self.second.bias))  # (B, 256)
         else:  # tanh stays in float32: bfloat16 tanh is slow on CPU
             low = F.linear(z.to(self.matmul_dtype), self.second.weight.to(self.matmul_dtype))
-            h = torch.tanh(low.float() + self.second.bias)  # (B, 256)
+            h = tanh(low.float() + self.second.bias)  # (B, 256)
         return F.linear(h, self.out.weight, self.out.bias)  # (B, out_dim)
