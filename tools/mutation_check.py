@@ -540,6 +540,46 @@ MUTATIONS: tuple[Mutation, ...] = (
         "SAC overshoots a wall-clock budget by up to a whole window (minutes at SB3's rate)",
         ("tests/algos/test_sac.py",),
     ),
+    Mutation(
+        "tanh-form-half-argument",
+        "curiofly/nets/tanh.py",
+        "    return torch.sigmoid(x * 2.0).mul(2.0).sub(1.0)",
+        "    return torch.sigmoid(x).mul(2.0).sub(1.0)",
+        "the hidden layers' tanh computed as 2 sigmoid(x) - 1 (= tanh(x / 2)) for large tensors",
+        ("tests/nets/test_tanh.py",),
+    ),
+    Mutation(
+        "tanh-inplace-offset",
+        "curiofly/nets/tanh.py",
+        "    return torch.sigmoid(x.mul_(2.0), out=x).mul_(2.0).sub_(1.0)",
+        "    return torch.sigmoid(x.mul_(2.0), out=x).mul_(2.0).sub_(0.5)",
+        "the in-place tanh of the fused PPO step is shifted by +0.5",
+        ("tests/nets/test_tanh.py", "tests/algos/test_ppo_fused.py"),
+    ),
+    Mutation(
+        "env-state-keeps-its-own-pool-size",
+        "curiofly/envs/batched.py",
+        '        self.pool_size = int(state["pool_size"])',
+        "        pass",
+        "an env state saved with another pool size is refilled on this env's schedule (a resume diverges)",
+        ("tests/envs/test_batched_env.py",),
+    ),
+    Mutation(
+        "eval-env-takes-the-training-pool",
+        "curiofly/train/evaluate.py",
+        "    return build_env(scoring_config(cfg), num_envs, seed, compile=False, pool_size=DEFAULT_POOL_SIZE)",
+        "    return build_env(scoring_config(cfg), num_envs, seed, compile=False)",
+        "evaluation draws its episodes from the training pool size: a seed's episodes change",
+        ("tests/train/test_trainer.py",),
+    ),
+    Mutation(
+        "fast-preset-without-collision-features",
+        "curiofly/train/presets.py",
+        "    net=NetConfig(learn_log_std=True, log_std_init=-1.0, collision_features=True),",
+        "    net=NetConfig(learn_log_std=True, log_std_init=-1.0),",
+        "--preset fast loses its collision-course features",
+        ("tests/train/test_fast_preset.py", "tests/grid/test_spec.py"),
+    ),
 )
 
 
