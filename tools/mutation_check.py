@@ -567,8 +567,8 @@ MUTATIONS: tuple[Mutation, ...] = (
     Mutation(
         "eval-env-takes-the-training-pool",
         "curiofly/train/evaluate.py",
-        "    return build_env(scoring_config(cfg), num_envs, seed, compile=False, pool_size=DEFAULT_POOL_SIZE)",
-        "    return build_env(scoring_config(cfg), num_envs, seed, compile=False)",
+        "compile=False, pool_size=DEFAULT_POOL_SIZE)",
+        "compile=False)",
         "evaluation draws its episodes from the training pool size: a seed's episodes change",
         ("tests/train/test_trainer.py",),
     ),
