@@ -55,8 +55,8 @@ CuriosityFactory = Callable[[BatchedEnv], CuriosityModule]
 
 TRAINING_POOL_SIZE = 64
 """Pre-drawn episode starts per copy of a training env (`BatchedQuadEnv`'s ``pool_size``). The used starts
-are redrawn every ``pool_size`` steps at a mostly fixed cost; every 64 steps instead of the env's default
-16 that is about a third of the env step less (docs/performance.md). Evaluation keeps the default
+are redrawn every ``pool_size`` steps at a mostly fixed cost, which 64 instead of the env's default 16
+spreads over four times as many steps (docs/performance.md). Evaluation keeps the default
 (`build_eval_env`), so a seed's evaluation episodes stay those of every earlier evaluation."""
 
 
