@@ -1,12 +1,12 @@
 """tanh for the networks' hidden layers, as 2 sigmoid(2x) - 1.
 
-torch 2.13's CPU ``tanh`` on float32 is not vectorised on the Zen 5 EPYC where it was measured (it runs
-at about the speed of torch's scalar fallback, with or without AVX-512), while its ``sigmoid`` is: the identity
-tanh(x) = 2 sigmoid(2x) - 1 then costs one sigmoid and three cheap passes, several times less than
-``tanh`` itself (figures: docs/performance.md). Its absolute error is a few float32 ulps of 1 (``tanh``'s
-own: under one), far inside what the networks' bfloat16 matmuls and float32 accumulation add; relative to
-a value near 0 it is large (the 1 - 1 cancellation), which a hidden unit, read only through a matmul,
-does not see.
+torch 2.13's CPU ``tanh`` on float32 is not vectorised on the Zen 5 EPYC where it was measured (it
+runs at about the speed of torch's scalar fallback, with or without AVX-512), while its ``sigmoid`` is:
+the identity tanh(x) = 2 sigmoid(2x) - 1 then costs one sigmoid and three cheap passes, several times
+less than ``tanh`` itself (figures: docs/performance.md). Its absolute error is a few float32 ulps of 1
+(``tanh``'s own: under one), far inside what the networks' bfloat16 matmuls and float32 accumulation
+add; relative to a value near 0 it is large (the 1 - 1 cancellation), which a hidden unit, read only
+through a matmul, does not see.
 
 Traced exports (ONNX, TorchScript) keep ``torch.tanh``: one standard operator, and every runtime has its
 own fast tanh. Both forms are differentiable; the fused PPO update's backward uses 1 - h^2 with either.
