@@ -469,5 +469,13 @@ def make_env(
         raise ValueError(
             f"config for task {task!r} must be a {expected[task].__name__}, got {type(cfg).__name__}"
         )
-    kwargs: dict[str, Any] = {"sim": sim, "vehicle": vehicle, "compile": compile, "pool_size": pool_size}
-    return BatchedQuadEnv(cfg, num_envs, device=device, seed=seed, **kwargs)
+    return BatchedQuadEnv(
+        cfg,
+        num_envs,
+        device=device,
+        seed=seed,
+        sim=sim,
+        vehicle=vehicle,
+        compile=compile,
+        pool_size=pool_size,
+    )
