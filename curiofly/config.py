@@ -275,6 +275,8 @@ class ObstacleSpec(NamedTuple):
     leaky: bool  # the authors' never-cleared accumulator
     near_weight: float = 0.0  # r_near = -weight sum_j max(0, 1 - clearance_j / margin)
     near_margin: float = 1.0  # m
+    course_weight: float = 0.0  # r_near also -weight sum_j closeness of the closest approach ahead
+    course_horizon: float = 1.5  # s
 
 
 def _check_choice(obj: object, name: str, allowed: tuple[str, ...]) -> None:
@@ -510,7 +512,16 @@ class L2FCConfig(TaskConfig):
     grows as the vehicle closes in on an obstacle, before the hit ends the episode. 0 (default): the paper
     has no such term (this project's shaping, docs/paper-vs-code.md)."""
     reward_near_margin: float = ranged(1.0, "(0, inf)")
-    """Clearance below which r_near starts, m."""
+    """Clearance below which r_near starts, m (the proximity part and the course part alike)."""
+    reward_course_weight: float = ranged(0.0, "[0, inf)")
+    """r_near includes -weight sum_j max(0, 1 - m_j / reward_near_margin) (1 - t_j / reward_course_horizon),
+    over the obstacles the vehicle is closing in on (0 < t_j < horizon): m_j the clearance at the closest
+    approach if the vehicle held its present XY velocity, t_j the time to it. Unlike the proximity part,
+    which costs whatever the motion, this costs being on course to hit an obstacle soon, so flying past
+    one is free and the cost comes before the hit, while there is time to turn. 0 (default): not in the
+    paper (this project's shaping, docs/paper-vs-code.md)."""
+    reward_course_horizon: float = ranged(1.5, "(0, inf)")
+    """Time to the closest approach beyond which the course part of r_near is 0, s."""
     obstacle_accumulator: Literal["episode", "leaky"] = "episode"
     """r_obs's accumulator. 'episode' (default): D is this step's sum of the three XY distances, its running
     mean restarts with every episode. 'leaky': the authors' accumulator, never cleared: D_t = d_1 + ... +
@@ -536,6 +547,8 @@ class L2FCConfig(TaskConfig):
             self.obstacle_accumulator == "leaky",
             self.reward_near_weight,
             self.reward_near_margin,
+            self.reward_course_weight,
+            self.reward_course_horizon,
         )
 
     def __post_init__(self) -> None:

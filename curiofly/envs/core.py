@@ -299,7 +299,7 @@ def build_step_core(cfg: TaskConfig, vehicle: VehicleConfig, sim: SimConfig, geo
                 d_num, d_mean, leak = _leaky_obstacle_mean(state.obstacle_leak, d_sum, mean_floor)
             terms = reward_terms(
                 pos_r, roll, pitch, e_psi, v1.vel, v1.omega, d_num, d_mean, cfg, dist, hit_distance,
-                motor.command,
+                motor.command, state.obstacles[:, :n_obs],
             )  # fmt: skip
             rules = crash_rules(pos_r, roll, pitch, step, dist, cfg, hit_distance)
             crashed = rules.fired()

@@ -16,7 +16,7 @@ from torch import Tensor
 
 from curiofly.config import TaskConfig
 
-__all__ = ["REWARD_TERMS", "RewardTerms", "position_score", "reward_terms"]
+__all__ = ["REWARD_TERMS", "RewardTerms", "course_closeness", "position_score", "reward_terms"]
 
 REWARD_TERMS = ("r_pos", "r_att", "r_yaw", "r_vel", "r_obs", "r_prog", "r_near")
 """Names of the reward terms, as in ``info["reward_terms"]``."""
@@ -31,7 +31,7 @@ class RewardTerms(NamedTuple):
     r_vel: Tensor  # +0.3 ||v|| + 0.06 ||omega||
     r_obs: Tensor  # 0.01 D / mean(D); zero without obstacles
     r_prog: Tensor  # shaping: speed towards the goal, and the command on the ground (0 by default)
-    r_near: Tensor  # shaping: -weight * sum of obstacle proximities (0 by default)
+    r_near: Tensor  # shaping: -weights * sums of obstacle proximities and collision courses (0 by default)
 
     def total(self) -> Tensor:
         """Sum of the terms, (N,)."""
@@ -47,6 +47,27 @@ def position_score(error: Tensor, scale: float, norm: float, limit: float, outsi
     return torch.where(error > limit, torch.full_like(error, outside), scale * (1.0 - error / norm))
 
 
+def course_closeness(
+    offset: Tensor, vel_xy: Tensor, hit_distance: float, margin: float, horizon: float
+) -> Tensor:
+    """How close to a hit the straight course ahead runs, per obstacle, in [0, 1].
+
+    ``max(0, 1 - m / margin) * (1 - t / horizon)`` where the vehicle closes in on the obstacle and reaches
+    its closest approach within ``horizon`` (0 < t < horizon), else 0: t is the time to the closest
+    approach at the present XY velocity, m the clearance there (distance minus ``hit_distance``).
+
+    Args:
+        offset: (N, M, 2) obstacle centres minus the vehicle's XY position, m.
+        vel_xy: (N, 1, 2) or (N, M, 2) XY velocity, m/s.
+    """
+    speed2 = (vel_xy * vel_xy).sum(-1).clamp(min=1e-6)
+    t = (offset * vel_xy).sum(-1) / speed2  # (N, M) s; <= 0: moving away (or at rest)
+    miss = (offset - vel_xy * t.unsqueeze(-1)).norm(dim=-1) - hit_distance
+    near = (1.0 - miss / margin).clamp(0.0, 1.0)
+    soon = (1.0 - t / horizon).clamp(max=1.0) * (t > 0)
+    return near * soon.clamp(min=0.0)
+
+
 def reward_terms(
     pos: Tensor,
     roll: Tensor,
@@ -60,6 +81,7 @@ def reward_terms(
     obstacle_dist: Tensor | None = None,
     hit_distance: float = 0.0,
     command: Tensor | None = None,
+    obstacle_xy: Tensor | None = None,
 ) -> RewardTerms:
     """Evaluate the reward terms at one state.
 
@@ -75,6 +97,7 @@ def reward_terms(
         obstacle_dist: (N, M) XY distances to the obstacles' centres (for r_near; None: r_near = 0).
         hit_distance: obstacle radius + vehicle collision radius, m (for r_near).
         command: (N, 4) the motor commands u in [0, 1] (for r_prog's take-off part; None: that part is 0).
+        obstacle_xy: (N, M, 2) the obstacles' centres (for r_near's course part; None: that part is 0).
     """
     goal = cfg.goal
     err_x = (pos[:, 0] - goal[0]).abs()
@@ -116,4 +139,9 @@ def reward_terms(
     if obstacles is not None and obstacles.near_weight != 0.0 and obstacle_dist is not None:
         closeness = (1.0 - (obstacle_dist - hit_distance) / obstacles.near_margin).clamp(min=0.0)
         r_near = -obstacles.near_weight * closeness.sum(-1)
+    if obstacles is not None and obstacles.course_weight != 0.0 and obstacle_xy is not None:
+        r_near = r_near - obstacles.course_weight * course_closeness(
+            obstacle_xy - pos[:, None, :2], vel[:, None, :2], hit_distance, obstacles.near_margin,
+            obstacles.course_horizon,
+        ).sum(-1)  # fmt: skip
     return RewardTerms(r_pos, r_att, r_yaw, r_vel, r_obs, r_prog, r_near)

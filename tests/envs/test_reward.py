@@ -216,3 +216,34 @@ def test_near_term_grows_linearly_inside_the_margin_and_sums_over_obstacles() ->
     assert r.total().tolist() == pytest.approx(
         [sum(getattr(r, k)[i].item() for k in r._fields) for i in range(2)], abs=1e-5
     )
+
+
+def test_course_closeness_costs_a_course_that_hits_soon_not_one_that_passes_or_recedes() -> None:
+    from curiofly.envs.reward import course_closeness
+
+    hit, margin, horizon = 0.65, 1.0, 1.5
+    # Obstacle 2 m ahead on +x. Flying at 2 m/s straight at it: closest approach (a hit) in 1 s.
+    # At 2 m/s with the obstacle 0.9 m to the side of the course: clearance 0.25 m at t = 1 s.
+    # Flying away at 2 m/s, or at 1 m/s straight at it (t = 2 s, beyond the horizon): no cost.
+    offset = torch.tensor([[[2.0, 0.0]], [[2.0, 0.9]], [[2.0, 0.0]], [[2.0, 0.0]], [[2.0, 0.0]]])
+    vel = torch.tensor([[[2.0, 0.0]], [[2.0, 0.0]], [[-2.0, 0.0]], [[1.0, 0.0]], [[0.0, 0.0]]])
+    c = course_closeness(offset, vel, hit, margin, horizon)[:, 0]
+    soon = 1.0 - 1.0 / horizon
+    assert c.tolist() == pytest.approx([soon, (1.0 - 0.25) * soon, 0.0, 0.0, 0.0], abs=1e-6)
+
+
+def test_env_course_term_sees_the_obstacles_and_the_velocity(make) -> None:
+    env = make(quiet_l2fc(reward_course_weight=4.0, reward_near_margin=1.0, reward_course_horizon=1.5))
+    hover = env.vehicle.hover_rotor_speed
+    u = hover / 1000.0
+    # 4 m out on +x, flying at 1 m/s towards the goal; obstacle 0 lies 1 m ahead on the course: the
+    # closest approach (a hit) comes in ~1 s, so the course part is -4 (1 - 1 / 1.5); the others are far.
+    place(env, pos=(4.0, 0.0, 1.5), vel=(-1.0, 0.0, 0.0), rotor_speed=hover, filtered=math.sqrt(u),
+          heading_deg=180.0, obstacles=[(3.0, 0.0), (-5.0, 5.0), (-6.0, -6.0)], step=0)  # fmt: skip
+    _, _, _, _, info = env.step(torch.full((1, 4), 2 * u - 1))
+    assert info["reward_terms"]["r_near"].item() == pytest.approx(-4.0 * (1.0 - 1.0 / 1.5), abs=5e-2)
+    # The same state flying away from it: free.
+    place(env, pos=(4.0, 0.0, 1.5), vel=(1.0, 0.0, 0.0), rotor_speed=hover, filtered=math.sqrt(u),
+          heading_deg=180.0, obstacles=[(3.0, 0.0), (-5.0, 5.0), (-6.0, -6.0)], step=0)  # fmt: skip
+    _, _, _, _, info = env.step(torch.full((1, 4), 2 * u - 1))
+    assert info["reward_terms"]["r_near"].item() == pytest.approx(0.0, abs=1e-6)
