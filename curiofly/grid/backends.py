@@ -15,6 +15,8 @@ from __future__ import annotations
 
 import multiprocessing
 import os
+import signal
+import threading
 import time
 from collections.abc import Callable
 from multiprocessing.connection import Connection
@@ -54,10 +56,21 @@ def run_local(cells: list[Cell], grid_dir: Path, workers: int, on_outcome: OnOut
 
     Ctrl-C reaches the workers too (same process group): each stops after its iteration with a
     checkpoint, as ``curiofly train`` does, and the KeyboardInterrupt is raised here once they exited.
+    A SIGTERM sent to this process alone (``kill PID``) is passed on to the workers and then handled
+    as Ctrl-C, so that no worker outlives the grid.
     """
     ctx = multiprocessing.get_context("spawn")
     queue = list(cells)
     running: dict[str, tuple[Any, Connection, Cell]] = {}
+
+    def on_sigterm(signum: int, frame: object) -> None:
+        for proc, _, _ in running.values():
+            if proc.is_alive():
+                os.kill(proc.pid, signal.SIGTERM)  # each stops after its iteration, with a checkpoint
+        raise KeyboardInterrupt
+
+    main_thread = threading.current_thread() is threading.main_thread()
+    previous = signal.signal(signal.SIGTERM, on_sigterm) if main_thread else None
     try:
         while queue or running:
             while queue and len(running) < workers:
@@ -91,6 +104,8 @@ def run_local(cells: list[Cell], grid_dir: Path, workers: int, on_outcome: OnOut
             proc.join(timeout=120)  # let each write its checkpoint
         raise
     finally:
+        if main_thread:
+            signal.signal(signal.SIGTERM, previous)
         for proc, _, _ in running.values():
             if proc.is_alive():
                 proc.terminate()

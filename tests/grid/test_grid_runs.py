@@ -1,5 +1,6 @@
 """The smoke grid end to end: on a local Ray instance, rerun (trains nothing), killed with SIGKILL and
-rerun (finishes, resuming what had checkpoints), and `curiofly report` on it."""
+rerun (finishes, resuming what had checkpoints), stopped with SIGTERM (no worker outlives it), and
+`curiofly report` on it."""
 
 from __future__ import annotations
 
@@ -92,6 +93,57 @@ def killed_grid(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, dict[st
     at_kill = {c.key: len(checkpoint_paths(c.run_dir)) for c in cells}
     result = run_grid(load_spec(SMOKE), out, backend="local", workers=2, progress=False)
     return out, at_kill, result.outcomes
+
+
+def _children(pid: int) -> set[int]:
+    """Pids of the live processes whose parent is ``pid`` (Linux /proc)."""
+    out = set()
+    for stat in Path("/proc").glob("[0-9]*/stat"):
+        try:
+            fields = stat.read_text().rsplit(")", 1)[1].split()
+        except OSError:  # ended while we looked
+            continue
+        if int(fields[1]) == pid:
+            out.add(int(stat.parent.name))
+    return out
+
+
+def _alive(pid: int) -> bool:
+    try:
+        state = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
+    except OSError:
+        return False
+    return state != "Z"
+
+
+@pytest.mark.skipif(not Path("/proc/self/stat").exists(), reason="reads /proc")
+def test_sigterm_to_the_grid_stops_its_workers_with_a_checkpoint(tmp_path: Path) -> None:
+    out = tmp_path / "smoke-terminated"
+    cells = load_spec(SMOKE).cells(out)
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(ROOT), os.environ.get("PYTHONPATH", "")])}
+    cmd = [sys.executable, "-m", "curiofly.cli", "grid", str(SMOKE), "--out", str(out), "--workers", "2"]
+    proc = subprocess.Popen(cmd + ["--no-progress"], cwd=ROOT, env=env, start_new_session=True,
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)  # fmt: skip
+    deadline = time.monotonic() + 300
+    try:
+        while max(len(checkpoint_paths(c.run_dir)) for c in cells) < 1:
+            assert proc.poll() is None, "the grid ended before it could be stopped"
+            assert time.monotonic() < deadline, "no checkpoint within 300 s"
+            time.sleep(0.1)
+        workers = _children(proc.pid)
+        assert workers, "no worker process found"
+        proc.send_signal(signal.SIGTERM)  # the grid's process alone, as `kill PID` does
+        assert proc.wait(timeout=180) == 130
+        deadline = time.monotonic() + 30
+        while any(_alive(w) for w in workers) and time.monotonic() < deadline:
+            time.sleep(0.1)
+        assert not [w for w in workers if _alive(w)], "a worker outlived the grid"
+    finally:
+        try:
+            os.killpg(proc.pid, signal.SIGKILL)
+        except ProcessLookupError:
+            pass
+        proc.wait()
 
 
 def test_killed_grid_resumes_and_finishes(killed_grid: tuple[Path, dict[str, int], dict]) -> None:
