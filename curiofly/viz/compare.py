@@ -150,13 +150,14 @@ def plot_comparison(run_dirs: list[str | Path], out: str | Path, window: int = 5
 
     runs = [load_run(d) for d in run_dirs]
     groups = group_by_algo(runs)
-    fig, axes = plt.subplots(1, len(PANELS), figsize=(5 * len(PANELS), 4))
-    for ax, (key, title) in zip(axes, PANELS, strict=True):
+    # A panel no run has data for (the intrinsic reward of runs without curiosity) is left out.
+    panels = [(k, t) for k, t in PANELS if any(_band(g, k, 1) is not None for g in groups.values())]
+    fig, axes = plt.subplots(1, len(panels), figsize=(5 * len(panels), 4), squeeze=False)
+    for ax, (key, title) in zip(axes[0], panels, strict=True):
         for i, (algo, group) in enumerate(groups.items()):
             plot_seed_band(ax, group, key, window, f"C{i}", algo)
         ax.set(title=title, xlabel="env steps (M)")
-        if ax.has_data():
-            ax.legend()
+        ax.legend()
     fig.suptitle(f"mean over seeds, band = min-max; trailing mean over {window} iterations")
     fig.tight_layout()
     out = Path(out)

@@ -64,3 +64,17 @@ def test_plot_groups_seeds_and_writes_figure_and_summary(tmp_path) -> None:
 def test_cli_rejects_a_folder_that_is_not_a_run(tmp_path, capsys) -> None:
     assert main([str(tmp_path), "--out", str(tmp_path / "x.png")]) == 2
     assert "no config.json" in capsys.readouterr().err
+
+
+def _png_width(path) -> int:
+    return int.from_bytes(path.read_bytes()[16:20], "big")  # the IHDR chunk's width
+
+
+def test_a_panel_without_data_is_left_out(tmp_path) -> None:
+    """Without curiosity no run has an intrinsic reward: three panels (5 in. each at 80 dpi), not four."""
+    ppo = [write_run(tmp_path / f"ppo{s}", "ppo", s, [1.0] * 10) for s in (0, 1)]
+    path, _ = plot_comparison(ppo, tmp_path / "ppo.png")
+    assert _png_width(path) == 3 * 5 * 80
+    hcm = write_run(tmp_path / "hcm0", "ppo-hcm", 0, [2.0] * 10, r_int=[0.1] * 10)
+    path, _ = plot_comparison([*ppo, hcm], tmp_path / "both.png")
+    assert _png_width(path) == 4 * 5 * 80
