@@ -10,6 +10,11 @@ straight spawn-goal segment passes within the hit distance of it; always for obs
 is hit when it does and when it does not. Per flight: the hit and success rates binned by the
 clearance of the nearest obstacle at the spawn (its XY distance minus the 0.65 m hit distance). The last
 line (with --json) is one JSON object of the same figures.
+
+``--blind 1,2`` asks whether the policy reacts to where obstacles stand: the policy sees the named slots
+as if their obstacles stood `BLIND_DISTANCE` behind it (on the far side from the goal, never in its way),
+while the physics keeps them where they are. A policy that steers round what it sees hits the blinded
+obstacles more often; one that flies a fixed manoeuvre hits them as often as before.
 """
 
 from __future__ import annotations
@@ -24,6 +29,8 @@ import torch
 from curiofly.train.evaluate import build_eval_env, evaluate_policy, load_policy, scoring_config
 
 HIT_DISTANCE = 0.65  # m: SPEC §3, obstacle radius 0.25 + vehicle 0.40
+BLIND_DISTANCE = 8.0  # m: where a blinded obstacle seems to stand, behind the vehicle
+OBSTACLE_SLOTS = 28  # observation index of slot 0's (dx, dy, distance) (SPEC §3)
 CLEARANCE_BINS = ((0.35, 1.0), (1.0, 2.0), (2.0, 4.0), (4.0, float("inf")))  # m; spawns are >= 1 m away
 
 
@@ -83,6 +90,21 @@ def analyse(trajectories: dict[str, np.ndarray]) -> dict[str, object]:
     }
 
 
+def blinded(policy, slots: list[int]):
+    """``policy`` seeing the obstacles of ``slots`` `BLIND_DISTANCE` behind the vehicle (module docstring)."""
+
+    def act(obs: torch.Tensor) -> torch.Tensor:
+        obs = obs.clone()
+        away = obs[:, 0:2] / obs[:, 0:2].norm(dim=1, keepdim=True).clamp(min=1e-3)  # from the goal (origin)
+        for j in slots:
+            at = OBSTACLE_SLOTS + 3 * j
+            obs[:, at : at + 2] = BLIND_DISTANCE * away
+            obs[:, at + 2] = BLIND_DISTANCE
+        return policy(obs)
+
+    return act
+
+
 def _rate(flags: np.ndarray) -> float:
     return float(flags.mean()) if len(flags) else float("nan")
 
@@ -93,13 +115,22 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--episodes", type=int, default=400, help="flights, one per env copy (default 400)")
     parser.add_argument("--seed", type=int, default=424242, help="evaluation seed (default 424242)")
     parser.add_argument("--json", action="store_true", help="print the figures as one JSON line too")
+    parser.add_argument("--blind", default="", help="obstacle slots the policy does not see, e.g. '1,2'")
     args = parser.parse_args(argv)
     if args.episodes < 1:
         parser.error(f"--episodes must be >= 1, got {args.episodes}")
+    try:
+        slots = sorted({int(j) for j in args.blind.split(",") if j.strip()})
+    except ValueError:
+        parser.error(f"--blind must be obstacle slots 0-2 separated by commas, got {args.blind!r}")
+    if any(j not in (0, 1, 2) for j in slots):
+        parser.error(f"--blind must be obstacle slots 0-2 separated by commas, got {args.blind!r}")
     torch.set_num_threads(1)
     cfg, policy, _ = load_policy(args.run)
     cfg = scoring_config(cfg)
     env = build_eval_env(cfg, args.episodes, args.seed)
+    if slots:
+        policy = blinded(policy, slots)
     result = evaluate_policy(policy, env, args.episodes, trajectories=args.episodes, seed=args.seed)
     figures = analyse(result.trajectories)
     figures["success_rate"] = result.summary["success_rate"]

@@ -69,3 +69,22 @@ def test_a_short_run_on_the_shipped_model(capsys):
     figures = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
     assert figures["flights"] == 4 and 0.0 <= figures["success_rate"] <= 1.0
     assert sum(b["flights"] for b in figures["by_spawn_clearance"]) == 4
+
+
+def test_a_blinded_slot_seems_to_stand_behind_the_vehicle_and_the_others_are_untouched():
+    import pytest
+    import torch
+
+    tool = load_tool()
+    seen = []
+    act = tool.blinded(lambda o: seen.append(o) or torch.zeros(len(o), 4), [1])
+    obs = torch.arange(2 * 38, dtype=torch.float32).reshape(2, 38)
+    obs[0, :2] = torch.tensor([3.0, -4.0])  # 5 m from the goal: "behind" is along (0.6, -0.8)
+    act(obs)
+    (got,) = seen
+    assert got[0, 31:34].tolist() == pytest.approx([4.8, -6.4, 8.0])
+    untouched = [i for i in range(38) if not 31 <= i < 34]
+    assert torch.equal(got[:, untouched], obs[:, untouched])  # and the caller's observation is unchanged
+    assert obs[0, 31] == 31.0
+    with pytest.raises(SystemExit):
+        tool.main([str(ROOT / "models" / "l2fc"), "--blind", "3"])
