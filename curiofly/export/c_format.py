@@ -87,6 +87,10 @@ def c_sources(policy: DeployablePolicy, source: PolicySource, stem: str = DEFAUL
     tail = in_dim - split
     goal_frame, nearest_first = policy.features.goal_frame, policy.features.nearest_first
     collision = policy.features.collision
+    if policy.features.turning:
+        raise ValueError(
+            "the C export does not implement --net.collision-path turning; export it as ONNX or TorchScript"
+        )
     libm = "tanhf and sqrtf" if goal_frame or collision else "tanhf"
     appended = [name for on, name in ((goal_frame, "goal-frame"), (collision, "collision-course")) if on]
     input_is = "the observation" + (f", then its {' and '.join(appended)} features" if appended else "")

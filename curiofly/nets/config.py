@@ -52,6 +52,12 @@ class NetConfig:
     of closest approach if the vehicle held its present XY velocity (`curiofly.nets.obs_features`) -- after
     the goal-frame features when both are on. No new information (False, default: the paper's input)."""
 
+    collision_path: Literal["straight", "turning"] = "straight"
+    """The path the collision-course features predict. 'straight' (default): the present XY velocity held.
+    'turning': the present speed held while the velocity turns at its present rate (the XY acceleration
+    across the velocity, from the observation's velocity change and angular velocity), so that a flight
+    on an arc sees what the arc will reach. Needs collision_features; not in the C export."""
+
     obstacle_order: Literal["task", "nearest"] = "task"
     """Order of the three obstacle slots (28-36) in the networks' input. 'task' (default): the
     observation's own, where slot 0 always lies on the spawn-goal line (SPEC §3), so the network learns
@@ -65,6 +71,12 @@ class NetConfig:
             raise ValueError(
                 f"NetConfig.obstacle_order must be 'task' or 'nearest', got {self.obstacle_order!r}"
             )
+        if self.collision_path not in ("straight", "turning"):
+            raise ValueError(
+                f"NetConfig.collision_path must be 'straight' or 'turning', got {self.collision_path!r}"
+            )
+        if self.collision_path == "turning" and not self.collision_features:
+            raise ValueError("NetConfig.collision_path 'turning' needs collision_features on")
         if self.matmul_dtype not in ("auto", "float32", "bfloat16"):
             raise ValueError(
                 f"NetConfig.matmul_dtype must be 'auto', 'float32' or 'bfloat16', got {self.matmul_dtype!r}"

@@ -37,6 +37,12 @@ and v the XY velocity (both in the goal frame), the time of closest approach t_j
 (clipped to [0, `COLLISION_HORIZON`] s: 0 for an obstacle behind, the horizon for one far ahead) and the
 miss distance |o_j - v t_j| at that time. Six entries, (miss, time) per obstacle slot, appended after
 the goal-frame features when both are on; a straight-line prediction, again no new information.
+
+With `NetConfig.collision_path` 'turning' the same six entries predict an arc instead: the present
+speed held while the velocity turns at its present rate Omega = (v x a)_z / |v|^2, a the XY
+acceleration in the goal frame, R (dv_body / dt + omega x v_body) from the observation's velocity change
+(6-8, over one 0.01 s control step), angular velocity (18-20) and rotation block. The path is sampled
+every `TURNING_STEP` s up to the horizon and the closest sample gives (miss, time).
 """
 
 from __future__ import annotations
@@ -51,12 +57,14 @@ __all__ = [
     "COLLISION_DIM",
     "COLLISION_HORIZON",
     "COLLISION_MIN_SPEED_SQ",
+    "CONTROL_DT",
     "GOAL_FRAME_DIM",
     "GOAL_FRAME_MIN_RADIUS",
     "ObservationFeatures",
     "collision_features",
     "goal_frame_features",
     "obstacles_nearest_first",
+    "turn_rate",
 ]
 
 GOAL_FRAME_DIM = 2 * MAX_OBSTACLES + 3
@@ -68,6 +76,14 @@ COLLISION_HORIZON = 3.0
 COLLISION_MIN_SPEED_SQ = 1e-4
 """(m/s)^2: |v|^2 is floored here, so that a hovering vehicle gets t at 0 or the horizon and a miss distance
 equal to the obstacle's distance, continuously."""
+CONTROL_DT = 0.01
+"""s: one environment step at SPEC's 100 Hz, the interval of the observation's velocity change."""
+TURNING_STEP = 0.1
+"""s: the sampling interval of the turning path (`collision_features` with ``turning``)."""
+TURNING_MAX_RATE = 3.0
+"""rad/s: the turn rate is clipped to +-this (at low speed, a small acceleration reads as a fast turn)."""
+TURNING_MIN_SPEED_SQ = 0.04
+"""(m/s)^2: |v|^2 is floored here in the turn rate (below 0.2 m/s the path is nearly straight)."""
 GOAL_FRAME_MIN_RADIUS = 0.5
 """m: inside this XY distance from the goal the goal frame's axes shrink instead of swinging (the
 observation's heading is frozen within 0.5 m of the goal for the same reason, SPEC §3)."""
@@ -125,9 +141,10 @@ def goal_frame_features(obs: Tensor) -> Tensor:
     return torch.cat((torch.stack((along, across), dim=-1).flatten(-2), vel), dim=-1)
 
 
-def collision_features(obs: Tensor, goal_frame: Tensor | None = None) -> Tensor:
+def collision_features(obs: Tensor, goal_frame: Tensor | None = None, turning: bool = False) -> Tensor:
     """Raw observations (..., 38) -> their collision-course features (..., `COLLISION_DIM`) (module
-    docstring); ``goal_frame``: their `goal_frame_features`, when already computed.
+    docstring); ``goal_frame``: their `goal_frame_features`, when already computed; ``turning``: along
+    the turning path instead of the straight line.
 
     >>> obs = torch.zeros(38)
     >>> obs[0] = 5.0                            # at x = 5 m: the goal lies along -x
@@ -143,10 +160,56 @@ def collision_features(obs: Tensor, goal_frame: Tensor | None = None) -> Tensor:
         goal_frame = goal_frame_features(obs)
     offsets = goal_frame[..., : 2 * MAX_OBSTACLES].unflatten(-1, (MAX_OBSTACLES, 2))  # (..., M, 2)
     vel = goal_frame[..., 2 * MAX_OBSTACLES : 2 * MAX_OBSTACLES + 2].unsqueeze(-2)  # (..., 1, 2) XY
+    if turning:
+        return _turning_collision_features(obs, offsets, vel)
     speed_sq = vel.square().sum(-1).clamp_min(COLLISION_MIN_SPEED_SQ)  # (..., 1)
     t = ((offsets * vel).sum(-1) / speed_sq).clamp(0.0, COLLISION_HORIZON)  # (..., M)
     miss = (offsets - vel * t.unsqueeze(-1)).square().sum(-1).sqrt()  # (..., M)
     return torch.stack((miss, t), dim=-1).flatten(-2)
+
+
+def turn_rate(obs: Tensor) -> Tensor:
+    """Raw observations (..., 38) -> the rate (rad/s, (..., 1)) at which the XY velocity turns, in the
+    goal frame: (v x a)_z / |v|^2, clipped to +-`TURNING_MAX_RATE` (module docstring).
+
+    >>> obs = torch.zeros(38)
+    >>> obs[9:18] = torch.eye(3).flatten()     # level, facing the goal
+    >>> obs[3], obs[7] = 2.0, 0.01             # 2 m/s forwards, gaining 1 m/s^2 to the left
+    >>> round(turn_rate(obs).item(), 3)        # a = 1 m/s^2 across v = 2 m/s: |a| / |v| = 0.5 rad/s
+    0.5
+    """
+    rot = obs[..., OBS_INDEX["rotation"]].unflatten(-1, (3, 3))  # (..., 3, 3) body -> goal frame
+    v_body = obs[..., OBS_INDEX["lin_vel_body"]]
+    a_body = obs[..., OBS_INDEX["lin_vel_change"]] / CONTROL_DT
+    a_body = a_body + torch.linalg.cross(obs[..., OBS_INDEX["ang_vel_body"]], v_body, dim=-1)
+    vel = (rot @ v_body.unsqueeze(-1)).squeeze(-1)  # (..., 3)
+    acc = (rot @ a_body.unsqueeze(-1)).squeeze(-1)
+    cross = vel[..., 0] * acc[..., 1] - vel[..., 1] * acc[..., 0]
+    speed_sq = vel[..., :2].square().sum(-1).clamp_min(TURNING_MIN_SPEED_SQ)
+    return (cross / speed_sq).clamp(-TURNING_MAX_RATE, TURNING_MAX_RATE).unsqueeze(-1)
+
+
+def _turning_collision_features(obs: Tensor, offsets: Tensor, vel: Tensor) -> Tensor:
+    """(miss, time) per obstacle along the turning path (module docstring): offsets (..., M, 2), vel
+    (..., 1, 2) in the goal frame."""
+    steps = int(round(COLLISION_HORIZON / TURNING_STEP))
+    t = torch.arange(steps + 1, dtype=obs.dtype, device=obs.device) * TURNING_STEP  # (K,)
+    rate = turn_rate(obs)  # (..., 1)
+    angle = rate * t  # (..., K)
+    # Displacement after t: (sin(W t) / W) v + ((1 - cos(W t)) / W) (z x v), W the turn rate;
+    # as W -> 0: t v + (W t^2 / 2) (z x v).
+    slow = rate.abs() < 1e-3
+    safe = torch.where(slow, torch.ones_like(rate), rate)
+    along = torch.where(slow, t - rate.square() * t**3 / 6.0, torch.sin(angle) / safe)  # (..., K)
+    side = torch.where(slow, rate * t.square() / 2.0, (1.0 - torch.cos(angle)) / safe)
+    vx, vy = vel[..., 0], vel[..., 1]  # (..., 1)
+    path_x = along * vx - side * vy  # (..., K)
+    path_y = along * vy + side * vx
+    gap = (offsets[..., 0:1] - path_x.unsqueeze(-2)).square() + (
+        offsets[..., 1:2] - path_y.unsqueeze(-2)
+    ).square()
+    closest, at = gap.min(-1)  # (..., M): over the path's samples
+    return torch.stack((closest.sqrt(), t[at]), dim=-1).flatten(-2)
 
 
 class ObservationFeatures(nn.Module):
@@ -161,16 +224,20 @@ class ObservationFeatures(nn.Module):
     38
     """
 
-    def __init__(self, goal_frame: bool, nearest_first: bool = False, collision: bool = False) -> None:
+    def __init__(
+        self, goal_frame: bool, nearest_first: bool = False, collision: bool = False, turning: bool = False
+    ) -> None:
         super().__init__()
         self.goal_frame = bool(goal_frame)
         self.nearest_first = bool(nearest_first)
         self.collision = bool(collision)
+        self.turning = bool(turning)
 
     @classmethod
     def of(cls, net: NetConfig) -> ObservationFeatures:
         """The features a network config asks for."""
-        return cls(net.goal_frame_features, net.obstacle_order == "nearest", net.collision_features)
+        turning = net.collision_path == "turning"
+        return cls(net.goal_frame_features, net.obstacle_order == "nearest", net.collision_features, turning)
 
     @property
     def extra_dim(self) -> int:
@@ -198,5 +265,6 @@ class ObservationFeatures(nn.Module):
         if not (self.goal_frame or self.collision):
             return obs
         frame = goal_frame_features(obs)
-        parts = [obs] + [frame] * self.goal_frame + [collision_features(obs, frame)] * self.collision
+        parts = [obs] + [frame] * self.goal_frame
+        parts += [collision_features(obs, frame, self.turning)] * self.collision
         return torch.cat(parts, dim=-1)

@@ -169,3 +169,23 @@ def test_input_features_travel_in_every_format(
     assert ("append_collision_features(z" in source_text) == collision
     _, _, worst = c_format.write_c(policy, source, tmp_path / "fw/", obs)
     assert worst is not None and worst <= TOLERANCE
+
+
+def test_the_turning_collision_path_travels_in_onnx_and_torchscript_and_not_in_c(l2fc_observations, tmp_path):
+    """`--net.collision-path turning`: ONNX and TorchScript match PyTorch on real flights (which turn);
+    the C export refuses it with a clear error rather than compute the straight-line features."""
+    from curiofly.nets.obs_features import COLLISION_DIM, ObservationFeatures, turn_rate
+
+    width = 38 + COLLISION_DIM
+    net = SplitInputMLP(width, 28, 16, 4, out_std=1.0, generator=torch.Generator().manual_seed(2))
+    gen = torch.Generator().manual_seed(3)
+    mean, inv_std = torch.randn(width, generator=gen), torch.rand(width, generator=gen) + 0.5
+    features = ObservationFeatures(False, False, collision=True, turning=True)
+    policy = DeployablePolicy(net, mean, inv_std, 5.0, features).eval()
+    obs = l2fc_observations[:300]
+    assert (turn_rate(torch.as_tensor(obs)).abs() > 0.1).float().mean() > 0.2  # the arcs are exercised
+    source = PolicySource("test", "ppo", "l2fc", 1, 1)
+    assert onnx_format.write_onnx(policy, source, tmp_path / "p.onnx", obs) <= TOLERANCE
+    assert write_torchscript(policy, source, tmp_path / "p.pt", obs) <= TOLERANCE
+    with pytest.raises(ValueError, match="collision-path turning"):
+        c_format.c_sources(policy, source)

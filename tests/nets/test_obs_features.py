@@ -12,6 +12,7 @@ import pytest
 import torch
 
 from curiofly.envs import OBS_DIM, make_env
+from curiofly.nets.config import NetConfig
 from curiofly.nets.obs_features import (
     COLLISION_DIM,
     COLLISION_HORIZON,
@@ -217,3 +218,52 @@ def test_collision_features_when_hovering_and_in_the_module() -> None:
     torch.testing.assert_close(out[:, OBS_DIM + GOAL_FRAME_DIM :], collision_features(obs), atol=0, rtol=0)
     alone = ObservationFeatures(goal_frame=False, collision=True)(obs)
     torch.testing.assert_close(alone[:, OBS_DIM:], collision_features(obs), atol=0, rtol=0)
+
+
+def _flying_left_turn(obstacle_goal_frame: tuple[float, float]) -> torch.Tensor:
+    """At x = 5 m (the goal frame's x is world -x, its y world -y), level and facing the goal, at 2 m/s
+    forwards, gaining 1 m/s^2 to the left: a left turn at 0.5 rad/s on a circle of radius 4 m."""
+    obs = torch.zeros(38)
+    obs[0] = 5.0
+    obs[9:18] = torch.eye(3).flatten()
+    obs[3], obs[7] = 2.0, 0.01 * 1.0  # the change over one 0.01 s step
+    along, across = obstacle_goal_frame
+    obs[28:31] = torch.tensor([-along, -across, math.hypot(along, across)])
+    obs[31:34] = torch.tensor([-1.0, 9.0, math.hypot(1.0, 9.0)])  # far off to the right
+    obs[34:37] = torch.tensor([5.0, 0.0, 5.0])  # behind
+    return obs
+
+
+def test_the_turning_path_reaches_an_obstacle_on_the_arc_that_the_straight_line_misses() -> None:
+    radius, theta = 4.0, 1.0  # 1 rad round the circle: after 2.0 s at 0.5 rad/s
+    on_arc = (radius * math.sin(theta), radius * (1.0 - math.cos(theta)))
+    obs = _flying_left_turn(on_arc)
+    turning = collision_features(obs, turning=True).unflatten(-1, (3, 2))
+    straight = collision_features(obs).unflatten(-1, (3, 2))
+    assert turning[0].tolist() == pytest.approx([0.0, 2.0], abs=1e-4)  # a hit ahead, in 2 s
+    assert straight[0, 0].item() == pytest.approx(on_arc[1], abs=1e-4)  # the straight line passes 1.84 m off
+    mirrored = collision_features(_flying_left_turn((on_arc[0], -on_arc[1])), turning=True)
+    assert mirrored[0].item() > 1.5  # the same obstacle on the right: the left turn misses it
+
+
+def test_the_turning_path_without_a_turn_is_the_straight_line() -> None:
+    from curiofly.nets.obs_features import TURNING_STEP, turn_rate
+
+    obs = _flying_left_turn((3.0, 0.7))
+    obs[7] = 0.0  # no acceleration: no turn
+    assert turn_rate(obs).item() == 0.0
+    turning = collision_features(obs, turning=True).unflatten(-1, (3, 2))
+    straight = collision_features(obs).unflatten(-1, (3, 2))
+    torch.testing.assert_close(turning[:, 0], straight[:, 0], atol=1e-5, rtol=0)  # the sample hits t = 1.5
+    assert (turning[:, 1] - straight[:, 1]).abs().max() <= TURNING_STEP / 2 + 1e-6
+
+
+def test_the_turning_path_is_a_setting_of_the_collision_features() -> None:
+    features = ObservationFeatures.of(NetConfig(collision_features=True, collision_path="turning"))
+    assert features.turning and features.collision
+    obs = _flying_left_turn((3.0, 1.0)).expand(2, 38)
+    torch.testing.assert_close(features(obs)[:, 38:], collision_features(obs, turning=True), atol=0, rtol=0)
+    with pytest.raises(ValueError, match="collision_path 'turning' needs collision_features"):
+        NetConfig(collision_path="turning")
+    with pytest.raises(ValueError, match="collision_path must be"):
+        NetConfig(collision_features=True, collision_path="curved")  # type: ignore[arg-type]
