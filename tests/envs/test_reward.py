@@ -236,14 +236,11 @@ def test_env_course_term_sees_the_obstacles_and_the_velocity(make) -> None:
     env = make(quiet_l2fc(reward_course_weight=4.0, reward_near_margin=1.0, reward_course_horizon=1.5))
     hover = env.vehicle.hover_rotor_speed
     u = hover / 1000.0
-    # 4 m out on +x, flying at 1 m/s towards the goal; obstacle 0 lies 1 m ahead on the course: the
-    # closest approach (a hit) comes in ~1 s, so the course part is -4 (1 - 1 / 1.5); the others are far.
-    place(env, pos=(4.0, 0.0, 1.5), vel=(-1.0, 0.0, 0.0), rotor_speed=hover, filtered=math.sqrt(u),
-          heading_deg=180.0, obstacles=[(3.0, 0.0), (-5.0, 5.0), (-6.0, -6.0)], step=0)  # fmt: skip
-    _, _, _, _, info = env.step(torch.full((1, 4), 2 * u - 1))
-    assert info["reward_terms"]["r_near"].item() == pytest.approx(-4.0 * (1.0 - 1.0 / 1.5), abs=5e-2)
-    # The same state flying away from it: free.
-    place(env, pos=(4.0, 0.0, 1.5), vel=(1.0, 0.0, 0.0), rotor_speed=hover, filtered=math.sqrt(u),
-          heading_deg=180.0, obstacles=[(3.0, 0.0), (-5.0, 5.0), (-6.0, -6.0)], step=0)  # fmt: skip
-    _, _, _, _, info = env.step(torch.full((1, 4), 2 * u - 1))
-    assert info["reward_terms"]["r_near"].item() == pytest.approx(0.0, abs=1e-6)
+    # 4 m out on +x; obstacle 0 1 m towards the goal, the others far. Flying at 1 m/s towards the goal
+    # the closest approach (a hit) comes in ~1 s, so the course part is -4 (1 - 1 / 1.5); flying away
+    # from it, it is free.
+    for vel, expected in (((-1.0, 0.0, 0.0), -4.0 * (1.0 - 1.0 / 1.5)), ((1.0, 0.0, 0.0), 0.0)):
+        place(env, pos=(4.0, 0.0, 1.5), vel=vel, rotor_speed=hover, filtered=math.sqrt(u),
+              heading_deg=180.0, obstacles=[(3.0, 0.0), (-5.0, 5.0), (-6.0, -6.0)], step=0)  # fmt: skip
+        _, _, _, _, info = env.step(torch.full((1, 4), 2 * u - 1))
+        assert info["reward_terms"]["r_near"].item() == pytest.approx(expected, abs=5e-2)

@@ -68,22 +68,32 @@ def test_rerun_trains_nothing(ray_grid: Path, capsys: pytest.CaptureFixture[str]
     assert capsys.readouterr().out.count("finished") == 4
 
 
+def _grid_process(out: Path) -> subprocess.Popen:
+    """`curiofly grid` of the smoke spec into ``out`` as a real subprocess, 2 workers, its own session."""
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(ROOT), os.environ.get("PYTHONPATH", "")])}
+    cmd = [sys.executable, "-m", "curiofly.cli", "grid", str(SMOKE), "--out", str(out), "--workers", "2"]
+    return subprocess.Popen(cmd + ["--no-progress"], cwd=ROOT, env=env, start_new_session=True,
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)  # fmt: skip
+
+
+def _wait_for_checkpoints(proc: subprocess.Popen, cells: list, count: int) -> None:
+    """Until some cell has ``count`` checkpoints, while the grid still runs (at most 300 s)."""
+    deadline = time.monotonic() + 300
+    while max(len(checkpoint_paths(c.run_dir)) for c in cells) < count:
+        assert proc.poll() is None, "the grid ended before it could be stopped"
+        assert time.monotonic() < deadline, f"no cell with {count} checkpoint(s) within 300 s"
+        time.sleep(0.1)
+
+
 @pytest.fixture(scope="module")
 def killed_grid(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, dict[str, int], dict]:
     """The smoke grid in a real subprocess, SIGKILLed (with its workers) once a cell has 2 checkpoints,
     then rerun here. Returns (grid, checkpoints per cell at the kill, the rerun's outcomes)."""
     out = tmp_path_factory.mktemp("grid") / "smoke-killed"
     cells = load_spec(SMOKE).cells(out)
-    env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(ROOT), os.environ.get("PYTHONPATH", "")])}
-    cmd = [sys.executable, "-m", "curiofly.cli", "grid", str(SMOKE), "--out", str(out), "--workers", "2"]
-    proc = subprocess.Popen(cmd + ["--no-progress"], cwd=ROOT, env=env, start_new_session=True,
-                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)  # fmt: skip
-    deadline = time.monotonic() + 300
+    proc = _grid_process(out)
     try:
-        while max(len(checkpoint_paths(c.run_dir)) for c in cells) < 2:
-            assert proc.poll() is None, "the grid ended before it could be killed"
-            assert time.monotonic() < deadline, "no checkpoint within 300 s"
-            time.sleep(0.1)
+        _wait_for_checkpoints(proc, cells, 2)
     finally:
         try:
             os.killpg(proc.pid, signal.SIGKILL)  # the grid and its workers: a machine that went away
@@ -120,16 +130,9 @@ def _alive(pid: int) -> bool:
 def test_sigterm_to_the_grid_stops_its_workers_with_a_checkpoint(tmp_path: Path) -> None:
     out = tmp_path / "smoke-terminated"
     cells = load_spec(SMOKE).cells(out)
-    env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(ROOT), os.environ.get("PYTHONPATH", "")])}
-    cmd = [sys.executable, "-m", "curiofly.cli", "grid", str(SMOKE), "--out", str(out), "--workers", "2"]
-    proc = subprocess.Popen(cmd + ["--no-progress"], cwd=ROOT, env=env, start_new_session=True,
-                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)  # fmt: skip
-    deadline = time.monotonic() + 300
+    proc = _grid_process(out)
     try:
-        while max(len(checkpoint_paths(c.run_dir)) for c in cells) < 1:
-            assert proc.poll() is None, "the grid ended before it could be stopped"
-            assert time.monotonic() < deadline, "no checkpoint within 300 s"
-            time.sleep(0.1)
+        _wait_for_checkpoints(proc, cells, 1)
         workers = _children(proc.pid)
         assert workers, "no worker process found"
         proc.send_signal(signal.SIGTERM)  # the grid's process alone, as `kill PID` does
