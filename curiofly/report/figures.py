@@ -55,8 +55,16 @@ CURVE_FIGURES: dict[str, tuple[str, tuple[tuple[tuple[str, str], ...], ...]]] = 
 
 
 def arm_colours(arms: list[str]) -> dict[str, str]:
-    """One matplotlib colour per arm, the same in every figure."""
-    return {arm: f"C{i % 10}" for i, arm in enumerate(arms)}
+    """One matplotlib colour per arm, the same in every figure, no two alike: the default cycle for up
+    to 10 arms (C0-C9), tab20 for up to 20, evenly spaced colours of 'turbo' beyond."""
+    if len(arms) <= 10:
+        return {arm: f"C{i}" for i, arm in enumerate(arms)}
+    from matplotlib import colormaps
+    from matplotlib.colors import to_hex
+
+    if len(arms) <= 20:
+        return {arm: to_hex(colormaps["tab20"](i)) for i, arm in enumerate(arms)}
+    return {arm: to_hex(colormaps["turbo"](i / (len(arms) - 1))) for i, arm in enumerate(arms)}
 
 
 def save_figure(fig: Any, out_stem: Path) -> list[Path]:

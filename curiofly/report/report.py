@@ -5,7 +5,8 @@
 
 Final scores are each finished run's final evaluation (success rate and mean return of the
 deterministic policy on fresh episodes); the IQM of each arm with a 95 % stratified-bootstrap CI, the
-probability that PPO+HCM ('ppo-hcm' or ``--target``) beats each other arm on each score, performance
+probability that the target arm (``--target``; default 'ppo-hcm' where the grid has it, else the grid's
+first arm, e.g. the whole preset of an ablation) beats each other arm on each score, performance
 profiles of both scores, and IQM sample-efficiency curves of the training curves (success and return
 per iteration). SPEC §9's five figures (`curiofly.report.figures`) and a table of every run.
 """
@@ -325,10 +326,18 @@ def _markdown(grid: GridRuns, stats: dict, figures: dict[str, list[Path]], out_d
     return "\n".join(lines) + "\n"
 
 
+def default_target(arms: list[str]) -> str:
+    """The arm a report compares with the others unless told: 'ppo-hcm' (the paper's method) where the
+    grid has it, else the grid's first arm (an ablation's reference)."""
+    if not arms:
+        raise ValueError("the grid has no arms")
+    return "ppo-hcm" if "ppo-hcm" in arms else arms[0]
+
+
 def write_report(
     grid_dir: str | Path,
     out: str | Path = "",
-    target: str = "ppo-hcm",
+    target: str = "",
     reps: int = 2000,
     seed: int = 0,
     window: int = 5,
@@ -338,6 +347,7 @@ def write_report(
 
     matplotlib.use("Agg")
     grid = load_grid(grid_dir)
+    target = target or default_target(list(grid.arms))
     out_dir = Path(out) if out else Path(grid_dir) / "report"
     out_dir.mkdir(parents=True, exist_ok=True)
     colours = arm_colours(list(grid.arms))
@@ -371,7 +381,10 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("grid", help="a grid folder written by curiofly grid")
     parser.add_argument("--out", default="", help="report folder (default: GRID/report)")
     parser.add_argument(
-        "--target", default="ppo-hcm", help="the arm whose probability of improvement is reported"
+        "--target",
+        default="",
+        help="the arm whose probability of improvement over each other arm is reported, and whose flights "
+        "figure 5 shows (default: 'ppo-hcm' where the grid has it, else its first arm)",
     )
     parser.add_argument("--reps", type=int, default=2000, help="bootstrap replications")
     parser.add_argument("--seed", type=int, default=0, help="seed of the bootstraps")
