@@ -123,14 +123,16 @@ def _draw_stats(
                for a in arms}  # fmt: skip
         names = [f"IQM of final {s}" + (" rate" if s == "success" else "") for s in SCORES]
         label = {a: f"{a} (n={len(scores['success'][a])})" for a in arms}
+        # The figure is row_height x arms tall: ~0.5 in per arm, 1.5 in for two.
         fig, axes = plot_utils.plot_interval_estimates(
             {label[a]: v for a, v in points.items()}, {label[a]: v for a, v in cis.items()},
             metric_names=names, algorithms=[label[a] for a in arms],
             colors={label[a]: colours[a] for a in arms}, xlabel="", subfigure_width=4.5,
-            row_height=0.55 + 0.1 * len(arms), xlabel_y_coordinate=0.0,
+            row_height=0.5 + 0.5 / len(arms), xlabel_y_coordinate=0.0,
         )  # fmt: skip
         _readable(np.atleast_1d(axes))
-        fig.text(0.4, -0.35, "bar: 95 % stratified-bootstrap CI; line: IQM over runs (final evaluation)",
+        caption_y = -0.5 / fig.get_figheight()  # half an inch below the axes, however many arms
+        fig.text(0.4, caption_y, "bar: 95 % stratified-bootstrap CI; line: IQM over runs (final evaluation)",
                  ha="center", fontsize=9)  # fmt: skip
         paths += save_figure(fig, out_dir / "stats_iqm")
     poi = stats.get("probability_of_improvement", {})
