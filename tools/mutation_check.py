@@ -580,6 +580,38 @@ MUTATIONS: tuple[Mutation, ...] = (
         "--preset fast loses its collision-course features",
         ("tests/train/test_fast_preset.py", "tests/grid/test_spec.py"),
     ),
+    Mutation(
+        "course-cost-when-receding",
+        "curiofly/envs/reward.py",
+        "    soon = (1.0 - t / horizon).clamp(max=1.0) * (t > 0)",
+        "    soon = (1.0 - t / horizon).clamp(max=1.0)",
+        "the course cost also charges flying away from an obstacle",
+        ("tests/envs/test_reward.py",),
+    ),
+    Mutation(
+        "turn-rate-sign",
+        "curiofly/nets/obs_features.py",
+        "    cross = vel[..., 0] * acc[..., 1] - vel[..., 1] * acc[..., 0]",
+        "    cross = vel[..., 1] * acc[..., 0] - vel[..., 0] * acc[..., 1]",
+        "turning collision path: a left turn is predicted as a right turn",
+        ("tests/nets/test_obs_features.py",),
+    ),
+    Mutation(
+        "grid-sigterm-not-passed-on",
+        "curiofly/grid/backends.py",
+        "    previous = signal.signal(signal.SIGTERM, on_sigterm) if main_thread else None",
+        "    previous = signal.getsignal(signal.SIGTERM) if main_thread else None",
+        "a SIGTERM to the local grid leaves its workers training on",
+        ("tests/grid/test_grid_runs.py::test_sigterm_to_the_grid_stops_its_workers_with_a_checkpoint",),
+    ),
+    Mutation(
+        "report-default-target-last-arm",
+        "curiofly/report/report.py",
+        '    return "ppo-hcm" if "ppo-hcm" in arms else arms[0]',
+        '    return "ppo-hcm" if "ppo-hcm" in arms else arms[-1]',
+        "an ablation's report compares every arm with its last arm, not its whole preset",
+        ("tests/report/test_report.py",),
+    ),
 )
 
 
