@@ -152,6 +152,8 @@ def plot_comparison(run_dirs: list[str | Path], out: str | Path, window: int = 5
     groups = group_by_algo(runs)
     # A panel no run has data for (the intrinsic reward of runs without curiosity) is left out.
     panels = [(k, t) for k, t in PANELS if any(_band(g, k, 1) is not None for g in groups.values())]
+    if not panels:
+        raise ValueError("no run has ended an episode yet: nothing to plot")
     fig, axes = plt.subplots(1, len(panels), figsize=(5 * len(panels), 4), squeeze=False)
     for ax, (key, title) in zip(axes[0], panels, strict=True):
         for i, (algo, group) in enumerate(groups.items()):

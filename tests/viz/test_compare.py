@@ -78,3 +78,12 @@ def test_a_panel_without_data_is_left_out(tmp_path) -> None:
     hcm = write_run(tmp_path / "hcm0", "ppo-hcm", 0, [2.0] * 10, r_int=[0.1] * 10)
     path, _ = plot_comparison([*ppo, hcm], tmp_path / "both.png")
     assert _png_width(path) == 4 * 5 * 80
+
+
+def test_runs_that_never_ended_an_episode_give_a_clear_error(tmp_path) -> None:
+    run = tmp_path / "young"
+    run.mkdir()
+    (run / "config.json").write_text(json.dumps({"version": 2, "algo": {"kind": "ppo", "curiosity": None}}))
+    (run / "metrics.csv").write_text("iteration,env_steps,episode/return\n1,100,\n2,200,\n")
+    with pytest.raises(ValueError, match="no run has ended an episode yet"):
+        plot_comparison([run], tmp_path / "none.png")
