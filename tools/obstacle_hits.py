@@ -26,11 +26,11 @@ import sys
 import numpy as np
 import torch
 
+from curiofly.envs.observation import MAX_OBSTACLES, OBS_INDEX
 from curiofly.train.evaluate import build_eval_env, evaluate_policy, load_policy, scoring_config
 
 HIT_DISTANCE = 0.65  # m: SPEC §3, obstacle radius 0.25 + vehicle 0.40
 BLIND_DISTANCE = 8.0  # m: where a blinded obstacle seems to stand, behind the vehicle
-OBSTACLE_SLOTS = 28  # observation index of slot 0's (dx, dy, distance) (SPEC §3)
 CLEARANCE_BINS = ((0.35, 1.0), (1.0, 2.0), (2.0, 4.0), (4.0, float("inf")))  # m; spawns are >= 1 m away
 
 
@@ -97,7 +97,7 @@ def blinded(policy, slots: list[int]):
         obs = obs.clone()
         away = obs[:, 0:2] / obs[:, 0:2].norm(dim=1, keepdim=True).clamp(min=1e-3)  # from the goal (origin)
         for j in slots:
-            at = OBSTACLE_SLOTS + 3 * j
+            at = OBS_INDEX["obstacles"].start + 3 * j  # slot j's (dx, dy, distance)
             obs[:, at : at + 2] = BLIND_DISTANCE * away
             obs[:, at + 2] = BLIND_DISTANCE
         return policy(obs)
@@ -122,8 +122,8 @@ def main(argv: list[str] | None = None) -> int:
     try:
         slots = sorted({int(j) for j in args.blind.split(",") if j.strip()})
     except ValueError:
-        parser.error(f"--blind must be obstacle slots 0-2 separated by commas, got {args.blind!r}")
-    if any(j not in (0, 1, 2) for j in slots):
+        slots = [-1]
+    if any(not 0 <= j < MAX_OBSTACLES for j in slots):
         parser.error(f"--blind must be obstacle slots 0-2 separated by commas, got {args.blind!r}")
     torch.set_num_threads(1)
     cfg, policy, _ = load_policy(args.run)
