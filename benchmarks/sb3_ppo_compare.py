@@ -9,16 +9,21 @@ coefficient 1.0, observation normalisation clipped at 5. Differences SB3 cannot 
 global gradient norm (0.05) rather than each tensor's, standardises advantages per minibatch, learns its
 log-std, and clips actions to the Box before the env does.
 
-    .venv/bin/python benchmarks/sb3_ppo_compare.py --task l2fc --iterations 3 --json
+    .venv/bin/python benchmarks/sb3_ppo_compare.py --task l2fc --json
     .venv/bin/python benchmarks/sb3_ppo_compare.py --task l2fc --sb3-threads 2 --json  # SB3 best on 2 cores
 
-The last line (with --json) is ``{"curiofly_env_steps_per_s", "sb3_env_steps_per_s", "ratio", ...}``.
+Both trainers are built and warmed up once; then ``--rounds`` rounds each time one window of
+``--iterations`` per library, alternating which goes first, and the ratio is the median of the rounds'
+ratios (each compares two windows seconds apart, so a drift of the host's speed cancels). The last line
+(with --json) is ``{"curiofly_env_steps_per_s", "sb3_env_steps_per_s", "ratio", "round_ratios", ...}``
+(the rates: medians over the rounds).
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import statistics
 import time
 from typing import Any
 
@@ -29,7 +34,7 @@ from stable_baselines3 import PPO
 from stable_baselines3.common.vec_env import VecEnv, VecNormalize
 
 import curiofly.envs  # noqa: F401  (registers the Gymnasium ids)
-from curiofly.bench.train import bench_train
+from curiofly.bench.train import TrainBench
 
 ENV_IDS = {"l2fc": "curiofly/L2FC-v0", "hover": "curiofly/Hover-v0"}
 
@@ -75,53 +80,63 @@ class GymnasiumToSB3(VecEnv):
         return [False] * self.num_envs
 
 
-def bench_sb3(
-    task: str,
-    num_envs: int,
-    steps_per_env: int,
-    iterations: int,
-    warmup: int,
-    seed: int = 0,
-    epochs: int = 15,
-    minibatch_size: int = 512,
-    env_compile: bool = True,
-) -> dict:
-    """env-steps/s of SB3 PPO training (rollout + update) over ``iterations`` rollouts after ``warmup``."""
-    venv = gymnasium.make_vec(ENV_IDS[task], num_envs=num_envs, vectorization_mode="vector_entry_point",
-                              compile=env_compile)  # fmt: skip
-    env = VecNormalize(GymnasiumToSB3(venv), norm_obs=True, norm_reward=False, clip_obs=5.0)
-    model = PPO(
-        "MlpPolicy",
-        env,
-        n_steps=steps_per_env,
-        batch_size=minibatch_size,
-        n_epochs=epochs,
-        learning_rate=3e-4,
-        gamma=0.99,
-        gae_lambda=0.95,
-        clip_range=0.2,
-        ent_coef=0.01,
-        vf_coef=1.0,
-        max_grad_norm=0.05,
-        policy_kwargs={
-            "net_arch": {"pi": [256, 256], "vf": [256, 256]},
-            "activation_fn": torch.nn.Tanh,
-            "log_std_init": 0.0,
-        },
-        device="cpu",
-        seed=seed,
-        verbose=0,
-    )
-    rollout = num_envs * steps_per_env
-    t0 = time.perf_counter()
-    if warmup:
-        model.learn(total_timesteps=warmup * rollout)
-    warmup_s = time.perf_counter() - t0
-    t0 = time.perf_counter()
-    model.learn(total_timesteps=iterations * rollout, reset_num_timesteps=False)
-    total = time.perf_counter() - t0
-    return {"env_steps_per_s": iterations * rollout / total, "warmup_s": warmup_s,
-            "threads": torch.get_num_threads()}  # fmt: skip
+class SB3Bench:
+    """SB3's PPO on the batched env, built and warmed up once; `measure` times a window of iterations."""
+
+    def __init__(
+        self,
+        task: str,
+        num_envs: int,
+        steps_per_env: int,
+        warmup: int,
+        threads: int,
+        seed: int = 0,
+        epochs: int = 15,
+        minibatch_size: int = 512,
+        env_compile: bool = True,
+    ) -> None:
+        self.threads, self.rollout = threads, num_envs * steps_per_env
+        if threads:
+            torch.set_num_threads(threads)
+        venv = gymnasium.make_vec(ENV_IDS[task], num_envs=num_envs, vectorization_mode="vector_entry_point",
+                                  compile=env_compile)  # fmt: skip
+        env = VecNormalize(GymnasiumToSB3(venv), norm_obs=True, norm_reward=False, clip_obs=5.0)
+        self.model = PPO(
+            "MlpPolicy",
+            env,
+            n_steps=steps_per_env,
+            batch_size=minibatch_size,
+            n_epochs=epochs,
+            learning_rate=3e-4,
+            gamma=0.99,
+            gae_lambda=0.95,
+            clip_range=0.2,
+            ent_coef=0.01,
+            vf_coef=1.0,
+            max_grad_norm=0.05,
+            policy_kwargs={
+                "net_arch": {"pi": [256, 256], "vf": [256, 256]},
+                "activation_fn": torch.nn.Tanh,
+                "log_std_init": 0.0,
+            },
+            device="cpu",
+            seed=seed,
+            verbose=0,
+        )
+        t0 = time.perf_counter()
+        if warmup:
+            self.model.learn(total_timesteps=warmup * self.rollout)
+        self.warmup_s = time.perf_counter() - t0
+
+    def measure(self, iterations: int) -> dict:
+        """env-steps/s of ``iterations`` more rollouts + updates."""
+        if self.threads:
+            torch.set_num_threads(self.threads)
+        t0 = time.perf_counter()
+        self.model.learn(total_timesteps=iterations * self.rollout, reset_num_timesteps=False)
+        total = time.perf_counter() - t0
+        return {"env_steps_per_s": iterations * self.rollout / total, "warmup_s": self.warmup_s,
+                "threads": torch.get_num_threads()}  # fmt: skip
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -130,7 +145,17 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--task", choices=("l2fc", "hover"), default="l2fc")
     parser.add_argument("--num-envs", type=int, default=16)
     parser.add_argument("--steps-per-env", type=int, default=1024)
-    parser.add_argument("--iterations", type=int, default=3, help="timed rollouts + updates per library")
+    parser.add_argument(
+        "--iterations", type=int, default=1, help="timed rollouts + updates per library and round"
+    )
+    parser.add_argument(
+        "--rounds",
+        type=int,
+        default=5,
+        help="alternating timed windows per library (the ratio: their median)",
+    )
+    parser.add_argument("--no-peaks", dest="peaks", action="store_false",
+                        help="skip the matmul-peak probe after each of curiofly's windows")  # fmt: skip
     parser.add_argument("--warmup", type=int, default=1, help="untimed iterations first (env compile)")
     parser.add_argument(
         "--threads", type=int, default=1, help="torch threads for curiofly (0: torch default)"
@@ -145,38 +170,62 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--env-compile", choices=("on", "off"), default="on", help="torch.compile both envs")
     parser.add_argument("--json", action="store_true")
     args = parser.parse_args(argv)
+    if args.rounds < 1 or args.iterations < 1 or args.warmup < 0:
+        parser.error("--rounds and --iterations must be >= 1 and --warmup >= 0")
     sb3_threads = args.threads if args.sb3_threads is None else args.sb3_threads
     torch.set_flush_denormal(True)
-    ours = bench_train(
-        "ppo", args.task, args.num_envs, args.steps_per_env, args.iterations, args.warmup,
-        threads=args.threads, env_compile=args.env_compile, matmul_dtype=args.matmul_dtype,
-        epochs=args.epochs, minibatch_size=args.minibatch_size,
+    ours_bench = TrainBench(
+        "ppo", args.task, args.num_envs, args.steps_per_env, args.warmup, threads=args.threads,
+        env_compile=args.env_compile, matmul_dtype=args.matmul_dtype, epochs=args.epochs,
+        minibatch_size=args.minibatch_size,
     )  # fmt: skip
-    print(f"curiofly PPO   {ours['env_steps_per_s']:>8,.0f} env-steps/s  (threads={ours['threads']}, "
-          f"matmuls {ours['matmul_dtype']})", flush=True)  # fmt: skip
-    if sb3_threads:
-        torch.set_num_threads(sb3_threads)
-    sb3 = bench_sb3(args.task, args.num_envs, args.steps_per_env, args.iterations, args.warmup,
-                    epochs=args.epochs, minibatch_size=args.minibatch_size,
-                    env_compile=args.env_compile == "on")  # fmt: skip
-    print(
-        f"SB3 PPO        {sb3['env_steps_per_s']:>8,.0f} env-steps/s  (threads={sb3['threads']})", flush=True
-    )
-    ratio = ours["env_steps_per_s"] / sb3["env_steps_per_s"]
-    print(f"ratio          {ratio:>8.2f} x  (N={args.num_envs}, T={args.steps_per_env})")
+    sb3_bench = SB3Bench(args.task, args.num_envs, args.steps_per_env, args.warmup, sb3_threads,
+                         epochs=args.epochs, minibatch_size=args.minibatch_size,
+                         env_compile=args.env_compile == "on")  # fmt: skip
+    # Rounds alternate which library goes first (ABBA...), so that a host whose speed drifts -- this
+    # machine's matmul peak has moved 2x within minutes -- slows both alike; each round's ratio compares
+    # two windows seconds apart, and the figure is the median of the rounds' ratios.
+    ours_rounds: list[dict] = []
+    sb3_rounds: list[dict] = []
+    for r in range(args.rounds):
+        for which in ("ours", "sb3") if r % 2 == 0 else ("sb3", "ours"):
+            if which == "ours":
+                ours_rounds.append(ours_bench.measure(args.iterations, measure_peaks=args.peaks))
+            else:
+                sb3_rounds.append(sb3_bench.measure(args.iterations))
+        o, b = ours_rounds[-1]["env_steps_per_s"], sb3_rounds[-1]["env_steps_per_s"]
+        peak = ours_rounds[-1].get("peak_bfloat16_gflop_per_s") or ours_rounds[-1].get(
+            "peak_float32_gflop_per_s"
+        )
+        peak_text = f"  (matmul peak {peak:.0f} GFLOP/s)" if peak else ""
+        print(f"round {r + 1}/{args.rounds}: curiofly {o:>8,.0f}  SB3 {b:>8,.0f} env-steps/s  "
+              f"ratio {o / b:5.2f}{peak_text}", flush=True)  # fmt: skip
+    ours_rate = statistics.median(x["env_steps_per_s"] for x in ours_rounds)
+    sb3_rate = statistics.median(x["env_steps_per_s"] for x in sb3_rounds)
+    ratios = [
+        o["env_steps_per_s"] / b["env_steps_per_s"] for o, b in zip(ours_rounds, sb3_rounds, strict=True)
+    ]
+    ratio = statistics.median(ratios)
+    print(f"curiofly PPO   {ours_rate:>8,.0f} env-steps/s  (median; threads={ours_rounds[0]['threads']}, "
+          f"matmuls {ours_rounds[0]['matmul_dtype']})\n"
+          f"SB3 PPO        {sb3_rate:>8,.0f} env-steps/s  (median; threads={sb3_rounds[0]['threads']})\n"
+          f"ratio          {ratio:>8.2f} x  (median of {args.rounds} rounds' ratios, range "
+          f"{min(ratios):.2f}-{max(ratios):.2f}; N={args.num_envs}, T={args.steps_per_env})")  # fmt: skip
     if args.json:
         print(json.dumps({
-            "curiofly_env_steps_per_s": ours["env_steps_per_s"],
-            "sb3_env_steps_per_s": sb3["env_steps_per_s"],
+            "curiofly_env_steps_per_s": ours_rate,
+            "sb3_env_steps_per_s": sb3_rate,
             "ratio": ratio,
+            "round_ratios": ratios,
             "task": args.task,
             "num_envs": args.num_envs,
             "steps_per_env": args.steps_per_env,
             "iterations": args.iterations,
-            "threads": ours["threads"],
-            "sb3_threads": sb3["threads"],
-            "curiofly": ours,
-            "sb3": sb3,
+            "rounds": args.rounds,
+            "threads": ours_rounds[0]["threads"],
+            "sb3_threads": sb3_rounds[0]["threads"],
+            "curiofly": ours_rounds,
+            "sb3": sb3_rounds,
         }))  # fmt: skip
     return 0
 

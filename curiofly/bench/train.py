@@ -33,7 +33,7 @@ from curiofly.bench.machine import machine_info
 from curiofly.cli_parser import OneLineErrorParser
 from curiofly.curiosity.base import CuriosityBlock, CuriosityModule
 
-__all__ = ["ZeroCuriosity", "bench_train", "main", "matmul_peaks", "update_flops"]
+__all__ = ["TrainBench", "ZeroCuriosity", "bench_train", "main", "matmul_peaks", "update_flops"]
 
 
 class ZeroCuriosity(CuriosityModule):
@@ -117,109 +117,152 @@ def bench_train(
     ``background`` ('off' | 'exact' | 'overlap'; None: the config's default) sets HCM's background
     training.
     """
-    from curiofly.curiosity.config import HCMConfig
-    from curiofly.runtime import configure_process
-    from curiofly.train.config import PPOAlgo
-    from curiofly.train.presets import preset_config
-    from curiofly.train.trainer import Trainer
+    bench = TrainBench(algo, task, num_envs, steps_per_env, warmup, heads, threads, env_compile, device,
+                       seed, matmul_dtype, within_episodes, background, epochs, minibatch_size,
+                       compile_update)  # fmt: skip
+    return bench.measure(iterations, measure_peaks=measure_peaks)
 
-    base = preset_config("paper", algo, task)
-    p = base.algo
-    assert isinstance(p, PPOAlgo)
-    curiosity_config = p.curiosity
-    if isinstance(curiosity_config, HCMConfig):
-        curiosity_config = dataclasses.replace(
-            curiosity_config, cross_episodes=curiosity_config.cross_episodes or not within_episodes
+
+class TrainBench:
+    """A warmed-up `Trainer` on the paper's configuration whose iterations can be timed window by window.
+
+    `bench_train` times one window; a side-by-side comparison (``benchmarks/sb3_ppo_compare.py
+    --rounds``) alternates windows of this and another library's trainer, so that a host whose speed
+    drifts slows both alike. Arguments: as `bench_train`'s.
+    """
+
+    def __init__(
+        self,
+        algo: Literal["ppo", "ppo-icm", "ppo-hcm"] = "ppo",
+        task: Literal["l2fc", "hover"] = "l2fc",
+        num_envs: int = 16,
+        steps_per_env: int = 1024,
+        warmup: int = 1,
+        heads: int = 1,
+        threads: int = 1,
+        env_compile: Literal["on", "off", "auto"] = "on",
+        device: str = "cpu",
+        seed: int = 0,
+        matmul_dtype: Literal["auto", "float32", "bfloat16"] = "auto",
+        within_episodes: bool = False,
+        background: Literal["off", "exact", "overlap"] | None = None,
+        epochs: int | None = None,
+        minibatch_size: int | None = None,
+        compile_update: bool = False,
+    ) -> None:
+        from curiofly.curiosity.config import HCMConfig
+        from curiofly.runtime import configure_process
+        from curiofly.train.config import PPOAlgo
+        from curiofly.train.presets import preset_config
+        from curiofly.train.trainer import Trainer
+
+        base = preset_config("paper", algo, task)
+        p = base.algo
+        assert isinstance(p, PPOAlgo)
+        curiosity_config = p.curiosity
+        if isinstance(curiosity_config, HCMConfig):
+            curiosity_config = dataclasses.replace(
+                curiosity_config, cross_episodes=curiosity_config.cross_episodes or not within_episodes
+            )
+            if background is not None:
+                curiosity_config = dataclasses.replace(curiosity_config, background_training=background)
+        ppo_algo = dataclasses.replace(
+            p,
+            curiosity=curiosity_config,
+            steps_per_env=steps_per_env,
+            net=dataclasses.replace(p.net, matmul_dtype=matmul_dtype),
+            ppo=dataclasses.replace(
+                p.ppo,
+                epochs=p.ppo.epochs if epochs is None else epochs,
+                minibatch_size=p.ppo.minibatch_size if minibatch_size is None else minibatch_size,
+                compile_update=compile_update,
+            ),
         )
-        if background is not None:
-            curiosity_config = dataclasses.replace(curiosity_config, background_training=background)
-    ppo_algo = dataclasses.replace(
-        p,
-        curiosity=curiosity_config,
-        steps_per_env=steps_per_env,
-        net=dataclasses.replace(p.net, matmul_dtype=matmul_dtype),
-        ppo=dataclasses.replace(
-            p.ppo,
-            epochs=p.ppo.epochs if epochs is None else epochs,
-            minibatch_size=p.ppo.minibatch_size if minibatch_size is None else minibatch_size,
-            compile_update=compile_update,
-        ),
-    )
-    cfg = dataclasses.replace(
-        base,
-        algo=ppo_algo,
-        num_envs=num_envs,
-        threads=threads,
-        env_compile=env_compile,
-        device=device,
-        seed=seed,
-    )
-    configure_process(cfg.threads, cfg.flush_denormal, cfg.device)
-    curiosity = (lambda env: ZeroCuriosity()) if curiosity_config is None and heads == 2 else None  # noqa: E731
-    heads = 1 if curiosity is None and curiosity_config is None else 2
-    period = 1 if curiosity_config is None else curiosity_config.train_every
-    iterations = -(-iterations // period) * period
-    if period > 1:  # the window starts just after an update that trains: warm-up of 1 + k x period updates
-        warmup = 1 + -(-max(warmup - 1, 0) // period) * period
-    trainer = Trainer(cfg, curiosity=curiosity)
-    t0 = time.perf_counter()
-    for _ in range(warmup):
-        trainer.iterate()
-    warmup_s = time.perf_counter() - t0
-    rollout = update = curious = 0.0
-    trainings, centres = 0.0, []
-    t0 = time.perf_counter()
-    for _ in range(iterations):
-        m = trainer.iterate()
-        rollout += m["time/rollout_s"]
-        update += m["time/update_s"]
-        curious += m["time/curiosity_s"]
-        trainings += m.get("curiosity/trained", 0.0)
-        if "curiosity/centre_fraction" in m:
-            centres.append(m["curiosity/centre_fraction"])
-    total = time.perf_counter() - t0
-    if trainer.curiosity is not None:
-        trainer.curiosity.wait()
-    rollout_size = cfg.num_envs * ppo_algo.steps_per_env
-    steps = iterations * rollout_size
-    net = ppo_algo.net
-    flops = update_flops(rollout_size, ppo_algo.ppo.epochs, heads, hidden=net.hidden, split=net.split)
-    mm_dtype = trainer.model.policy.matmul_dtype or torch.float32
-    peaks = matmul_peaks(device) if measure_peaks else {}
-    return {
-        "env_steps_per_s": steps / total,
-        "algo": algo,
-        "task": task,
-        "heads": heads,
-        "num_envs": num_envs,
-        "steps_per_env": steps_per_env,
-        "rollout_size": rollout_size,
-        "epochs": ppo_algo.ppo.epochs,
-        "minibatch_size": ppo_algo.ppo.minibatch_size,
-        "iterations": iterations,
-        "rollout_s_per_iter": rollout / iterations,
-        "update_s_per_iter": update / iterations,
-        "curiosity_s_per_iter": curious / iterations,
-        "curiosity_trainings": trainings,
-        "centre_fraction": sum(centres) / len(centres) if centres else None,
-        "background_training": curiosity_config.background_training
-        if isinstance(curiosity_config, HCMConfig)
-        else None,
-        "rollout_env_steps_per_s": steps / rollout,
-        "update_gflop_per_iter": flops / 1e9,
-        "update_gflop_per_s": flops * iterations / update / 1e9,
-        "warmup_s": warmup_s,
-        "env_compiled": bool(getattr(trainer.env, "compiled", False)),
-        "threads": torch.get_num_threads(),
-        "device": device,
-        "matmul_dtype": str(mm_dtype).removeprefix("torch."),
-        "compile_update": compile_update,
-        # The update's rate is counted against the peak of its second-layer dtype (90 % of its FLOPs).
-        "update_peak_gflop_per_s": peaks.get(str(mm_dtype).removeprefix("torch.")),
-        "peak_float32_gflop_per_s": peaks.get("float32"),
-        "peak_bfloat16_gflop_per_s": peaks.get("bfloat16"),
-        **machine_info(),
-    }
+        cfg = dataclasses.replace(
+            base,
+            algo=ppo_algo,
+            num_envs=num_envs,
+            threads=threads,
+            env_compile=env_compile,
+            device=device,
+            seed=seed,
+        )
+        self.cfg, self.algo, self.ppo_algo = cfg, algo, ppo_algo
+        self.background = (
+            curiosity_config.background_training if isinstance(curiosity_config, HCMConfig) else None
+        )
+        configure_process(cfg.threads, cfg.flush_denormal, cfg.device)
+        curiosity = (lambda env: ZeroCuriosity()) if curiosity_config is None and heads == 2 else None  # noqa: E731
+        self.heads = 1 if curiosity is None and curiosity_config is None else 2
+        self.period = 1 if curiosity_config is None else curiosity_config.train_every
+        if self.period > 1:  # windows start just after an update that trains: warm-up of 1 + k x period
+            warmup = 1 + -(-max(warmup - 1, 0) // self.period) * self.period
+        self.trainer = Trainer(cfg, curiosity=curiosity)
+        t0 = time.perf_counter()
+        for _ in range(warmup):
+            self.trainer.iterate()
+        self.warmup_s = time.perf_counter() - t0
+
+    def measure(self, iterations: int, measure_peaks: bool = True) -> dict[str, Any]:
+        """Time ``iterations`` more iterations (rounded up to whole curiosity training periods)."""
+        cfg, ppo_algo, trainer = self.cfg, self.ppo_algo, self.trainer
+        if cfg.threads > 0:  # another library's window in between may have set its own
+            torch.set_num_threads(cfg.threads)
+        iterations = -(-iterations // self.period) * self.period
+        rollout = update = curious = 0.0
+        trainings, centres = 0.0, []
+        t0 = time.perf_counter()
+        for _ in range(iterations):
+            m = trainer.iterate()
+            rollout += m["time/rollout_s"]
+            update += m["time/update_s"]
+            curious += m["time/curiosity_s"]
+            trainings += m.get("curiosity/trained", 0.0)
+            if "curiosity/centre_fraction" in m:
+                centres.append(m["curiosity/centre_fraction"])
+        total = time.perf_counter() - t0
+        if trainer.curiosity is not None:
+            trainer.curiosity.wait()
+        rollout_size = cfg.num_envs * ppo_algo.steps_per_env
+        steps = iterations * rollout_size
+        net = ppo_algo.net
+        flops = update_flops(
+            rollout_size, ppo_algo.ppo.epochs, self.heads, hidden=net.hidden, split=net.split
+        )
+        mm_dtype = trainer.model.policy.matmul_dtype or torch.float32
+        peaks = matmul_peaks(cfg.device) if measure_peaks else {}
+        return {
+            "env_steps_per_s": steps / total,
+            "algo": self.algo,
+            "task": cfg.task_name,
+            "heads": self.heads,
+            "num_envs": cfg.num_envs,
+            "steps_per_env": ppo_algo.steps_per_env,
+            "rollout_size": rollout_size,
+            "epochs": ppo_algo.ppo.epochs,
+            "minibatch_size": ppo_algo.ppo.minibatch_size,
+            "iterations": iterations,
+            "rollout_s_per_iter": rollout / iterations,
+            "update_s_per_iter": update / iterations,
+            "curiosity_s_per_iter": curious / iterations,
+            "curiosity_trainings": trainings,
+            "centre_fraction": sum(centres) / len(centres) if centres else None,
+            "background_training": self.background,
+            "rollout_env_steps_per_s": steps / rollout,
+            "update_gflop_per_iter": flops / 1e9,
+            "update_gflop_per_s": flops * iterations / update / 1e9,
+            "warmup_s": self.warmup_s,
+            "env_compiled": bool(getattr(trainer.env, "compiled", False)),
+            "threads": torch.get_num_threads(),
+            "device": cfg.device,
+            "matmul_dtype": str(mm_dtype).removeprefix("torch."),
+            "compile_update": ppo_algo.ppo.compile_update,
+            # The update's rate is counted against the peak of its second-layer dtype (90 % of its FLOPs).
+            "update_peak_gflop_per_s": peaks.get(str(mm_dtype).removeprefix("torch.")),
+            "peak_float32_gflop_per_s": peaks.get("float32"),
+            "peak_bfloat16_gflop_per_s": peaks.get("bfloat16"),
+            **machine_info(),
+        }
 
 
 def main(argv: list[str] | None = None) -> int:

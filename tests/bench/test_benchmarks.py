@@ -19,6 +19,9 @@ TINY_ARGS = {
         "64",
         "--iterations",
         "1",
+        "--rounds",
+        "2",
+        "--no-peaks",
         "--warmup",
         "0",
         "--epochs",
@@ -85,3 +88,18 @@ def test_benchmark_runs_at_tiny_size(script, capsys):
     _load(BENCHMARKS / script).main(TINY_ARGS[script])
     last = capsys.readouterr().out.strip().splitlines()[-1]
     json.loads(last)  # each script ends with one JSON line
+
+
+def test_sb3_compare_alternates_rounds_and_reports_the_median_ratio(capsys):
+    """Each round times both libraries; the ratio is the median of the rounds' own ratios."""
+    _load(BENCHMARKS / "sb3_ppo_compare.py").main(TINY_ARGS["sb3_ppo_compare.py"])
+    out = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert len(out["curiofly"]) == len(out["sb3"]) == len(out["round_ratios"]) == 2
+    ratios = [o["env_steps_per_s"] / b["env_steps_per_s"] for o, b in zip(out["curiofly"], out["sb3"])]
+    assert out["round_ratios"] == pytest.approx(ratios)
+    assert out["ratio"] == pytest.approx(sum(ratios) / 2)  # the median of two
+
+
+def test_sb3_compare_rejects_zero_rounds():
+    with pytest.raises(SystemExit):
+        _load(BENCHMARKS / "sb3_ppo_compare.py").main(["--rounds", "0"])
