@@ -338,6 +338,13 @@ class TaskConfig:
     """r_att = -(|roll| + |pitch| + |yaw error|) / divisor, with the angles in degrees."""
     reward_yaw_weight: float = ranged(1.0, "[0, inf)")
     """r_yaw = -weight |yaw error| (rad)."""
+    reward_yaw_radius: float | None = ranged(None, "(0, inf)")
+    """With a value R (m): the yaw error costs (r_yaw and r_att's |yaw error| part) fully within R of the
+    goal (XY distance) and fade linearly to nothing at 2 R, so that a vehicle far from the goal is not
+    paid to make its yaw turn at once. The fast preset's flights that spawn facing away from the goal
+    (|e_psi| > 90 deg) turn within ~1 s, drifting 0.6 m meanwhile, and hit obstacles three times as
+    often as the others (docs/results.md). The success rule still needs |e_psi| < 0.1 in the goal region.
+    None (default): everywhere, as the paper."""
     reward_lin_vel_weight: float = ranged(0.3, "(-inf, inf)")
     """r_vel includes +weight ||v|| (the authors' code rewards motion) [choice: as the code]."""
     reward_ang_vel_weight: float = ranged(0.06, "(-inf, inf)")

@@ -8,7 +8,8 @@ offset from it by U([-2, 2]^2)), where it stood relative to the spawn (along the
 across it), and the horizontal speed at the hit. Per obstacle slot: how often it stands in the way (the
 straight spawn-goal segment passes within the hit distance of it; always for obstacle 0) and how often it
 is hit when it does and when it does not. Per flight: the hit and success rates binned by the
-clearance of the nearest obstacle at the spawn (its XY distance minus the 0.65 m hit distance). The last
+clearance of the nearest obstacle at the spawn (its XY distance minus the 0.65 m hit distance), by the
+yaw error at the spawn (the turn the vehicle must make), and for ground and air spawns. The last
 line (with --json) is one JSON object of the same figures.
 
 ``--blind 1,2`` asks whether the policy reacts to where obstacles stand: the policy sees the named slots
@@ -32,6 +33,8 @@ from curiofly.train.evaluate import build_eval_env, evaluate_policy, load_policy
 HIT_DISTANCE = 0.65  # m: SPEC §3, obstacle radius 0.25 + vehicle 0.40
 BLIND_DISTANCE = 8.0  # m: where a blinded obstacle seems to stand, behind the vehicle
 CLEARANCE_BINS = ((0.35, 1.0), (1.0, 2.0), (2.0, 4.0), (4.0, float("inf")))  # m; spawns are >= 1 m away
+YAW_ERROR_BINS = ((0.0, 45.0), (45.0, 90.0), (90.0, 135.0), (135.0, 180.01))  # deg, |e_psi| at the spawn
+GROUND_SPAWN_Z = 0.2  # m: SPEC §3's ground spawns are at 0.1 m, air spawns at >= 0.1 m (rarely this low)
 
 
 def analyse(trajectories: dict[str, np.ndarray]) -> dict[str, object]:
@@ -57,18 +60,16 @@ def analyse(trajectories: dict[str, np.ndarray]) -> dict[str, object]:
     def quartiles(values: np.ndarray) -> list[float]:
         return [round(float(v), 2) for v in np.percentile(values, [25, 50, 75])] if len(values) else []
 
-    bins = []
-    for lo, hi in CLEARANCE_BINS:
-        m = (clearance >= lo) & (clearance < hi)
-        rates = (float(hit[m].mean()), float(success[m].mean())) if m.any() else (float("nan"),) * 2
-        bins.append(
-            {
-                "clearance_m": [lo, hi if np.isfinite(hi) else None],
-                "flights": int(m.sum()),
-                "hit_rate": rates[0],
-                "success_rate": rates[1],
-            }
-        )
+    def binned(values: np.ndarray, edges: tuple[tuple[float, float], ...], name: str) -> list[dict]:
+        rows = []
+        for lo, hi in edges:
+            m = (values >= lo) & (values < hi)
+            rows.append({name: [lo, hi if np.isfinite(hi) else None], "flights": int(m.sum()),
+                         "hit_rate": _rate(hit[m]), "success_rate": _rate(success[m])})  # fmt: skip
+        return rows
+
+    spawn_yaw_error = np.degrees(np.abs(trajectories["yaw_error"][:, 0]))
+    ground = pos[:, 0, 2] < GROUND_SPAWN_Z
     return {
         "flights": len(lengths),
         "hits": int(hit.sum()),
@@ -77,7 +78,17 @@ def analyse(trajectories: dict[str, np.ndarray]) -> dict[str, object]:
         "hit_obstacle_along_m_quartiles": quartiles(along[flights, which][hit]),
         "hit_obstacle_across_m_quartiles": quartiles(across[flights, which][hit]),
         "hit_speed_m_s_quartiles": quartiles(speed[hit]),
-        "by_spawn_clearance": bins,
+        "by_spawn_clearance": binned(clearance, CLEARANCE_BINS, "clearance_m"),
+        "by_spawn_yaw_error": binned(spawn_yaw_error, YAW_ERROR_BINS, "yaw_error_deg"),
+        "by_spawn_height": [
+            {
+                "spawn": where,
+                "flights": int(m.sum()),
+                "hit_rate": _rate(hit[m]),
+                "success_rate": _rate(success[m]),
+            }
+            for where, m in (("ground", ground), ("air", ~ground))
+        ],
         "by_obstacle": [
             {
                 "obstacle": j,
@@ -136,11 +147,18 @@ def main(argv: list[str] | None = None) -> int:
     figures["success_rate"] = result.summary["success_rate"]
     figures["obstacle_hit_rate"] = result.summary["obstacle_hit_rate"]
     for key, value in figures.items():
-        if key not in ("by_spawn_clearance", "by_obstacle"):
+        if not key.startswith("by_"):
             print(f"{key:34s} {value}")
     for row in figures["by_spawn_clearance"]:  # type: ignore[attr-defined]
         lo, hi = row["clearance_m"]
         print(f"  nearest obstacle clearance at spawn [{lo}, {hi or 'inf'}) m: {row['flights']:4d} flights, "
+              f"hit {row['hit_rate']:.2f}, success {row['success_rate']:.2f}")  # fmt: skip
+    for row in figures["by_spawn_yaw_error"]:  # type: ignore[attr-defined]
+        lo, hi = row["yaw_error_deg"]
+        print(f"  |yaw error| at spawn [{lo:.0f}, {hi:.0f}) deg:       {row['flights']:4d} flights, "
+              f"hit {row['hit_rate']:.2f}, success {row['success_rate']:.2f}")  # fmt: skip
+    for row in figures["by_spawn_height"]:  # type: ignore[attr-defined]
+        print(f"  {row['spawn']} spawns:                          {row['flights']:4d} flights, "
               f"hit {row['hit_rate']:.2f}, success {row['success_rate']:.2f}")  # fmt: skip
     for row in figures["by_obstacle"]:  # type: ignore[attr-defined]
         rates = f"hit then {row['hit_rate_in_the_way']:.2f}, otherwise {row['hit_rate_not_in_the_way']:.2f}"

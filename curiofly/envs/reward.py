@@ -110,6 +110,9 @@ def reward_terms(
     r_pos = (p_x + p_y + p_z) / 3.0
 
     abs_yaw = yaw_err.abs()
+    if cfg.reward_yaw_radius is not None:  # the yaw cost fades from R to 2 R away from the goal
+        goal_dist = (pos[:, :2] - pos.new_tensor(goal[:2])).norm(dim=-1)
+        abs_yaw = abs_yaw * (2.0 - goal_dist / cfg.reward_yaw_radius).clamp(0.0, 1.0)
     to_deg = 180.0 / math.pi
     r_att = -(roll.abs() + pitch.abs() + abs_yaw) * to_deg / cfg.reward_att_deg_divisor
     r_yaw = -cfg.reward_yaw_weight * abs_yaw

@@ -183,6 +183,21 @@ def test_across_speed_term_costs_the_horizontal_speed_across_the_line_to_the_goa
     assert alone.r_prog.tolist() == pytest.approx([0.0, -0.5, 0.0, -0.5], abs=1e-6)  # on without progress
 
 
+def test_yaw_radius_fades_the_yaw_costs_from_r_to_2r_away_from_the_goal() -> None:
+    cfg = L2FCConfig(reward_yaw_radius=2.0)
+    pos = torch.tensor(
+        [[1.2, 1.6, 1.5], [3.0, 0.0, 1.5], [0.0, -4.0, 1.5], [6.0, 0.0, 1.5]]
+    )  # d = 2, 3, 4, 6
+    roll, yaw_err = torch.full((4,), math.radians(10.0)), torch.full((4,), math.radians(50.0))
+    z4, z43 = torch.zeros(4), torch.zeros(4, 3)
+    r = reward_terms(pos, roll, z4, yaw_err, z43, z43, z4 + 3, z4 + 3, cfg)
+    gate = torch.tensor([1.0, 0.5, 0.0, 0.0])  # full within R, half way at 1.5 R, none from 2 R
+    assert r.r_yaw.tolist() == pytest.approx((-math.radians(50.0) * gate).tolist(), abs=1e-6)
+    assert r.r_att.tolist() == pytest.approx((-(10.0 + 50.0 * gate) / 25.0).tolist(), abs=1e-5)  # roll stays
+    paper = reward_terms(pos, roll, z4, yaw_err, z43, z43, z4 + 3, z4 + 3, CFG)
+    assert paper.r_yaw.tolist() == pytest.approx([-math.radians(50.0)] * 4)  # off by default: everywhere
+
+
 def test_takeoff_term_pays_the_mean_command_only_at_or_below_the_ground_altitude() -> None:
     cfg = L2FCConfig(reward_takeoff_weight=4.0)
     pos = torch.tensor([[0.0, 0.0, 0.1], [0.0, 0.0, 0.2], [0.0, 0.0, 0.25], [0.0, 0.0, 0.1]])

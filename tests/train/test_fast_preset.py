@@ -18,7 +18,7 @@ from .test_authors_preset import SAC_TINY, TINY, TINY_CURIOSITY
 
 SHAPING_FIELDS = {
     "reward_lin_vel_weight", "reward_ang_vel_weight", "success_reward", "crash_reward",
-    "reward_pos_scale", "reward_att_deg_divisor", "reward_yaw_weight",
+    "reward_pos_scale", "reward_att_deg_divisor", "reward_yaw_weight", "reward_yaw_radius",
     "reward_progress_xy_weight", "reward_progress_z_weight", "reward_near_weight", "reward_near_margin",
     "reward_takeoff_weight", "reward_course_weight", "reward_course_horizon",
 }  # fmt: skip
