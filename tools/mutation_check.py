@@ -517,6 +517,14 @@ MUTATIONS: tuple[Mutation, ...] = (
         ("tests/envs/test_reward.py",),
     ),
     Mutation(
+        "yaw-radius-fades-from-zero",
+        "curiofly/envs/reward.py",
+        "        abs_yaw = abs_yaw * (2.0 - goal_dist / cfg.reward_yaw_radius).clamp(0.0, 1.0)",
+        "        abs_yaw = abs_yaw * (1.0 - goal_dist / cfg.reward_yaw_radius).clamp(0.0, 1.0)",
+        "the yaw costs fade from the goal itself to R, not from R to 2 R",
+        ("tests/envs/test_reward.py",),
+    ),
+    Mutation(
         "crash-rate-over-all-episodes",
         "curiofly/storage/episode_stats.py",
         "(code.unsqueeze(-1) == codes) & done.unsqueeze(-1)",
