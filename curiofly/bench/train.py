@@ -117,9 +117,10 @@ def bench_train(
     ``background`` ('off' | 'exact' | 'overlap'; None: the config's default) sets HCM's background
     training.
     """
-    bench = TrainBench(algo, task, num_envs, steps_per_env, warmup, heads, threads, env_compile, device,
-                       seed, matmul_dtype, within_episodes, background, epochs, minibatch_size,
-                       compile_update)  # fmt: skip
+    bench = TrainBench(algo, task, num_envs, steps_per_env, warmup=warmup, heads=heads, threads=threads,
+                       env_compile=env_compile, device=device, seed=seed, matmul_dtype=matmul_dtype,
+                       within_episodes=within_episodes, background=background, epochs=epochs,
+                       minibatch_size=minibatch_size, compile_update=compile_update)  # fmt: skip
     return bench.measure(iterations, measure_peaks=measure_peaks)
 
 
