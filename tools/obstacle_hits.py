@@ -34,11 +34,12 @@ HIT_DISTANCE = 0.65  # m: SPEC §3, obstacle radius 0.25 + vehicle 0.40
 BLIND_DISTANCE = 8.0  # m: where a blinded obstacle seems to stand, behind the vehicle
 CLEARANCE_BINS = ((0.35, 1.0), (1.0, 2.0), (2.0, 4.0), (4.0, float("inf")))  # m; spawns are >= 1 m away
 YAW_ERROR_BINS = ((0.0, 45.0), (45.0, 90.0), (90.0, 135.0), (135.0, 180.01))  # deg, |e_psi| at the spawn
-GROUND_SPAWN_Z = 0.2  # m: SPEC §3's ground spawns are at 0.1 m, air spawns at >= 0.1 m (rarely this low)
 
 
-def analyse(trajectories: dict[str, np.ndarray]) -> dict[str, object]:
-    """The figures of the module docstring from `evaluate_policy`'s trajectories (one per episode)."""
+def analyse(trajectories: dict[str, np.ndarray], ground_spawn_z: float = 0.1) -> dict[str, object]:
+    """The figures of the module docstring from `evaluate_policy`'s trajectories (one per episode);
+    a flight that starts at ``ground_spawn_z`` (the task's, SPEC §3: 0.1 m) is a ground spawn (an air
+    spawn at exactly that height has probability 0)."""
     pos, obstacles, lengths = trajectories["positions"], trajectories["obstacles"], trajectories["lengths"]
     hit, success = trajectories["obstacle_hit"], trajectories["success"]
     flights = np.arange(len(lengths))
@@ -69,7 +70,7 @@ def analyse(trajectories: dict[str, np.ndarray]) -> dict[str, object]:
         return rows
 
     spawn_yaw_error = np.degrees(np.abs(trajectories["yaw_error"][:, 0]))
-    ground = pos[:, 0, 2] < GROUND_SPAWN_Z
+    ground = np.abs(pos[:, 0, 2] - ground_spawn_z) < 1e-4
     return {
         "flights": len(lengths),
         "hits": int(hit.sum()),
@@ -143,7 +144,7 @@ def main(argv: list[str] | None = None) -> int:
     if slots:
         policy = blinded(policy, slots)
     result = evaluate_policy(policy, env, args.episodes, trajectories=args.episodes, seed=args.seed)
-    figures = analyse(result.trajectories)
+    figures = analyse(result.trajectories, getattr(cfg.task, "ground_spawn_z", 0.1))  # Hover: none
     figures["success_rate"] = result.summary["success_rate"]
     figures["obstacle_hit_rate"] = result.summary["obstacle_hit_rate"]
     for key, value in figures.items():

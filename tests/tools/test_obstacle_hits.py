@@ -24,12 +24,14 @@ def load_tool():
 def _flights() -> dict[str, np.ndarray]:
     """Two flights from (10, 0) towards the goal at the origin along -x at 2 m/s (0.02 m per step).
 
-    Flight 0 hits obstacle 1, which stands 3 m ahead and 0.5 m across: it ends 0.6 m short of it.
-    Flight 1 arrives; its nearest obstacle at the spawn is 5 m away."""
+    Flight 0 hits obstacle 1, which stands 3 m ahead and 0.5 m across: it ends 0.6 m short of it; it
+    spawned in the air facing 100 deg away from the goal. Flight 1 arrives; its nearest obstacle at the
+    spawn is 5 m away, it spawned on the ground facing 10 deg away."""
     steps = 400
     x = 10.0 - 0.02 * np.arange(steps)
     pos = np.zeros((2, steps, 3), np.float32)
     pos[:, :, 0], pos[:, :, 2] = x, 1.5
+    pos[1, 0, 2] = 0.1  # a ground spawn
     hit_at = int(round((10.0 - (7.0 + np.sqrt(0.6**2 - 0.5**2))) / 0.02))  # 0.6 m from (7, 0.5)
     pos[0, hit_at + 1 :] = np.nan
     obstacles = np.array([[[5.0, 0.0], [7.0, 0.5], [6.0, -1.8]], [[5.0, 0.0], [4.0, 1.0], [3.0, -1.0]]])
@@ -39,6 +41,7 @@ def _flights() -> dict[str, np.ndarray]:
         "lengths": np.array([hit_at + 1, steps]),
         "obstacle_hit": np.array([True, False]),
         "success": np.array([False, True]),
+        "yaw_error": np.radians(np.array([[-100.0] * steps, [10.0] * steps], np.float32)),
     }
 
 
@@ -55,6 +58,13 @@ def test_a_hit_is_placed_against_the_layout_it_started_from():
     assert near["flights"] == 1 and near["hit_rate"] == 1.0 and near["success_rate"] == 0.0
     far = bins[(4.0, None)]  # flight 1: 5 m - 0.65 m
     assert far["flights"] == 1 and far["success_rate"] == 1.0
+    yaw = {tuple(b["yaw_error_deg"]): b for b in figures["by_spawn_yaw_error"]}
+    assert yaw[(90.0, 135.0)]["flights"] == 1 and yaw[(90.0, 135.0)]["hit_rate"] == 1.0  # |-100| deg
+    assert yaw[(0.0, 45.0)]["flights"] == 1 and yaw[(0.0, 45.0)]["success_rate"] == 1.0
+    assert [(r["spawn"], r["flights"], r["hit_rate"]) for r in figures["by_spawn_height"]] == [
+        ("ground", 1, 0.0),
+        ("air", 1, 1.0),
+    ]
     # per slot, against the straight segment from (10, 0) to the goal: obstacle 0 in both flights' way,
     # obstacle 1 in flight 0's (0.5 m across, inside the 0.65 m hit distance) and hit there, 2 in neither
     slots = figures["by_obstacle"]
