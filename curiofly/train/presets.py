@@ -136,8 +136,9 @@ AUTHORS = Preset(
 #   pays while still on the ground (takeoff 50), where v_z is 0 and the climb term has no gradient;
 # - the horizontal speed towards the goal pays (progress_xy 1) and closing in on an obstacle costs
 #   (near 2 within 1 m of the hit distance): potential-like terms that pay for progress, not lingering;
-# - success is worth 20,000, far more than lingering near the goal (~10 / (1 - gamma) = 2,000), and
-#   gamma = 0.995 lets it be seen from ~500 steps away (0.99: ~200); no velocity reward (which pays for
+# - success is worth 20,000, more than lingering near the goal (~10 / (1 - gamma) = 5,000), and
+#   gamma = 0.998 lets it be seen from the spawn: a success 15 s (1,500 steps) away is worth ~1,000
+#   (at 0.995: ~11, less than one step of r_pos; at 0.99: nothing); no velocity reward (which pays for
 #   bobbing);
 # - a learned state-independent log-std from sigma = 0.37 (the paper's fixed sigma = 1 on [-1, 1]
 #   actions is too loud for motor-level control);
@@ -160,7 +161,7 @@ FAST = Preset(
     total_steps=20_000_000,
     num_envs=64,
     steps_per_env=256,
-    ppo=PPOConfig(epochs=5, gamma=0.995),
+    ppo=PPOConfig(epochs=5, gamma=0.998),
     net=NetConfig(learn_log_std=True, log_std_init=-1.0, collision_features=True),
     hcm=HCMConfig(train_every=8, reward_segment_scale=500.0 / 20000.0),
     l2fc=L2FCConfig(**_FAST_SHAPING, reward_near_weight=2.0, reward_takeoff_weight=50.0),
