@@ -20,7 +20,13 @@ def test_it_equals_the_eval_policy_clipped_on_real_observations(l2fc_deployable,
         out = policy(obs)
     assert torch.equal(out, mean.clamp(-1.0, 1.0))
     assert bool((mean.abs() > 1).any())  # the clip matters for this policy (the env clips the same way)
-    assert source.algo == "ppo" and source.task == "l2fc" and source.iteration == 1221
+    counters = torch.load(MODEL / "policy.pt", weights_only=False)["counters"]
+    assert source.algo == "ppo" and source.task == "l2fc"
+    assert (
+        (source.iteration, source.env_steps)
+        == (counters["iteration"], counters["env_steps"])
+        == (977, 16007168)
+    )
 
 
 def test_the_observation_is_normalised_with_the_var_floor_and_clipped(l2fc_deployable) -> None:
@@ -31,8 +37,10 @@ def test_the_observation_is_normalised_with_the_var_floor_and_clipped(l2fc_deplo
     assert floored.sum() == 4  # entries 6-8 and 23 (linear and yaw "acceleration"): a missing floor shows
     expected = torch.rsqrt(var.clamp_min(0.01)).float()
     assert torch.equal(policy.obs_inv_std, expected)
-    far = policy.obs_mean + 1e3  # far outside: every normalised entry clips to +5
-    assert torch.equal(policy.normalize(far[None]), torch.full((1, 38), 5.0))
+    far = policy.obs_mean[:38] + 1e3  # a raw observation far outside: its 38 entries clip to +5
+    z = policy.normalize(far[None])
+    assert torch.equal(z[:, :38], torch.full((1, 38), 5.0)) and bool((z.abs() <= 5.0).all())
+    assert z.shape == (1, 44)  # + the six collision-course features computed from it (--preset fast)
 
 
 def test_check_outputs_names_the_difference_and_the_row() -> None:

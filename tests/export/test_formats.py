@@ -43,7 +43,7 @@ def test_onnx_matches_pytorch_with_a_dynamic_batch_and_says_what_it_is(
     assert [i.name for i in model.graph.input] == ["obs"] and [o.name for o in model.graph.output] == [
         "action"
     ]
-    assert '"iteration": 1221' in meta["source"]
+    assert '"iteration": 977' in meta["source"]  # models/l2fc's checkpoint
 
 
 def test_a_failed_onnx_check_writes_nothing_and_gives_the_difference(
