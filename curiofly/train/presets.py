@@ -58,6 +58,8 @@ class Preset:
     """A PPO run's outputs (SAC: the defaults)."""
     hold_steps: tuple[tuple[str, int], ...] = ()
     """(algo, success hold) pairs where the algorithm's hold differs from the task config's."""
+    task_gamma: tuple[tuple[str, float], ...] = ()
+    """(task, discount) pairs where the task's PPO discount differs from ``ppo.gamma``."""
 
 
 # Named base configurations. "paper" is SPEC §5 as written (the L2FC defaults). "hover-demo" is the
@@ -136,10 +138,11 @@ AUTHORS = Preset(
 #   pays while still on the ground (takeoff 50), where v_z is 0 and the climb term has no gradient;
 # - the horizontal speed towards the goal pays (progress_xy 1) and closing in on an obstacle costs
 #   (near 2 within 1 m of the hit distance): potential-like terms that pay for progress, not lingering;
-# - success is worth 20,000, more than lingering near the goal (~10 / (1 - gamma) = 5,000), and
-#   gamma = 0.998 lets it be seen from the spawn: a success 15 s (1,500 steps) away is worth ~1,000
-#   (at 0.995: ~11, less than one step of r_pos; at 0.99: nothing); no velocity reward (which pays for
-#   bobbing);
+# - success is worth 20,000, more than lingering near the goal (~10 / (1 - gamma) = 5,000), and on
+#   L2FC gamma = 0.998 lets it be seen from the spawn: a success 15 s (1,500 steps) away is worth ~1,000
+#   (at 0.995: ~11, less than one step of r_pos; at 0.99: nothing); Hover, whose spawns are within 2 m
+#   of the goal, keeps 0.995 (at 0.998 its deterministic policy drifted out of bounds: 20.5 % success
+#   against 99 %); no velocity reward (which pays for bobbing);
 # - a learned state-independent log-std from sigma = 0.37 (the paper's fixed sigma = 1 on [-1, 1]
 #   actions is too loud for motor-level control);
 # - the collision-course features (per obstacle, the miss distance and the time of closest approach at
@@ -167,6 +170,7 @@ FAST = Preset(
     l2fc=L2FCConfig(**_FAST_SHAPING, reward_near_weight=2.0, reward_takeoff_weight=50.0),
     hover=HoverConfig(**_FAST_SHAPING),
     output=OutputConfig(checkpoint_every=50, visitation_every=50, eval_episodes=100),
+    task_gamma=(("hover", 0.995),),
 )
 """The 'fast' preset: a learner and reward shaping that fly L2FC on a CPU, for every algorithm."""
 
@@ -208,7 +212,9 @@ def preset_config(name: str, algo: str = "ppo", task: str | None = None) -> Trai
         curiosity=curiosity,
         steps_per_env=p.steps_per_env,
         horizon_reset=p.horizon_reset,
-        ppo=p.ppo,
+        ppo=p.ppo
+        if task not in dict(p.task_gamma)
+        else dataclasses.replace(p.ppo, gamma=dict(p.task_gamma)[task]),
         net=p.net,
     )
     return TrainConfig(

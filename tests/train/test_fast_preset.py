@@ -87,3 +87,11 @@ def test_the_fast_presets_collision_features_are_on_and_inert_on_hover():
     for _ in range(30):
         obs = env.step(torch.rand(8, 4, generator=gen) * 2 - 1)[0]
         assert torch.equal(collision_features(obs), torch.zeros(8, 6))
+
+
+@pytest.mark.parametrize("algo", ["ppo", "ppo-icm", "ppo-hcm"])
+def test_the_fast_preset_discounts_l2fc_at_0998_and_hover_at_0995(algo):
+    """L2FC's flights take 10-20 s, Hover's spawns are within 2 m of the goal (docs/paper-vs-code.md)."""
+    assert preset_config("fast", algo, "l2fc").algo.ppo.gamma == 0.998
+    assert preset_config("fast", algo, "hover").algo.ppo.gamma == 0.995
+    assert preset_config("paper", algo, "hover").algo.ppo.gamma == 0.99  # no task override elsewhere
