@@ -525,6 +525,14 @@ MUTATIONS: tuple[Mutation, ...] = (
         ("tests/envs/test_reward.py",),
     ),
     Mutation(
+        "preset-task-gamma-ignored",
+        "curiofly/train/presets.py",
+        "    gamma = dict(p.task_gamma).get(task)",
+        "    gamma = None",
+        "a preset's per-task discount (Hover's 0.995 in --preset fast) is ignored",
+        ("tests/train/test_fast_preset.py",),
+    ),
+    Mutation(
         "crash-rate-over-all-episodes",
         "curiofly/storage/episode_stats.py",
         "(code.unsqueeze(-1) == codes) & done.unsqueeze(-1)",

@@ -208,13 +208,12 @@ def preset_config(name: str, algo: str = "ppo", task: str | None = None) -> Trai
         sac = SACAlgo(window_steps=p.num_envs * p.steps_per_env, sac=p.sac)
         return TrainConfig(task=task_config, algo=sac, preset=name, num_envs=1, sim=p.sim, vehicle=p.vehicle)
     curiosity = {"ppo": None, "ppo-icm": p.icm, "ppo-hcm": p.hcm}[algo]
+    gamma = dict(p.task_gamma).get(task)
     ppo = PPOAlgo(
         curiosity=curiosity,
         steps_per_env=p.steps_per_env,
         horizon_reset=p.horizon_reset,
-        ppo=p.ppo
-        if task not in dict(p.task_gamma)
-        else dataclasses.replace(p.ppo, gamma=dict(p.task_gamma)[task]),
+        ppo=p.ppo if gamma is None else dataclasses.replace(p.ppo, gamma=gamma),
         net=p.net,
     )
     return TrainConfig(
