@@ -141,8 +141,8 @@ AUTHORS = Preset(
 # - success is worth 20,000, more than lingering near the goal (~10 / (1 - gamma) = 5,000), and on
 #   L2FC gamma = 0.998 lets it be seen from the spawn: a success 15 s (1,500 steps) away is worth ~1,000
 #   (at 0.995: ~11, less than one step of r_pos; at 0.99: nothing); Hover, whose spawns are within 2 m
-#   of the goal, keeps 0.995 (at 0.998 its deterministic policy drifted out of bounds: 20.5 % success
-#   against 99 %); no velocity reward (which pays for bobbing);
+#   of the goal, keeps 0.995 (at 0.998 its deterministic policy drifted out of bounds, docs/results.md);
+#   no velocity reward (which pays for bobbing);
 # - a learned state-independent log-std from sigma = 0.37 (the paper's fixed sigma = 1 on [-1, 1]
 #   actions is too loud for motor-level control);
 # - the collision-course features (per obstacle, the miss distance and the time of closest approach at
