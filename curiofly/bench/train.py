@@ -91,37 +91,10 @@ def matmul_peaks(device: str = "cpu", size: int = 1024, seconds: float = 0.3) ->
     return out
 
 
-def bench_train(
-    algo: Literal["ppo", "ppo-icm", "ppo-hcm"] = "ppo",
-    task: Literal["l2fc", "hover"] = "l2fc",
-    num_envs: int = 16,
-    steps_per_env: int = 1024,
-    iterations: int = 3,
-    warmup: int = 1,
-    heads: int = 1,
-    threads: int = 1,
-    env_compile: Literal["on", "off", "auto"] = "on",
-    device: str = "cpu",
-    seed: int = 0,
-    matmul_dtype: Literal["auto", "float32", "bfloat16"] = "auto",
-    within_episodes: bool = False,
-    background: Literal["off", "exact", "overlap"] | None = None,
-    epochs: int | None = None,
-    minibatch_size: int | None = None,
-    measure_peaks: bool = True,
-    compile_update: bool = False,
-) -> dict[str, Any]:
-    """Time ``iterations`` training iterations after ``warmup`` ones; return the figures as a dict.
-
-    For a curiosity ``algo``, ``iterations`` is rounded up to a multiple of the module's ``train_every``;
-    ``background`` ('off' | 'exact' | 'overlap'; None: the config's default) sets HCM's background
-    training.
-    """
-    bench = TrainBench(algo, task, num_envs, steps_per_env, warmup=warmup, heads=heads, threads=threads,
-                       env_compile=env_compile, device=device, seed=seed, matmul_dtype=matmul_dtype,
-                       within_episodes=within_episodes, background=background, epochs=epochs,
-                       minibatch_size=minibatch_size, compile_update=compile_update)  # fmt: skip
-    return bench.measure(iterations, measure_peaks=measure_peaks)
+def bench_train(iterations: int = 3, measure_peaks: bool = True, **settings: Any) -> dict[str, Any]:
+    """Time ``iterations`` training iterations of a `TrainBench` built from ``settings`` (its arguments,
+    warm-up included); return the figures as a dict (`TrainBench.measure`)."""
+    return TrainBench(**settings).measure(iterations, measure_peaks=measure_peaks)
 
 
 class TrainBench:
@@ -129,7 +102,12 @@ class TrainBench:
 
     `bench_train` times one window; a side-by-side comparison (``benchmarks/sb3_ppo_compare.py
     --rounds``) alternates windows of this and another library's trainer, so that a host whose speed
-    drifts slows both alike. Arguments: as `bench_train`'s.
+    drifts slows both alike. The paper preset's PPO config for ``algo`` on ``task``, with N =
+    ``num_envs`` copies of T = ``steps_per_env`` steps, ``heads`` value heads (2 without curiosity: a
+    zero r_int), ``matmul_dtype``, and ``epochs`` / ``minibatch_size`` where given; ``warmup`` untimed
+    iterations first (rounded up so that a curiosity module's training period starts each window).
+    ``background`` ('off' | 'exact' | 'overlap'; None: the config's default) sets HCM's background
+    training; ``within_episodes`` keeps HCM's segments inside episodes (the module docstring).
     """
 
     def __init__(
@@ -205,7 +183,8 @@ class TrainBench:
         self.warmup_s = time.perf_counter() - t0
 
     def measure(self, iterations: int, measure_peaks: bool = True) -> dict[str, Any]:
-        """Time ``iterations`` more iterations (rounded up to whole curiosity training periods)."""
+        """Time ``iterations`` more iterations (rounded up to whole curiosity training periods); with
+        ``measure_peaks`` also the float32 / bfloat16 matmul peaks (`matmul_peaks`) right after."""
         cfg, ppo_algo, trainer = self.cfg, self.ppo_algo, self.trainer
         if cfg.threads > 0:  # another library's window in between may have set its own
             torch.set_num_threads(cfg.threads)
@@ -310,10 +289,11 @@ def main(argv: list[str] | None = None) -> int:
     if args.iterations < 1 or args.warmup < 0 or args.num_envs < 1 or args.steps_per_env < 1:
         parser.error("--iterations, --num-envs, --steps-per-env must be >= 1 and --warmup >= 0")
     background = None if args.background == "config" else args.background
-    r = bench_train(args.algo, args.task, args.num_envs, args.steps_per_env, args.iterations, args.warmup,
-                    args.heads, args.threads, args.env_compile, args.device, matmul_dtype=args.matmul_dtype,
-                    within_episodes=args.within_episodes, background=background,
-                    compile_update=args.compile_update)  # fmt: skip
+    r = bench_train(args.iterations, algo=args.algo, task=args.task, num_envs=args.num_envs,
+                    steps_per_env=args.steps_per_env, warmup=args.warmup, heads=args.heads,
+                    threads=args.threads, env_compile=args.env_compile, device=args.device,
+                    matmul_dtype=args.matmul_dtype, within_episodes=args.within_episodes,
+                    background=background, compile_update=args.compile_update)  # fmt: skip
     head = (
         f"{args.algo} on {r['task']}, {r['heads']} value head(s), N={r['num_envs']} x T={r['steps_per_env']}"
     )
