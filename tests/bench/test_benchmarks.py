@@ -95,7 +95,8 @@ def test_sb3_compare_alternates_rounds_and_reports_the_median_ratio(capsys):
     _load(BENCHMARKS / "sb3_ppo_compare.py").main(TINY_ARGS["sb3_ppo_compare.py"])
     out = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
     assert len(out["curiofly"]) == len(out["sb3"]) == len(out["round_ratios"]) == 2
-    ratios = [o["env_steps_per_s"] / b["env_steps_per_s"] for o, b in zip(out["curiofly"], out["sb3"])]
+    pairs = zip(out["curiofly"], out["sb3"], strict=True)
+    ratios = [o["env_steps_per_s"] / b["env_steps_per_s"] for o, b in pairs]
     assert out["round_ratios"] == pytest.approx(ratios)
     assert out["ratio"] == pytest.approx(sum(ratios) / 2)  # the median of two
 
