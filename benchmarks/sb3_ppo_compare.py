@@ -187,6 +187,7 @@ def main(argv: list[str] | None = None) -> int:
     # two windows seconds apart, and the figure is the median of the rounds' ratios.
     ours_rounds: list[dict] = []
     sb3_rounds: list[dict] = []
+    ratios: list[float] = []
     for r in range(args.rounds):
         for which in ("ours", "sb3") if r % 2 == 0 else ("sb3", "ours"):
             if which == "ours":
@@ -194,6 +195,7 @@ def main(argv: list[str] | None = None) -> int:
             else:
                 sb3_rounds.append(sb3_bench.measure(args.iterations))
         o, b = ours_rounds[-1]["env_steps_per_s"], sb3_rounds[-1]["env_steps_per_s"]
+        ratios.append(o / b)
         peak = ours_rounds[-1].get("peak_bfloat16_gflop_per_s") or ours_rounds[-1].get(
             "peak_float32_gflop_per_s"
         )
@@ -202,9 +204,6 @@ def main(argv: list[str] | None = None) -> int:
               f"ratio {o / b:5.2f}{peak_text}", flush=True)  # fmt: skip
     ours_rate = statistics.median(x["env_steps_per_s"] for x in ours_rounds)
     sb3_rate = statistics.median(x["env_steps_per_s"] for x in sb3_rounds)
-    ratios = [
-        o["env_steps_per_s"] / b["env_steps_per_s"] for o, b in zip(ours_rounds, sb3_rounds, strict=True)
-    ]
     ratio = statistics.median(ratios)
     print(f"curiofly PPO   {ours_rate:>8,.0f} env-steps/s  (median; threads={ours_rounds[0]['threads']}, "
           f"matmuls {ours_rounds[0]['matmul_dtype']})\n"

@@ -61,13 +61,12 @@ def analyse(trajectories: dict[str, np.ndarray], ground_spawn_z: float = 0.1) ->
     def quartiles(values: np.ndarray) -> list[float]:
         return [round(float(v), 2) for v in np.percentile(values, [25, 50, 75])] if len(values) else []
 
+    def rates(m: np.ndarray) -> dict[str, float]:
+        return {"flights": int(m.sum()), "hit_rate": _rate(hit[m]), "success_rate": _rate(success[m])}
+
     def binned(values: np.ndarray, edges: tuple[tuple[float, float], ...], name: str) -> list[dict]:
-        rows = []
-        for lo, hi in edges:
-            m = (values >= lo) & (values < hi)
-            rows.append({name: [lo, hi if np.isfinite(hi) else None], "flights": int(m.sum()),
-                         "hit_rate": _rate(hit[m]), "success_rate": _rate(success[m])})  # fmt: skip
-        return rows
+        return [{name: [lo, hi if np.isfinite(hi) else None], **rates((values >= lo) & (values < hi))}
+                for lo, hi in edges]  # fmt: skip
 
     spawn_yaw_error = np.degrees(np.abs(trajectories["yaw_error"][:, 0]))
     ground = np.abs(pos[:, 0, 2] - ground_spawn_z) < 1e-4
@@ -82,13 +81,7 @@ def analyse(trajectories: dict[str, np.ndarray], ground_spawn_z: float = 0.1) ->
         "by_spawn_clearance": binned(clearance, CLEARANCE_BINS, "clearance_m"),
         "by_spawn_yaw_error": binned(spawn_yaw_error, YAW_ERROR_BINS, "yaw_error_deg"),
         "by_spawn_height": [
-            {
-                "spawn": where,
-                "flights": int(m.sum()),
-                "hit_rate": _rate(hit[m]),
-                "success_rate": _rate(success[m]),
-            }
-            for where, m in (("ground", ground), ("air", ~ground))
+            {"spawn": where, **rates(m)} for where, m in (("ground", ground), ("air", ~ground))
         ],
         "by_obstacle": [
             {
