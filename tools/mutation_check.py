@@ -628,6 +628,22 @@ MUTATIONS: tuple[Mutation, ...] = (
         "an ablation's report compares every arm with its last arm, not its whole preset",
         ("tests/report/test_report.py",),
     ),
+    Mutation(
+        "hcm-row-pair-gradient-transposed-taps",
+        "curiofly/curiosity/hcm_nets.py",
+        "        return None, torch.bmm(grad.transpose(1, 2), pairs)",
+        "        return None, torch.bmm(grad.transpose(1, 2), pairs.flip(-1))",
+        "the encoders' hand-written weight gradient reads the row pair's numbers in reverse order",
+        ("tests/curiosity/test_hcm_networks.py",),
+    ),
+    Mutation(
+        "hcm-buffer-window-one-row-late",
+        "curiofly/curiosity/buffer.py",
+        "        return windows.index_select(0, start.reshape(-1)).view(*slots.shape, length, c)",
+        "        return windows.index_select(0, start.reshape(-1) + 1).view(*slots.shape, length, c)",
+        "HCM trains on windows shifted one step from the segments it stored",
+        ("tests/curiosity",),
+    ),
 )
 
 

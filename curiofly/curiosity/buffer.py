@@ -42,7 +42,6 @@ class SegmentBuffer:
         self.starts = torch.zeros(capacity, dtype=torch.int64, device=self.device)  # (M,) ring, absolute
         self.head = 0  # slot of the oldest segment (0 until the ring first fills)
         self.count = 0
-        self._offsets = torch.arange(window, device=self.device)
 
     def __len__(self) -> int:
         return self.count
@@ -103,8 +102,11 @@ class SegmentBuffer:
         if not 0 <= first and first + length <= self.window:
             raise ValueError(f"rows {first} ... {first + length - 1} are outside a window of {self.window}")
         start = self.starts[slots] - self.row_base + first  # (...,)
-        index = (start.unsqueeze(-1) + self._offsets[:length]).reshape(-1)
-        return self.rows.index_select(0, index).view(*slots.shape, length, self.channels)
+        # Gather whole windows from an overlapping view of the row store (window i = rows i ... i +
+        # length - 1): one block copy per window, several times faster than gathering row by row.
+        c = self.channels
+        windows = self.rows.as_strided((self.rows.shape[0] - length + 1, length, c), (c, c, 1))
+        return windows.index_select(0, start.reshape(-1)).view(*slots.shape, length, c)
 
     @property
     def stored_rows(self) -> int:

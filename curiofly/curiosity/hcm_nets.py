@@ -29,7 +29,7 @@ all of the FLOPs) follow the autocast setting.
 
 from __future__ import annotations
 
-from typing import NamedTuple
+from typing import Any, NamedTuple
 
 import torch
 import torch.nn.functional as F
@@ -135,7 +135,8 @@ class HCMNetworks(nn.Module):
         k, _, c = weight.shape
         pairs = half.float().reshape(k_in, b * (rows // 2), 2 * width)  # a view: the stored rows in place
         # Shared rows (k_in = 1) meet every member's weight through a stride-0 batch, without K copies.
-        return torch.bmm(pairs.expand(k, -1, -1), weight).view(k, b, rows // 2, c)
+        out = _RowPairMatmul.apply(pairs.expand(k, -1, -1), weight.transpose(1, 2).contiguous())
+        return out.view(k, b, rows // 2, c)
 
     def _reconstruction_a(self, phi_hat: Tensor, xw: Tensor, target: Tensor) -> Tensor:
         """½ mean ‖decoder_a(φ̂) - ζ_fwd‖², expanded (see the module docstring); float32.
@@ -158,7 +159,7 @@ class HCMNetworks(nn.Module):
         )  # Σ_p y·(W cᵀ - x_p Wᵀ)
         x = target.float()
         x_sum = x.sum(2)  # (K|1, B, D): Σ over the n steps
-        x_sq = x.pow(2).sum((2, 3))  # (K|1, B)
+        x_sq = torch.linalg.vector_norm(x, dim=(2, 3)).square()  # (K|1, B); one pass, no x² materialised
         const = (self.n // 2) * bias.pow(2).sum((1, 2)).view(k, 1) - 2.0 * (x_sum * bias[:, :, :d]).sum(-1)
         total = quad + 2.0 * lin + const + x_sq  # Σ_p ‖y_p W + c - x_p‖²
         return 0.5 * total.clamp(min=0.0) / (self.n * d)
@@ -187,12 +188,17 @@ class HCMNetworks(nn.Module):
             enc_b = self._pair_weight(self.encoder_b.linear.weight, self.encoder_b.linear.bias, width)
             dec_t = self.decoder_a.weight.view(k, self.channels, 2, d).permute(0, 2, 3, 1)  # W_aᵀ by tap
             dec_t = self._pair_weight(dec_t.reshape(k, 2 * d, self.channels), None, width)
-            phi_back_a = torch.relu(self._conv(back, enc_a)).reshape(k, b, f)
-            phi_fwd_a = torch.relu(self._conv(fwd, enc_a)).reshape(k, b, f)
-            phi_back_b = torch.relu(self._conv(back, enc_b)).reshape(k, b, f)
-            xw = self._conv(fwd, dec_t)  # (K, B, n/2, C)
+            # One matmul per half-window: ζ_back meets A's and B's encoders, ζ_fwd A's encoder and W_aᵀ.
+            c = self.channels
+            back_ab = self._conv(back, torch.cat([enc_a, enc_b], 2))  # (K, B, n/2, 2 C)
+            fwd_ax = self._conv(fwd, torch.cat([enc_a, dec_t], 2))
+            conv_back_a, conv_back_b = back_ab.split(c, -1)  # split, not slicing: no zero-filled gradients
+            conv_fwd_a, xw = fwd_ax.split(c, -1)  # xw: (K, B, n/2, C) x_p W_aᵀ
         dtype = _mlp_dtype(back.device)  # cast the features once, not at every matmul that reads them
-        phi_back_a, phi_fwd_a, phi_back_b = (x.to(dtype) for x in (phi_back_a, phi_fwd_a, phi_back_b))
+        phi_back_a, phi_back_b, phi_fwd_a = (
+            torch.relu(x.to(dtype, memory_format=torch.contiguous_format)).view(k, b, f)
+            for x in (conv_back_a, conv_back_b, conv_fwd_a)
+        )
         phi_reward_b = torch.relu(self.reward_encoder_b(reward.expand(k, b, n).contiguous()))
 
         wp_hat_a, phi_hat_a = self.mlp_a(phi_back_a, phi_fwd_a, wp)
@@ -205,6 +211,26 @@ class HCMNetworks(nn.Module):
         recon_b = _half_mse(decoded_b, reward)
         loss_b = SubmoduleLosses(_half_mse(wp_hat_b, wp), _half_mse(phi_hat_b, phi_reward_b) + recon_b)
         return loss_a, loss_b
+
+
+class _RowPairMatmul(torch.autograd.Function):
+    """pairs (K, R, 2 W) times a weight given transposed, (K, C, 2 W) -> (K, R, C); no gradient for the
+    stored rows.
+
+    For C = 8-16 outputs MKL multiplies by a row-major (2 W, C) weight several times slower than by the
+    transposed view of a (C, 2 W) one, and autograd would compute the weight's gradient, pairsᵀ g, in the
+    slow orientation too; here it is gᵀ pairs, (K, C, 2 W), in the fast one (docs/performance.md).
+    """
+
+    @staticmethod
+    def forward(ctx: Any, pairs: Tensor, weight_t: Tensor) -> Tensor:
+        ctx.save_for_backward(pairs)
+        return torch.bmm(pairs, weight_t.transpose(1, 2))
+
+    @staticmethod
+    def backward(ctx: Any, grad: Tensor) -> tuple[None, Tensor]:
+        (pairs,) = ctx.saved_tensors
+        return None, torch.bmm(grad.transpose(1, 2), pairs)
 
 
 def _tap0(bias: Tensor, k: int, c: int) -> Tensor:

@@ -48,6 +48,18 @@ TINY_ARGS = {
         "--time-limit",
         "10",
     ],  # fmt: skip
+    "hcm_train_ab.py": [
+        "--rounds",
+        "1",
+        "--steps",
+        "1",
+        "--batch-size",
+        "8",
+        "--segments",
+        "64",
+        "--no-peaks",
+        "--json",
+    ],
     "sac_scaling.py": ["--task", "hover", "--grid", "2:1", "--steps", "8", "--json"],
     "ppo_update_ab.py": [
         "--task",
@@ -99,6 +111,15 @@ def test_sb3_compare_alternates_rounds_and_reports_the_median_ratio(capsys):
     ratios = [o["env_steps_per_s"] / b["env_steps_per_s"] for o, b in pairs]
     assert out["round_ratios"] == pytest.approx(ratios)
     assert out["ratio"] == pytest.approx(sum(ratios) / 2)  # the median of two
+
+
+def test_hcm_train_ab_times_a_git_revision_beside_this_checkout(capsys):
+    """Against HEAD both variants run the same number of rounds of the same work."""
+    args = ["--baseline", "HEAD", "--rounds", "2", "--steps", "1", "--batch-size", "8", "--segments", "64"]
+    _load(BENCHMARKS / "hcm_train_ab.py").main([*args, "--no-peaks", "--json"])
+    out = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert len(out["baseline"]["rounds_ms"]) == len(out["this"]["rounds_ms"]) == 2
+    assert out["speedup"] > 0 and out["step_gflop"] > 0
 
 
 def test_sb3_compare_rejects_zero_rounds():

@@ -131,9 +131,10 @@ def test_overlap_scoring_copy_is_frozen_until_the_due_update() -> None:
     module.update(0)
     module.update(1)
     module.wait()  # the training has finished, but its networks are not due yet
+    trained = _state_of(inner.nets)
     assert _equal(inner.scoring_nets, before) and not _equal(inner.nets, before)
-    module.update(2)
-    assert _equal(inner.scoring_nets, _state_of(inner.nets))
+    module.update(2)  # refreshes the copy, then starts the next training (which changes inner.nets)
+    assert _equal(inner.scoring_nets, trained)
     assert not any(p.requires_grad for p in inner.scoring_nets.parameters())
 
 

@@ -3,6 +3,8 @@
 
 from __future__ import annotations
 
+import copy
+
 import pytest
 import torch
 from torch import nn
@@ -104,6 +106,30 @@ def test_gradients_of_members_are_independent() -> None:
     for p in nets.parameters():
         assert p.grad is not None
         assert torch.all(p.grad[1:] == 0)
+
+
+@pytest.mark.parametrize("rows", ["shared", "distinct"])
+def test_gradients_equal_the_reference_networks(rows: str) -> None:
+    """Every parameter's gradient of the training loss equals the plain networks' (autograd through
+    nn.Conv1d, nn.Linear, nn.ConvTranspose1d), member by member: the hand-written backward of the
+    row-pair matmuls and the expanded reconstruction train the same networks."""
+    n, members, offset, beta = 6, 2, 6, 0.7
+    nets = HCMNetworks(members, n, D, C, H, generator=torch.Generator().manual_seed(11))
+    windows = _windows((1 if rows == "shared" else members, N_SEG), n, seed=12)
+    la, lb = _losses(nets, windows, offset)
+    sum(((1 - beta) * x.inverse + beta * x.forward).mean(1).sum() for x in (la, lb)).backward()
+    grads = copy.deepcopy(nets)  # the gradients in the stacked layout, read out like weights below
+    for target, p in zip(grads.parameters(), nets.parameters(), strict=True):
+        assert p.grad is not None
+        target.data = p.grad.clone()
+    for k in range(members):
+        ref = ReferenceMember.from_stacked(nets, k)
+        i_a, f_a, i_b, f_b = ref.losses(windows[0 if rows == "shared" else k].double(), offset)
+        (((1 - beta) * i_a + beta * f_a).mean() + ((1 - beta) * i_b + beta * f_b).mean()).backward()
+        mapped = ReferenceMember.from_stacked(grads, k)  # member k's stacked gradients, plain layout
+        for (name, p), q in zip(ref.named_parameters(), mapped.parameters(), strict=True):
+            assert p.grad is not None
+            torch.testing.assert_close(q, p.grad, rtol=1e-4, atol=1e-6, msg=f"member {k}: {name}")
 
 
 def test_clip_grad_norm_per_member_clips_each_member_alone() -> None:

@@ -1,0 +1,191 @@
+"""HCM's training step against an earlier revision's networks and buffer, A B A B in one process.
+
+One scheduled HCM training is ``train_steps`` (100) Adam steps, each on K = 5 minibatches of 512
+segments per kind (SPEC §7): a minibatch gather from the segment buffer, the losses of all ten networks,
+their backward pass, the per-network clip and Adam. This script times that step with this checkout's
+``curiofly/curiosity/hcm_nets.py`` and ``buffer.py`` and with the same two files at ``--baseline`` (a git
+revision), alternating every ``--steps`` steps so that a machine's drifting load hits both alike. Both
+start from the same weights, optimiser state and buffer (synthetic flight-like rows), so each does the
+same work. Reports medians of the per-step wall time (one torch thread), their ratio, and the achieved
+GFLOP/s of the step's matmuls against the bfloat16 / float32 peaks measured in the same run.
+
+    .venv/bin/python benchmarks/hcm_train_ab.py --baseline HEAD~3 --json
+
+Without ``--baseline`` only this checkout is timed. The last line (with --json) is one JSON object.
+"""
+
+from __future__ import annotations
+
+import argparse
+import copy
+import importlib.util
+import json
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+from types import ModuleType
+
+import torch
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def train_step_flops(members: int, batch: int, n: int, state_dim: int, channels: int, hidden: int) -> float:
+    """Matmul FLOPs of one HCM training step (forward, input and weight gradients) over both kinds.
+
+    Per member and segment: A's and B's MLPs (inverse 2F -> H -> 9, forward F + 9 -> H -> F), B's reward
+    encoder (n -> F) and decoder (F -> n), and the convolutions and A's reconstruction as row-pair matmuls
+    (2 (D + 2) -> C per position; the three encoders and W_aᵀ). Every matmul costs 3x its forward FLOPs
+    (its input feeds a trained encoder, so the input gradient is needed too).
+    """
+    f = channels * (n // 2)
+    mlp = 2 * (2 * f * hidden + hidden * 9 + (f + 9) * hidden + hidden * f)
+    reward_b = 2 * (n * f + f * n)
+    convs = 4 * 2 * (n // 2) * 2 * (state_dim + 2) * channels
+    return float(3 * members * batch * (2 * mlp + reward_b + convs))
+
+
+def _module_at(revision: str, relative: str, name: str, directory: Path) -> ModuleType:
+    """``relative`` as it was at git ``revision``, imported as a module called ``name``."""
+    source = subprocess.run(
+        ["git", "-C", str(ROOT), "show", f"{revision}:{relative}"], check=True, capture_output=True, text=True
+    ).stdout
+    path = directory / f"{name}.py"
+    path.write_text(source)
+    spec = importlib.util.spec_from_file_location(name, path)
+    assert spec is not None and spec.loader is not None
+    module = importlib.util.module_from_spec(spec)
+    sys.modules[name] = module
+    spec.loader.exec_module(module)
+    return module
+
+
+def _flight_rows(count: int, channels: int, generator: torch.Generator) -> torch.Tensor:
+    """Stored rows [position, rotation matrix, Γ, 1] like a flight's: metres-scale positions that drift,
+    matrix entries in [-1, 1], rounded to 2 decimals as HCM stores them, a sparse Γ."""
+    rows = torch.rand(count, channels, generator=generator) * 2.0 - 1.0
+    rows[:, :3] = torch.cumsum(torch.randn(count, 3, generator=generator) * 0.02, 0).remainder(10.0)
+    rows[:, -2] = (torch.rand(count, generator=generator) < 0.01).float() * 500.0
+    rows[:, -1] = 1.0
+    return rows.mul(100.0).round().div(100.0)
+
+
+class _Variant:
+    """One version of the networks and buffer with its own optimiser, all started from the same state."""
+
+    def __init__(self, nets_module, buffer_module, reference, config, state: dict, dtype: str) -> None:
+        self.config = config
+        self.dtype = dtype
+        cfg = config
+        self.nets = nets_module.HCMNetworks(
+            cfg.ensemble_size, cfg.segment_length, cfg.state_dim, cfg.feature_channels, cfg.hidden,
+            generator=torch.Generator().manual_seed(0),
+        )  # fmt: skip
+        self.nets.load_state_dict(reference.nets.state_dict())
+        self.optimiser = torch.optim.Adam(self.nets.parameters(), lr=cfg.learning_rate, fused=True)
+        self.optimiser.load_state_dict(copy.deepcopy(reference.optimiser.state_dict()))
+        self.buffer = buffer_module.SegmentBuffer(cfg.buffer_size, cfg.window, cfg.state_dim + 2, "cpu")
+        self.buffer.load_state_dict(state)
+        self.params = self.nets.kind_parameters()
+        self.generator = torch.Generator().manual_seed(1)
+
+    def step(self) -> None:
+        from curiofly.curiosity._common import autocast
+        from curiofly.curiosity.ensemble import clip_grad_norm_per_member
+
+        cfg = self.config
+        n = cfg.segment_length
+        slots = self.buffer.sample_slots((cfg.ensemble_size, cfg.batch_size), self.generator)
+        back, fwd = self.buffer.windows(slots, 0, n), self.buffer.windows(slots, n, n)
+        with autocast(torch.device("cpu"), self.dtype):
+            la, lb = self.nets.losses(back, fwd, cfg.reward_offset)
+        loss_a, loss_b = (
+            ((1.0 - cfg.beta) * x.inverse + cfg.beta * x.forward).mean(1).sum() for x in (la, lb)
+        )
+        loss = loss_a + loss_b
+        self.optimiser.zero_grad(set_to_none=True)
+        loss.backward()
+        for name in ("a", "b"):
+            clip_grad_norm_per_member(self.params[name], cfg.grad_clip)
+        self.optimiser.step()
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--baseline", default="", help="a git revision to time against (default: none)")
+    parser.add_argument("--rounds", type=int, default=6, help="timed rounds per variant (alternating)")
+    parser.add_argument("--steps", type=int, default=5, help="training steps per round")
+    parser.add_argument("--batch-size", type=int, default=512, help="segments per member (SPEC: 512)")
+    parser.add_argument("--segments", type=int, default=65536, help="segments in the buffer (SPEC: 65536)")
+    parser.add_argument("--compute-dtype", choices=("auto", "float32", "bfloat16"), default="auto")
+    parser.add_argument("--no-peaks", action="store_true", help="skip measuring the matmul peaks")
+    parser.add_argument("--json", action="store_true")
+    args = parser.parse_args(argv)
+    if args.rounds < 1 or args.steps < 1:
+        parser.error("--rounds and --steps must be >= 1")
+
+    from curiofly.bench.train import matmul_peaks
+    from curiofly.curiosity import buffer, hcm_nets
+    from curiofly.curiosity.config import HCMConfig
+    from curiofly.curiosity.hcm import HCM
+
+    torch.set_num_threads(1)
+    config = HCMConfig(batch_size=args.batch_size, compute_dtype=args.compute_dtype)
+    module = HCM(config, obs_dim=38, act_dim=4, num_envs=16, device="cpu", seed=0)
+    rows = _flight_rows(args.segments + config.window, config.state_dim + 2, torch.Generator().manual_seed(2))
+    module.buffer.add(rows, torch.arange(args.segments))
+    state = module.buffer.state_dict()
+    dtype = module.compute_dtype
+
+    variants = {"this": _Variant(hcm_nets, buffer, module, config, state, dtype)}
+    with tempfile.TemporaryDirectory() as tmp:
+        if args.baseline:
+            old_nets = _module_at(
+                args.baseline, "curiofly/curiosity/hcm_nets.py", "hcm_nets_baseline", Path(tmp)
+            )
+            old_buffer = _module_at(
+                args.baseline, "curiofly/curiosity/buffer.py", "buffer_baseline", Path(tmp)
+            )
+            variants = {"baseline": _Variant(old_nets, old_buffer, module, config, state, dtype), **variants}
+        for variant in variants.values():
+            variant.step()  # warm-up: oneDNN builds its kernels
+        times: dict[str, list[float]] = {name: [] for name in variants}
+        for _ in range(args.rounds):
+            for name, variant in variants.items():
+                t0 = time.perf_counter()
+                for _ in range(args.steps):
+                    variant.step()
+                times[name].append((time.perf_counter() - t0) / args.steps)
+
+    cfg = config
+    flops = train_step_flops(cfg.ensemble_size, cfg.batch_size, cfg.segment_length, cfg.state_dim,
+                             cfg.feature_channels, cfg.hidden)  # fmt: skip
+    result: dict = {"compute_dtype": dtype, "step_gflop": flops / 1e9, "batch_size": cfg.batch_size}
+    for name, ts in times.items():
+        median = statistics.median(ts)
+        result[name] = {
+            "step_ms": 1e3 * median,
+            "gflop_per_s": flops / median / 1e9,
+            "training_s": median * cfg.train_steps,
+            "rounds_ms": [1e3 * t for t in ts],
+        }
+        print(f"{name:>9}: {1e3 * median:7.1f} ms per step, {flops / median / 1e9:6.1f} GFLOP/s, "
+              f"{median * cfg.train_steps:5.1f} s per training of {cfg.train_steps} steps")  # fmt: skip
+    if "baseline" in times:
+        ratios = [b / t for b, t in zip(times["baseline"], times["this"], strict=True)]
+        result["speedup"] = statistics.median(ratios)
+        result["speedup_range"] = [min(ratios), max(ratios)]
+        print(f"  speed-up: {result['speedup']:.2f}x (rounds {min(ratios):.2f}-{max(ratios):.2f})")
+    if not args.no_peaks:
+        result["peak_gflop_per_s"] = matmul_peaks()
+        print(f"  matmul peaks (GFLOP/s): {result['peak_gflop_per_s']}")
+    if args.json:
+        print(json.dumps(result))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
