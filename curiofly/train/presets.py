@@ -149,8 +149,9 @@ AUTHORS = Preset(
 #   the present XY velocity) appended to the networks' input: computed from the observation, so no new
 #   information, but "on course to hit it" one number away (constant, so inert, on Hover);
 # - 64 x 256 rollouts (the paper's 16,384 steps per update) and 5 epochs: 3x cheaper updates;
-# - HCM trains every 8 updates (paper: 2), so that its training (13 s of CPU each) stays in proportion to
-#   the 3x cheaper PPO update (its speed with either schedule: docs/paper-vs-code.md);
+# - HCM trains every 8 updates (paper: 2), so that its training (100 Adam steps of all ten networks)
+#   stays in proportion to the 3x cheaper PPO update (its speed with either schedule:
+#   docs/paper-vs-code.md);
 # - HCM's reward segment Γ is scaled by 500 / 20,000, so that the success it sees is the paper's +500 and
 #   its bonus keeps the paper preset's proportion to r_ext (unscaled, r_int outgrew r_ext ~15x).
 _FAST_SHAPING: dict[str, Any] = {
