@@ -4,9 +4,10 @@ One scheduled HCM training is ``train_steps`` (100) Adam steps, each on K = 5 mi
 segments per kind (SPEC §7): a minibatch gather from the segment buffer, the losses of all ten networks,
 their backward pass, the per-network clip and Adam. This script times that step with this checkout's
 ``curiofly/curiosity/hcm_nets.py`` and ``buffer.py`` and with the same two files at ``--baseline`` (a git
-revision), alternating every ``--steps`` steps so that a machine's drifting load hits both alike. Both
-start from the same weights, optimiser state and buffer (synthetic flight-like rows), so each does the
-same work. Reports medians of the per-step wall time (one torch thread), their ratio, and the achieved
+revision), alternating every ``--steps`` steps so that a machine's drifting load hits both alike. Each
+version runs inside an `HCM` module, whose own ``train_now`` is what is timed; both start from the same
+weights, a fresh Adam and the same buffer (synthetic flight-like rows), so each does the same work.
+Reports medians of the per-step wall time (one torch thread), their ratio, and the achieved
 GFLOP/s of the step's matmuls against the bfloat16 / float32 peaks measured in the same run.
 
     .venv/bin/python benchmarks/hcm_train_ab.py --baseline HEAD~3 --json
@@ -17,7 +18,6 @@ Without ``--baseline`` only this checkout is timed. The last line (with --json) 
 from __future__ import annotations
 
 import argparse
-import copy
 import importlib.util
 import json
 import statistics
@@ -73,44 +73,24 @@ def _flight_rows(count: int, channels: int, generator: torch.Generator) -> torch
     return rows.mul(100.0).round().div(100.0)
 
 
-class _Variant:
-    """One version of the networks and buffer with its own optimiser, all started from the same state."""
+def _trainer(nets_module, buffer_module, config, buffer_state: dict):
+    """An `HCM` whose networks and buffer are those of ``nets_module`` / ``buffer_module`` (this
+    checkout's or an earlier revision's), with the same initial weights, a fresh Adam and the buffer
+    ``buffer_state``: its `HCM.train_now` is the step being timed, ``config.train_steps`` steps a call."""
+    from curiofly.curiosity.hcm import HCM
 
-    def __init__(self, nets_module, buffer_module, reference, config, state: dict, dtype: str) -> None:
-        self.config = config
-        self.dtype = dtype
-        cfg = config
-        self.nets = nets_module.HCMNetworks(
-            cfg.ensemble_size, cfg.segment_length, cfg.state_dim, cfg.feature_channels, cfg.hidden,
-            generator=torch.Generator().manual_seed(0),
-        )  # fmt: skip
-        self.nets.load_state_dict(reference.nets.state_dict())
-        self.optimiser = torch.optim.Adam(self.nets.parameters(), lr=cfg.learning_rate, fused=True)
-        self.optimiser.load_state_dict(copy.deepcopy(reference.optimiser.state_dict()))
-        self.buffer = buffer_module.SegmentBuffer(cfg.buffer_size, cfg.window, cfg.state_dim + 2, "cpu")
-        self.buffer.load_state_dict(state)
-        self.params = self.nets.kind_parameters()
-        self.generator = torch.Generator().manual_seed(1)
-
-    def step(self) -> None:
-        from curiofly.curiosity._common import autocast
-        from curiofly.curiosity.ensemble import clip_grad_norm_per_member
-
-        cfg = self.config
-        n = cfg.segment_length
-        slots = self.buffer.sample_slots((cfg.ensemble_size, cfg.batch_size), self.generator)
-        back, fwd = self.buffer.windows(slots, 0, n), self.buffer.windows(slots, n, n)
-        with autocast(torch.device("cpu"), self.dtype):
-            la, lb = self.nets.losses(back, fwd, cfg.reward_offset)
-        loss_a, loss_b = (
-            ((1.0 - cfg.beta) * x.inverse + cfg.beta * x.forward).mean(1).sum() for x in (la, lb)
-        )
-        loss = loss_a + loss_b
-        self.optimiser.zero_grad(set_to_none=True)
-        loss.backward()
-        for name in ("a", "b"):
-            clip_grad_norm_per_member(self.params[name], cfg.grad_clip)
-        self.optimiser.step()
+    hcm = HCM(config, obs_dim=38, act_dim=4, num_envs=16, device="cpu", seed=0)
+    cfg = config
+    nets = nets_module.HCMNetworks(
+        cfg.ensemble_size, cfg.segment_length, cfg.state_dim, cfg.feature_channels, cfg.hidden,
+        generator=torch.Generator().manual_seed(0),
+    )  # fmt: skip
+    nets.load_state_dict(hcm.nets.state_dict())
+    hcm.nets = hcm.scoring_nets = nets
+    hcm.optimiser = torch.optim.Adam(nets.parameters(), lr=cfg.learning_rate, fused=True)
+    hcm.buffer = buffer_module.SegmentBuffer(cfg.buffer_size, cfg.window, cfg.state_dim + 2, "cpu")
+    hcm.buffer.load_state_dict(buffer_state)
+    return hcm
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -130,17 +110,16 @@ def main(argv: list[str] | None = None) -> int:
     from curiofly.bench.train import matmul_peaks
     from curiofly.curiosity import buffer, hcm_nets
     from curiofly.curiosity.config import HCMConfig
-    from curiofly.curiosity.hcm import HCM
 
     torch.set_num_threads(1)
-    config = HCMConfig(batch_size=args.batch_size, compute_dtype=args.compute_dtype)
-    module = HCM(config, obs_dim=38, act_dim=4, num_envs=16, device="cpu", seed=0)
+    config = HCMConfig(batch_size=args.batch_size, compute_dtype=args.compute_dtype, train_steps=args.steps)
     rows = _flight_rows(args.segments + config.window, config.state_dim + 2, torch.Generator().manual_seed(2))
-    module.buffer.add(rows, torch.arange(args.segments))
-    state = module.buffer.state_dict()
-    dtype = module.compute_dtype
+    filled = buffer.SegmentBuffer(config.buffer_size, config.window, config.state_dim + 2, "cpu")
+    filled.add(rows, torch.arange(args.segments))
+    state = filled.state_dict()
 
-    variants = {"this": _Variant(hcm_nets, buffer, module, config, state, dtype)}
+    variants = {"this": _trainer(hcm_nets, buffer, config, state)}
+    dtype = variants["this"].compute_dtype
     with tempfile.TemporaryDirectory() as tmp:
         if args.baseline:
             old_nets = _module_at(
@@ -149,18 +128,18 @@ def main(argv: list[str] | None = None) -> int:
             old_buffer = _module_at(
                 args.baseline, "curiofly/curiosity/buffer.py", "buffer_baseline", Path(tmp)
             )
-            variants = {"baseline": _Variant(old_nets, old_buffer, module, config, state, dtype), **variants}
+            variants = {"baseline": _trainer(old_nets, old_buffer, config, state), **variants}
         for variant in variants.values():
-            variant.step()  # warm-up: oneDNN builds its kernels
+            variant.train_now()  # warm-up: oneDNN builds its kernels
         times: dict[str, list[float]] = {name: [] for name in variants}
         for _ in range(args.rounds):
             for name, variant in variants.items():
                 t0 = time.perf_counter()
-                for _ in range(args.steps):
-                    variant.step()
+                variant.train_now()
                 times[name].append((time.perf_counter() - t0) / args.steps)
 
     cfg = config
+    scheduled = HCMConfig().train_steps  # the steps of one scheduled training (SPEC §7: 100)
     flops = train_step_flops(cfg.ensemble_size, cfg.batch_size, cfg.segment_length, cfg.state_dim,
                              cfg.feature_channels, cfg.hidden)  # fmt: skip
     result: dict = {"compute_dtype": dtype, "step_gflop": flops / 1e9, "batch_size": cfg.batch_size}
@@ -169,11 +148,11 @@ def main(argv: list[str] | None = None) -> int:
         result[name] = {
             "step_ms": 1e3 * median,
             "gflop_per_s": flops / median / 1e9,
-            "training_s": median * cfg.train_steps,
+            "training_s": median * scheduled,
             "rounds_ms": [1e3 * t for t in ts],
         }
         print(f"{name:>9}: {1e3 * median:7.1f} ms per step, {flops / median / 1e9:6.1f} GFLOP/s, "
-              f"{median * cfg.train_steps:5.1f} s per training of {cfg.train_steps} steps")  # fmt: skip
+              f"{median * scheduled:5.1f} s per training of {scheduled} steps")  # fmt: skip
     if "baseline" in times:
         ratios = [b / t for b, t in zip(times["baseline"], times["this"], strict=True)]
         result["speedup"] = statistics.median(ratios)

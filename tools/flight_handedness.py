@@ -10,7 +10,9 @@ where the vehicle is in the air (z > 0.5 m) and moving (horizontal body-frame sp
   those, the share moving to the vehicle's left (body +y);
 - ``yaw_ccw`` / ``yaw_cw``: the shares with a yaw rate above +0.05 / below -0.05 rad/s;
 - ``circling_ccw``: among those more than 1 m from the goal, the share circling it counter-clockwise
-  seen from above ((p × v)_z > 0, world frame);
+  seen from above ((p × v)_z > 0). The observation's rotation is built with the yaw error in place of
+  the yaw (SPEC §3), so it turns the body velocity into the frame whose x axis points at the goal; there
+  p = (-r, 0), and (p × v)_z > 0 where that velocity's y is negative;
 - ``action_cw_pair`` / ``action_ccw_pair``: the mean action of rotors 0 and 2 (clockwise, SPEC §1) and of
   rotors 1 and 3: a policy circling clockwise needs a clockwise yaw torque, which the ccw pair gives.
 
@@ -30,7 +32,6 @@ from curiofly.envs.observation import OBS_INDEX
 AIRBORNE_Z = 0.5  # m
 MOVING_SPEED = 0.5  # m/s, horizontal, body frame
 TURNING_RATE = 0.05  # rad/s
-CONTROL_DT = 0.01  # s, 100 Hz
 
 
 def handedness(obs: torch.Tensor, actions: torch.Tensor, alive: torch.Tensor) -> dict[str, float]:
@@ -41,12 +42,9 @@ def handedness(obs: torch.Tensor, actions: torch.Tensor, alive: torch.Tensor) ->
     forward, left = velocity[..., 0], velocity[..., 1]
     moving = alive & (position[..., 2] > AIRBORNE_Z) & (torch.hypot(forward, left) > MOVING_SPEED)
     sideways = moving & (left.abs() > forward.abs())
-    xy = position[..., :2]
-    world_velocity = torch.zeros_like(xy)
-    world_velocity[1:] = (xy[1:] - xy[:-1]) / CONTROL_DT
-    circulation = xy[..., 0] * world_velocity[..., 1] - xy[..., 1] * world_velocity[..., 0]
-    far = moving & (xy.norm(dim=-1) > 1.0)
-    far[0] = False  # no velocity from differences at the first step
+    rotation = obs[..., OBS_INDEX["rotation"]].unflatten(-1, (3, 3))  # body -> goal-bearing frame
+    bearing_velocity = (rotation @ velocity.unsqueeze(-1)).squeeze(-1)
+    far = moving & (position[..., :2].norm(dim=-1) > 1.0)
 
     def share(condition: torch.Tensor, among: torch.Tensor) -> float:
         return float((condition & among).sum()) / max(1, int(among.sum()))
@@ -57,7 +55,7 @@ def handedness(obs: torch.Tensor, actions: torch.Tensor, alive: torch.Tensor) ->
         "left": share(left > 0, sideways),
         "yaw_ccw": share(yaw_rate > TURNING_RATE, moving),
         "yaw_cw": share(yaw_rate < -TURNING_RATE, moving),
-        "circling_ccw": share(circulation > 0, far),
+        "circling_ccw": share(bearing_velocity[..., 1] < 0, far),
         "action_cw_pair": float(actions[..., [0, 2]][moving].mean()) if moving.any() else float("nan"),
         "action_ccw_pair": float(actions[..., [1, 3]][moving].mean()) if moving.any() else float("nan"),
     }

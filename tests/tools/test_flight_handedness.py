@@ -38,6 +38,7 @@ def _circle(direction: float, steps: int = 400) -> tuple[torch.Tensor, torch.Ten
     obs[:, 0, 4] = -direction * speed  # body frame, nose on the goal: tangential = sideways
     obs[:, 0, 3] = 0.2  # a little forward (inwards)
     obs[:, 0, 20] = rate
+    obs[:, 0, 9:18] = torch.eye(3).flatten()  # level, yaw error 0
     actions = torch.zeros(steps, 1, 4)
     actions[..., 1::2] = 0.2 if direction < 0 else -0.2  # cw circling needs the ccw pair higher
     return obs, actions, torch.ones(steps, 1, dtype=torch.bool)
