@@ -15,7 +15,8 @@ from torch import Tensor, nn
 
 from curiofly.algos.agent import NonFiniteError
 from curiofly.algos.ppo_config import PPOConfig
-from curiofly.algos.ppo_fused import FusedPPOStep
+from curiofly.algos.ppo_fused import FusedPPOStep, clip_per_tensor_
+from curiofly.algos.ppo_split import SplitUpdate
 from curiofly.nets.actor_critic import ActorCritic
 from curiofly.storage.rollout import (
     Minibatch,
@@ -114,10 +115,7 @@ def clip_grad_per_tensor_(params: list[nn.Parameter], max_norm: float) -> Tensor
     grads = [p.grad for p in params if p.grad is not None]
     if not grads:
         return torch.zeros(())
-    norms = torch.stack(torch._foreach_norm(grads))  # (P,)
-    scale = (max_norm / (norms + 1e-6)).clamp_(max=1.0)
-    torch._foreach_mul_(grads, list(scale.unbind()))
-    return norms.square().sum().sqrt()
+    return clip_per_tensor_(grads, max_norm).square().sum().sqrt()
 
 
 def explained_variance(values: Tensor, returns: Tensor) -> Tensor:
@@ -130,9 +128,17 @@ def explained_variance(values: Tensor, returns: Tensor) -> Tensor:
 class PPO:
     """The PPO update for an `ActorCritic` with one or two value heads.
 
+    With ``update_threads=2`` the update runs the policy's minibatch steps on the calling thread and
+    the value heads' on a second one, over the same minibatches in the same order. The loss is a sum
+    of per-network terms and the per-tensor clip and Adam act on each tensor alone, so every parameter
+    takes the steps it takes in one thread (`tests/algos/test_ppo_fused.py` holds the two to each other);
+    the threads meet once per update, not per minibatch. The first update of a run (before Adam has
+    its state) runs in one thread.
+
     Args:
         model: the networks; its number of value heads decides whether the second Adam exists.
         cfg: hyperparameters.
+        update_threads: 1, or 2 to split the update as above (`curiofly.algos.ppo_split`).
 
     >>> from curiofly.algos.ppo_config import PPOConfig
     >>> ppo = PPO(ActorCritic(num_value_heads=2), PPOConfig())
@@ -140,9 +146,11 @@ class PPO:
     2
     """
 
-    def __init__(self, model: ActorCritic, cfg: PPOConfig) -> None:
+    def __init__(self, model: ActorCritic, cfg: PPOConfig, update_threads: int = 1) -> None:
         self.model, self.cfg = model, cfg
         device = next(model.parameters()).device
+        if update_threads not in (1, 2):
+            raise ValueError(f"PPO update_threads must be 1 or 2, got {update_threads!r}")
         fused = device.type in ("cpu", "cuda")
         self.main_params = list(model.main_parameters())
         self.int_params = list(model.curiosity_value_parameters())
@@ -160,6 +168,12 @@ class PPO:
             if cfg.fused_update
             else None
         )
+        self.split = SplitUpdate(model, cfg, mm, device) if update_threads == 2 else None
+
+    @property
+    def update_threads(self) -> int:
+        """Threads the update runs on (1, or 2 with the policy and the values apart)."""
+        return 1 if self.split is None else 2
 
     def _adam_plan(self) -> list[tuple[list[Tensor], list[Tensor], list[Tensor], list[Tensor], dict]] | None:
         """The lists `_adam_step` hands to the fused Adam kernel, one entry per distinct set of
@@ -253,7 +267,10 @@ class PPO:
         totals = torch.zeros(5 + heads + 1, device=adv.device)
         count = 0
         adaptive = cfg.desired_kl > 0
-        if self.fused is not None:  # hand-written backward: the same gradients, set directly
+        split = None if self.split is None else self.split.run(pack_batch(batch), self.optimizers, generator)
+        if split is not None:  # the policy's steps apart from the values' (None: Adam has no state yet)
+            totals, count = split
+        elif self.fused is not None:  # hand-written backward: the same gradients, set directly
             plan = self._adam_plan()
             for rows in iterate_packed_minibatches(
                 pack_batch(batch), cfg.minibatch_size, cfg.epochs, generator

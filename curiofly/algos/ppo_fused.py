@@ -35,8 +35,10 @@ r A <= clip(r) A and 0 elsewhere is autograd's value.
 from __future__ import annotations
 
 import math
+import threading
+import warnings
 from collections.abc import Callable
-from typing import Any, NamedTuple
+from typing import Any, Literal, NamedTuple
 
 import torch
 from torch import Tensor, nn
@@ -44,9 +46,17 @@ from torch import Tensor, nn
 from curiofly.nets.actor_critic import ActorCritic
 from curiofly.nets.tanh import tanh_
 
-__all__ = ["FusedPPOStep", "fused_loss_and_grads", "fused_loss_and_grads_lowp", "mkldnn_epilogues_available"]
+__all__ = [
+    "AdamHyper",
+    "AdamTensors",
+    "FusedPPOStep",
+    "clip_per_tensor_",
+    "fused_loss_and_grads",
+    "fused_loss_and_grads_lowp",
+    "fused_steps_lowp",
+    "mkldnn_epilogues_available",
+]
 
-_LOG_SQRT_2PI = 0.5 * math.log(2.0 * math.pi)
 
 NetWeights = tuple[Tensor, Tensor, Tensor, Tensor]
 """One network's upper layers: W2 (Hd, Hd + O - S) in the matmul dtype, b2 (Hd,), Wo (P, Hd), bo (P,)."""
@@ -71,7 +81,8 @@ def _surrogate(
     zs = (actions - mean).mul_(inv_std)  # (b, A)
     zs2 = zs.square()
     log_std_sum = log_std.sum()
-    log_ratio = zs2.sum(1).mul_(-0.5).sub_(logp_old).sub_(log_std_sum + act_dim * _LOG_SQRT_2PI)  # (b,)
+    log_sqrt_2pi = 0.5 * math.log(2.0 * math.pi)  # (a local: TorchScript reads no module globals)
+    log_ratio = zs2.sum(1).mul_(-0.5).sub_(logp_old).sub_(log_std_sum + act_dim * log_sqrt_2pi)  # (b,)
     ratio = torch.exp(log_ratio)
     unclipped = ratio * adv
     clipped = ratio.clamp(1.0 - clip_eps, 1.0 + clip_eps).mul_(adv)
@@ -92,12 +103,16 @@ def _stats(
 ) -> Tensor:
     """`ppo_loss`'s statistics (5 + H,) from the surrogate's terms and the heads' squared errors."""
     policy_loss, ratio_m1, log_ratio, log_std_sum = policy
-    entropy = log_std_sum + log_std.shape[0] * (0.5 + _LOG_SQRT_2PI)
-    vl_sum = value_losses[0] if len(value_losses) == 1 else sum(value_losses[1:], value_losses[0])
-    loss = policy_loss - ent_coef * entropy + vf_coef * vl_sum
+    entropy = log_std_sum + log_std.shape[0] * (0.5 + 0.5 * math.log(2.0 * math.pi))
+    loss = policy_loss - ent_coef * entropy
+    if value_losses:  # (none in the policy's share of a split update, `FusedPPOStep(nets="policy")`)
+        vl_sum = value_losses[0]
+        for v in value_losses[1:]:
+            vl_sum = vl_sum + v
+        loss = loss + vf_coef * vl_sum
     approx_kl = (ratio_m1 - log_ratio).mean()
     clip_frac = (ratio_m1.abs() > clip_eps).float().mean()
-    return torch.stack((policy_loss, entropy, approx_kl, clip_frac, loss, *value_losses))
+    return torch.stack([policy_loss, entropy, approx_kl, clip_frac, loss] + value_losses)
 
 
 def _forward(h1: Tensor, x2: Tensor, w: NetWeights) -> tuple[Tensor, Tensor, Tensor]:
@@ -177,6 +192,130 @@ def fused_loss_and_grads(
     return stats, grads, g_log_std
 
 
+def clip_per_tensor_(grads: list[Tensor], max_norm: float) -> Tensor:
+    """Scale each gradient tensor in ``grads`` to norm <= ``max_norm`` separately (TF's clip_by_norm per
+    variable, as the authors' code); returns each tensor's norm before clipping (P,)."""
+    norms = torch.stack(torch._foreach_norm(grads))  # (P,)
+    scale = (max_norm / (norms + 1e-6)).clamp_(max=1.0)
+    torch._foreach_mul_(grads, scale.unbind())
+    return norms
+
+
+AdamTensors = tuple[list[Tensor], list[Tensor], list[Tensor], list[Tensor], list[Tensor]]
+"""Parameters under one set of Adam hyperparameters with their gradient buffers and
+``torch.optim.Adam(fused=True)``'s state: (params, grads, exp_avgs, exp_avg_sqs, steps)."""
+AdamHyper = tuple[float, float, float, float]
+"""(lr, beta1, beta2, eps) of one `AdamTensors`. (Tuples, not NamedTuples: TorchScript resolves no
+NamedTuple inside a list here.)"""
+
+
+def fused_steps_lowp(
+    packed: Tensor,
+    picks: list[Tensor],
+    bufs: LowpBuffers,
+    bufs_last: LowpBuffers,
+    st: LowpState,
+    masters: list[Tensor],
+    copies: list[Tensor],
+    low_grads: list[Tensor],
+    grads: list[Tensor],
+    log_std: Tensor,
+    log_std_grad: Tensor | None,
+    clipped: list[Tensor],
+    max_norm: float,
+    adam: list[AdamTensors],
+    hyper: list[AdamHyper],
+    split: int,
+    obs_dim: int,
+    act_dim: int,
+    clip_eps: float,
+    ent_coef: float,
+    vf_coef: float,
+    epilogues: bool,
+    with_policy: bool,
+) -> tuple[Tensor, Tensor]:
+    """Every minibatch step of an update (`fused_loss_and_grads_lowp`, the per-tensor clip, Adam) in one
+    call, for `FusedPPOStep.steps`: TorchScript runs it without Python's GIL, so that two of them (the
+    policy's and the value heads' shares, `curiofly.algos.ppo_split`) run side by side on two cores.
+
+    Args:
+        packed: (B, F) the packed batch; picks: per minibatch its row indices, in order; bufs,
+            bufs_last: the `LowpBuffers` of a full minibatch and of one of another size (an epoch's
+            last; TorchScript takes no list of NamedTuples here).
+        st, masters, copies, low_grads, grads: `FusedPPOStep`'s state, its float32 master weights and
+            their low-precision copies, its gradients in the matmul dtype and their float32 buffers.
+        log_std, log_std_grad: the log-std, and where it is learned the buffer its gradient goes to.
+        clipped: the gradients to clip (``grads`` and the log-std's); max_norm: the per-tensor bound
+            (<= 0: no clip).
+        adam, hyper: the Adam groups to step after each minibatch, and their hyperparameters.
+        split, ..., with_policy: `fused_loss_and_grads_lowp`'s constants.
+
+    Returns:
+        the summed statistics of the minibatches and, per minibatch, the squared norm of all ``clipped``
+        gradients before clipping.
+    """
+    sums = torch.zeros(0)
+    squares: list[Tensor] = []
+    for j in range(len(picks)):
+        rows = packed.index_select(0, picks[j])
+        torch._foreach_copy_(copies, masters)
+        stats, g_log_std = fused_loss_and_grads_lowp(
+            rows, bufs if rows.shape[0] == bufs.xa.shape[0] else bufs_last, st, log_std, split, obs_dim,
+            act_dim, clip_eps, ent_coef, vf_coef, epilogues, with_policy,
+        )  # fmt: skip
+        torch._foreach_copy_(grads, low_grads)
+        if g_log_std is not None and log_std_grad is not None:
+            log_std_grad.copy_(g_log_std)
+        if max_norm > 0:
+            norms = clip_per_tensor_(clipped, max_norm)
+        else:
+            norms = torch.stack(torch._foreach_norm(clipped))
+        squares.append(norms.square().sum())
+        for k in range(len(adam)):
+            params, grads_k, exp_avgs, exp_avg_sqs, steps = adam[k]
+            lr, beta1, beta2, eps = hyper[k]
+            torch._foreach_add_(steps, 1)
+            torch._fused_adam_(
+                params,
+                grads_k,
+                exp_avgs,
+                exp_avg_sqs,
+                [],
+                steps,
+                lr=lr,
+                beta1=beta1,
+                beta2=beta2,
+                weight_decay=0.0,
+                eps=eps,
+                amsgrad=False,
+                maximize=False,
+            )
+        sums = stats if j == 0 else sums + stats
+    return sums, torch.stack(squares)
+
+
+_SCRIPTED_STEPS: list[Callable[..., tuple[Tensor, Tensor]]] = []  # fused_steps_lowp's run form, once
+_SCRIPTING = threading.Lock()
+
+
+def _scripted_steps() -> Callable[..., tuple[Tensor, Tensor]]:
+    """`fused_steps_lowp` through TorchScript (built on first use): it runs without the GIL. torch 2.13
+    marks ``torch.jit.script`` deprecated, and no other form runs a loop of eager operators GIL-free
+    (``torch.compile`` measured slower on this step, docs/performance.md); where scripting fails, the
+    Python function runs instead (the same arithmetic; two threads then serialise on the GIL)."""
+    with _SCRIPTING:  # (warnings.catch_warnings is process-wide: one thread at a time here)
+        if _SCRIPTED_STEPS:
+            return _SCRIPTED_STEPS[0]
+        try:
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore", DeprecationWarning)
+                _SCRIPTED_STEPS.append(torch.jit.script(fused_steps_lowp))
+        except Exception as exc:  # noqa: BLE001  (any scripting failure: the eager function is exact)
+            warnings.warn(f"fused_steps_lowp runs eagerly (TorchScript failed: {exc})", stacklevel=2)
+            _SCRIPTED_STEPS.append(fused_steps_lowp)
+    return _SCRIPTED_STEPS[0]
+
+
 def mkldnn_epilogues_available(device: str | torch.device = "cpu") -> bool:
     """True where oneDNN's linear with a fused tanh (``torch.ops.mkldnn._linear_pointwise``) runs bfloat16
     on ``device``: CPU builds with oneDNN enabled (torch 2.13.0+cpu has it). Elsewhere (CUDA, builds
@@ -234,7 +373,8 @@ def fused_loss_and_grads_lowp(
     ent_coef: float,
     vf_coef: float,
     epilogues: bool,
-) -> tuple[Tensor, Tensor]:
+    with_policy: bool = True,
+) -> tuple[Tensor, Tensor | None]:
     """`fused_loss_and_grads` with every hidden-layer matmul in a low-precision dtype (bfloat16).
 
     The inputs of the two hidden layers live in preallocated buffers in the matmul dtype with a ones
@@ -262,9 +402,12 @@ def fused_loss_and_grads_lowp(
         log_std, split, act_dim, clip_eps, ent_coef, vf_coef: as `fused_loss_and_grads`; obs_dim: O.
         epilogues: the first layer through oneDNN's fused tanh (`mkldnn_epilogues_available`); False:
             a plain matmul and tanh (the same arithmetic up to rounding).
+        with_policy: False: the networks are value heads only (the values' share of a split update,
+            `curiofly.algos.ppo_split`), the first of them the returns' column 0.
 
     Returns:
-        stats (5 + H,) and dL/dlog_std (A,); the gradients are written into ``st``: per network
+        stats (5 + H,) and dL/dlog_std (A,) (without the policy: the H value losses and None); the
+        gradients are written into ``st``: per network
         [dW1 | db1 | .]' (Fa, Hd) and [dW2 | db2 | .] (Hd, Fz) in the matmul dtype, dWo and dbo float32.
         Every view, weight and output buffer is built once (`FusedPPOStep`): at these sizes each slicing
         or allocation costs about as much as a small elementwise pass.
@@ -285,18 +428,19 @@ def fused_loss_and_grads_lowp(
         h1 = tanh_(torch.mm(bufs.xa, st.w1a.t()).float()).to(dtype)
     bufs.zs_h1.copy_(h1.view(b, k, hidden).transpose(0, 1))
     value_losses: list[Tensor] = []
-    g_log_std = log_std
-    policy = None
+    g_log_std: Tensor | None = None
+    policy: tuple[Tensor, Tensor, Tensor, Tensor] | None = None
+    first_head = int(with_policy)  # the network of the returns' column 0
     for i in range(k):
         z = bufs.z[i]
         wo, wo_t, bo = st.outs[i]
         h2 = tanh_(torch.mm(z, st.w2a_t[i]).float())  # (b, Hd) float32
         out = torch.addmm(bo, h2, wo_t)  # (b, P)
-        if i == 0:
+        if i < first_head:
             policy, g_out, g_log_std = _surrogate(out, actions, logp_old, adv, log_std, clip_eps, ent_coef)
             g_h2 = torch.mm(g_out, wo)  # (b, Hd)
         else:
-            err = out - returns[:, i - 1 : i]  # (b, 1)
+            err = out - returns[:, i - first_head : i - first_head + 1]  # (b, 1)
             value_losses.append(err.square().mean())
             g_out = err * (2.0 * vf_coef / b)
             g_h2 = g_out * wo  # P = 1: an outer product
@@ -307,7 +451,8 @@ def fused_loss_and_grads_lowp(
         g_out_t = g_out.t()
         torch.mm(g_out_t, h2, out=st.gwo[i])
         torch.sum(g_out_t, 1, out=st.gbo[i])
-    assert policy is not None
+    if policy is None:
+        return torch.stack(value_losses), None
     return _stats(policy, value_losses, log_std, clip_eps, ent_coef, vf_coef), g_log_std
 
 
@@ -330,6 +475,11 @@ class FusedPPOStep:
             ``epilogues`` off (and measured slower than eager in low precision).
         epilogues: low precision only: oneDNN's fused tanh on the first layer (None: where
             `mkldnn_epilogues_available`).
+        nets: the networks this step computes: 'all' (default), or one share of an update split over
+            two threads (`curiofly.algos.ppo_split`): 'policy' (its statistics (5,), its gradients and
+            the log-std's) or 'values' (the value heads: their losses (H,) and gradients). The loss is
+            a sum of per-network terms, so the shares' gradients are those of 'all'. A share runs
+            `fused_loss_and_grads_lowp`'s form in float32 too (its buffers and folded biases).
 
     >>> model = ActorCritic(num_value_heads=2)
     >>> step = FusedPPOStep(model, torch.float32, 0.2, 0.01, 1.0)
@@ -347,22 +497,30 @@ class FusedPPOStep:
         vf_coef: float,
         compile: bool = False,
         epilogues: bool | None = None,
+        nets: Literal["all", "policy", "values"] = "all",
     ) -> None:
-        nets = [model.policy, model.value] + ([model.value_int] if model.value_int is not None else [])
+        heads = [model.value] + ([model.value_int] if model.value_int is not None else [])
+        if nets not in ("all", "policy", "values"):
+            raise ValueError(f"FusedPPOStep nets must be 'all', 'policy' or 'values', got {nets!r}")
+        with_policy = nets != "values"
+        nets_ = {"all": [model.policy, *heads], "policy": [model.policy], "values": heads}[nets]
         self.model = model
-        self.params = [p for net in nets for p in net.parameters()]  # W1, b1, W2, b2, Wo, bo of each
-        self.upper_params = [p for net in nets for p in
+        self.params = [p for net in nets_ for p in net.parameters()]  # W1, b1, W2, b2, Wo, bo of each
+        learned_log_std = [model.log_std] if with_policy and isinstance(model.log_std, nn.Parameter) else []
+        self.trained: list[nn.Parameter] = self.params + learned_log_std
+        """Every parameter whose ``.grad`` a call sets (the log-std's with the policy, where learned)."""
+        self.upper_params = [p for net in nets_ for p in
                              (net.second.weight, net.second.bias, net.out.weight, net.out.bias)]  # fmt: skip
-        self._lower_dtype = matmul_dtype != torch.float32
+        self._lower_dtype = matmul_dtype != torch.float32 or nets != "all"  # (the buffered kernel)
         self.epilogues = False  # the bf16 step's fused tanh (set by _init_lowp)
         fn: Callable[..., Any]
-        split, hidden = model.policy.split, nets[0].first.weight.shape[0]
-        first = [net.first for net in nets]
+        split, hidden = model.policy.split, nets_[0].first.weight.shape[0]
+        first = [net.first for net in nets_]
         if self._lower_dtype:
-            self._init_lowp(nets, matmul_dtype, epilogues, compile)
+            self._init_lowp(nets_, matmul_dtype, epilogues, compile)
             fn = fused_loss_and_grads_lowp
             self.consts: tuple = (split, model.obs_dim, model.act_dim, float(clip_eps), float(ent_coef),
-                                  float(vf_coef), self.epilogues)  # fmt: skip
+                                  float(vf_coef), self.epilogues, with_policy)  # fmt: skip
         else:
             self.w1 = torch.cat([layer.weight.detach() for layer in first])  # (K Hd, S) stacked copy
             self.b1 = torch.cat([layer.bias.detach() for layer in first])  # (K Hd,)
@@ -373,6 +531,8 @@ class FusedPPOStep:
             fn = fused_loss_and_grads
             self.consts = (split, model.act_dim, float(clip_eps), float(ent_coef), float(vf_coef))
         self._fn: Callable[..., Any] = fn
+        if nets != "all":
+            _scripted_steps()  # built here, on the thread that builds the step, before any share runs
         self._compiled = torch.compile(fn, dynamic=False) if compile else None
         self._compiled_rows: int | None = None
 
@@ -440,6 +600,41 @@ class FusedPPOStep:
             self._bufs[rows] = bufs
         return bufs
 
+    def grad_of(self, param: Tensor) -> Tensor:
+        """The float32 tensor a call writes ``param``'s gradient to (low precision only; not the
+        log-std's, which the kernel returns)."""
+        for p, g in zip(self.params, self._grads, strict=True):
+            if p is param:
+                return g
+        raise KeyError("FusedPPOStep.grad_of: not a parameter of this step's networks")
+
+    @torch.no_grad()
+    def steps(
+        self,
+        packed: Tensor,
+        picks: list[Tensor],
+        log_std_grad: Tensor | None,
+        max_norm: float,
+        adam: list[AdamTensors],
+        hyper: list[AdamHyper],
+    ) -> tuple[Tensor, Tensor]:
+        """Every minibatch step of an update in one TorchScript call (`fused_steps_lowp`: its arguments,
+        its return). Leaves each parameter's ``.grad`` at its last minibatch's gradient, as calls do."""
+        if not self._lower_dtype:
+            raise ValueError("FusedPPOStep.steps needs the buffered kernel (nets != 'all' or bfloat16)")
+        log_std = self.model.log_std
+        clipped = self._grads + ([] if log_std_grad is None else [log_std_grad])
+        bufs, bufs_last = self._buffers(picks[0].shape[0]), self._buffers(picks[-1].shape[0])
+        out = _scripted_steps()(
+            packed, picks, bufs, bufs_last, self._state, self._src, self._dst, self._grad_src, self._grad_dst,
+            log_std.detach(), log_std_grad, clipped, max_norm, adam, hyper, *self.consts,
+        )  # fmt: skip
+        for param, grad in zip(self.params, self._grads, strict=True):
+            param.grad = grad
+        if log_std_grad is not None and isinstance(log_std, nn.Parameter):
+            log_std.grad = log_std_grad
+        return out
+
     @torch.no_grad()
     def __call__(self, rows: Tensor) -> Tensor:
         """One minibatch (b, F); returns the (5 + H,) statistics of `ppo_loss` and sets the ``.grad``s."""
@@ -461,6 +656,6 @@ class FusedPPOStep:
             stats, grads, g_log_std = fn(rows, self.w1, self.b1, nets, log_std, *self.consts)
         for param, grad in zip(self.params, grads, strict=True):
             param.grad = grad
-        if isinstance(log_std, nn.Parameter):
+        if g_log_std is not None and isinstance(log_std, nn.Parameter):
             log_std.grad = g_log_std
         return stats

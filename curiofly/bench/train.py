@@ -119,6 +119,7 @@ class TrainBench:
         warmup: int = 1,
         heads: int = 1,
         threads: int = 1,
+        update_threads: int = 0,
         env_compile: Literal["on", "off", "auto"] = "on",
         device: str = "cpu",
         seed: int = 0,
@@ -162,6 +163,7 @@ class TrainBench:
             algo=ppo_algo,
             num_envs=num_envs,
             threads=threads,
+            update_threads=update_threads,
             env_compile=env_compile,
             device=device,
             seed=seed,
@@ -234,6 +236,7 @@ class TrainBench:
             "warmup_s": self.warmup_s,
             "env_compiled": bool(getattr(trainer.env, "compiled", False)),
             "threads": torch.get_num_threads(),
+            "update_threads": trainer.ppo.update_threads,
             "device": cfg.device,
             "matmul_dtype": str(mm_dtype).removeprefix("torch."),
             "compile_update": ppo_algo.ppo.compile_update,
@@ -263,6 +266,9 @@ def main(argv: list[str] | None = None) -> int:
         "--heads", type=int, choices=(1, 2), default=1, help="value heads (2: as PPO+curiosity)"
     )
     parser.add_argument("--threads", type=int, default=1, help="torch threads (0: torch's default)")
+    parser.add_argument("--update-threads", type=int, choices=(0, 1, 2), default=0,
+                        help="threads of the PPO update: 2 runs the policy's and the value heads' steps "
+                        "side by side (0: TrainConfig's auto rule)")  # fmt: skip
     parser.add_argument("--env-compile", choices=("on", "off", "auto"), default="on")
     parser.add_argument("--device", default="cpu")
     parser.add_argument("--matmul-dtype", choices=("auto", "float32", "bfloat16"), default="auto",
@@ -291,14 +297,16 @@ def main(argv: list[str] | None = None) -> int:
     background = None if args.background == "config" else args.background
     r = bench_train(args.iterations, algo=args.algo, task=args.task, num_envs=args.num_envs,
                     steps_per_env=args.steps_per_env, warmup=args.warmup, heads=args.heads,
-                    threads=args.threads, env_compile=args.env_compile, device=args.device,
+                    threads=args.threads, update_threads=args.update_threads,
+                    env_compile=args.env_compile, device=args.device,
                     matmul_dtype=args.matmul_dtype, within_episodes=args.within_episodes,
                     background=background, compile_update=args.compile_update)  # fmt: skip
     head = (
         f"{args.algo} on {r['task']}, {r['heads']} value head(s), N={r['num_envs']} x T={r['steps_per_env']}"
     )
     print(
-        f"{head}, {r['epochs']} epochs x minibatch {r['minibatch_size']}, threads={r['threads']}, "
+        f"{head}, {r['epochs']} epochs x minibatch {r['minibatch_size']}, threads={r['threads']} "
+        f"(update: {r['update_threads']}), "
         f"matmuls {r['matmul_dtype']}\n"
         f"  machine      {r['cpu']}, {r['cpu_count']} cores, bfloat16 native: {r['bf16_native']}\n"
         f"  end to end   {r['env_steps_per_s']:>9,.0f} env-steps/s\n"

@@ -65,6 +65,8 @@ class BackgroundTraining(CuriosityModule):
     ``updates_trained``, ...) are read from ``inner``.
     """
 
+    trains_on_a_thread = True
+
     def __init__(self, inner: ScheduledModule, mode: Literal["exact", "overlap"]):
         if mode not in ("exact", "overlap"):
             raise ValueError(f"BackgroundTraining mode must be 'exact' or 'overlap', got {mode!r}")

@@ -21,6 +21,9 @@ __all__ = ["CuriosityBlock", "CuriosityModule"]
 class CuriosityModule(ABC):
     """A source of intrinsic reward r_int that trains itself on its own schedule."""
 
+    trains_on_a_thread = False
+    """True where the module's training runs on a thread of its own (another core's work)."""
+
     @property
     def lookahead(self) -> int:
         """L: steps after step t that the module must see before r_int,t is complete (0: at once).

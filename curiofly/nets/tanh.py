@@ -38,13 +38,13 @@ def tanh(x: Tensor) -> Tensor:
     return torch.sigmoid(x * 2.0).mul(2.0).sub(1.0)
 
 
-def tanh_(x: Tensor) -> Tensor:
+def tanh_(x: Tensor, min_numel: int = SIGMOID_FORM_MIN_NUMEL) -> Tensor:
     """In place: ``x`` becomes tanh(x) (as `tanh`), for tensors that no autograd graph records.
 
     >>> x = torch.tensor([-30.0, 0.0, 30.0])
     >>> tanh_(x) is x, x.tolist()
     (True, [-1.0, 0.0, 1.0])
     """
-    if x.numel() < SIGMOID_FORM_MIN_NUMEL:
+    if x.numel() < min_numel:  # (the bound an argument: TorchScript, `ppo_fused`, reads no globals)
         return x.tanh_()
-    return torch.sigmoid(x.mul_(2.0), out=x).mul_(2.0).sub_(1.0)
+    return x.mul_(2.0).sigmoid_().mul_(2.0).sub_(1.0)

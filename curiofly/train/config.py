@@ -147,6 +147,11 @@ class TrainConfig:
     """torch.set_num_threads for the run; 0 leaves torch's default (all cores). Default 1: on a 2-core
     machine shared with other processes, two OpenMP threads spin against them and the update runs several
     times slower; on an idle machine --threads 2 speeds the update's matmuls up."""
+    update_threads: int = ranged(0, "[0, 2]")
+    """Threads of the PPO update: 1, 2 (the policy's minibatch steps on one, the value heads' on the
+    other, each with ``threads`` torch threads; the same arithmetic, `curiofly.algos.ppo.PPO`), or 0
+    (default): 2 where the process may use at least 2 x threads cores, the update is the hand-written
+    one on the CPU and nothing else trains on a thread of its own (HCM's background training), else 1."""
     env_compile: Literal["on", "off", "auto"] = "on"
     """torch.compile the env's step core: 'on' (several times faster steps at small N, after a one-off
     compile at the start; docs/performance.md), 'off', or 'auto' (the env's rule: on from 256 copies)."""

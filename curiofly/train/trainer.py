@@ -25,6 +25,7 @@ and their values are recomputed with the current networks, as every step's are.
 from __future__ import annotations
 
 import math
+import os
 import time
 from collections.abc import Callable
 from typing import Any
@@ -35,6 +36,8 @@ from torch import Tensor
 from curiofly.algos.agent import NonFiniteError, StepsHook
 from curiofly.algos.gae import compute_advantages
 from curiofly.algos.ppo import PPO
+from curiofly.algos.ppo_config import PPOConfig
+from curiofly.algos.ppo_split import split_update_blocker
 from curiofly.curiosity.base import CuriosityModule
 from curiofly.envs.contract import BatchedEnv, env_state, load_env_state
 from curiofly.nets.actor_critic import ActorCritic
@@ -132,6 +135,18 @@ def curiosity_factory(cfg: TrainConfig) -> CuriosityFactory | None:
     return factory
 
 
+def update_threads(
+    cfg: TrainConfig, ppo: PPOConfig, device: torch.device, curiosity: CuriosityModule | None
+) -> int:
+    """``cfg.update_threads``, with 0 ('auto') resolved as its doc says."""
+    if cfg.update_threads:
+        return cfg.update_threads
+    if split_update_blocker(ppo, device) or (curiosity is not None and curiosity.trains_on_a_thread):
+        return 1
+    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1
+    return 2 if cfg.threads and cores >= 2 * cfg.threads else 1
+
+
 class Trainer:
     """PPO (one head) or PPO with a curiosity module (two heads) on a batched env.
 
@@ -187,7 +202,7 @@ class Trainer:
         in_dim = self.obs_features.input_dim(obs_dim)
         self.model = build_model(cfg, in_dim, act_dim, heads)
         self.obs_rms = RunningMeanStd((in_dim,), algo.net.obs_clip, algo.net.obs_var_floor).to(self.device)
-        self.ppo = PPO(self.model, algo.ppo)
+        self.ppo = PPO(self.model, algo.ppo, update_threads(cfg, algo.ppo, self.device, curiosity))
         self.generator = torch.Generator(device=self.device).manual_seed(cfg.seed + 1)  # actions, minibatches
         self.buffer = RolloutBuffer(t + self.lookahead, n, obs_dim, act_dim, self.device, torch.float32)
         self.stats = EpisodeStatsBuffer(t + self.lookahead, n, self.device)

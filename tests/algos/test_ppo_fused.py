@@ -195,3 +195,38 @@ def test_compiled_step_matches_eager():
         )
     for p, q in zip(models[0].parameters(), models[1].parameters(), strict=True):
         assert torch.allclose(p, q, rtol=1e-5, atol=1e-7)
+
+
+@pytest.mark.parametrize("heads", [1, 2])
+@pytest.mark.parametrize("mm", [None, torch.bfloat16])
+def test_update_split_over_two_threads_takes_the_same_steps(heads, mm):
+    """update_threads=2 (the policy's steps on one thread, the values' on another) against one thread,
+    over three updates (the first runs in one thread, before Adam has its state): every parameter, the
+    optimisers' state and every statistic agree."""
+    if mm is not None and not bf16_matmul_supported("cpu"):
+        pytest.skip("no native bfloat16 matmul on this CPU")
+    cfg = PPOConfig(epochs=2, minibatch_size=100, lr_int=1e-4)  # 384 rows: 3 x 100 and one of 84
+    models = [_model(heads, True, mm) for _ in range(2)]
+    ppos = [PPO(model, cfg, update_threads=n) for model, n in zip(models, (1, 2), strict=True)]
+    assert [ppo.update_threads for ppo in ppos] == [1, 2]
+    for update in range(3):
+        batch = _batch(models[0], seed=10 + update)
+        outs = [ppo.update(batch, torch.Generator().manual_seed(update)) for ppo in ppos]
+        for (name, p), q in zip(models[0].named_parameters(), models[1].parameters(), strict=True):
+            assert torch.allclose(p, q, rtol=1e-6, atol=1e-8), (update, name)
+        for key, value in outs[0].items():
+            assert math.isclose(value, outs[1][key], rel_tol=1e-5, abs_tol=1e-7), (update, key)
+    for opt_a, opt_b in zip(ppos[0].optimizers, ppos[1].optimizers, strict=True):
+        for p_a, p_b in zip(opt_a.param_groups[0]["params"], opt_b.param_groups[0]["params"], strict=True):
+            a, b = opt_a.state[p_a], opt_b.state[p_b]
+            assert a["step"].item() == b["step"].item() == 3 * 2 * 4  # updates x epochs x minibatches
+            assert torch.allclose(a["exp_avg_sq"], b["exp_avg_sq"], rtol=1e-5, atol=1e-12)
+
+
+def test_update_split_refuses_what_couples_the_policy_and_the_values():
+    model = _model(1, True, None)
+    for field, value in (("grad_clip", "global"), ("desired_kl", 0.01), ("fused_update", False)):
+        with pytest.raises(ValueError, match="update_threads=2"):
+            PPO(model, dataclasses.replace(PPOConfig(), **{field: value}), update_threads=2)
+    with pytest.raises(ValueError, match="update_threads must be 1 or 2"):
+        PPO(model, PPOConfig(), update_threads=3)

@@ -195,3 +195,30 @@ def test_training_envs_take_the_larger_pool_and_evaluation_the_envs_default():
     cfg = tiny_config(task="l2fc", num_envs=2, steps_per_env=8)
     assert Trainer(cfg).env.pool_size == TRAINING_POOL_SIZE > DEFAULT_POOL_SIZE
     assert build_eval_env(cfg, 2, seed=5).pool_size == DEFAULT_POOL_SIZE
+
+
+def test_update_threads_auto_takes_the_second_core_only_where_it_is_free(fake_env_cls, monkeypatch):
+    """update_threads 0 ('auto'): 2 for plain PPO where 2 x threads cores are the process's; 1 with too
+    few cores, with a curiosity module that trains on a thread of its own, or where the split is refused;
+    an explicit 1 or 2 as given."""
+    import os
+
+    from curiofly.train.trainer import update_threads
+
+    monkeypatch.setattr(os, "sched_getaffinity", lambda pid: {0, 1}, raising=False)
+    cpu, ppo = torch.device("cpu"), PPOConfig()
+    assert update_threads(tiny_config(), ppo, cpu, None) == 2
+    assert update_threads(tiny_config(threads=2), ppo, cpu, None) == 1  # 2 x 2 threads > 2 cores
+    assert update_threads(tiny_config(threads=0), ppo, cpu, None) == 1  # torch's default: every core
+    assert update_threads(tiny_config(update_threads=1), ppo, cpu, None) == 1
+    background = RecordingCuriosity()
+    background.trains_on_a_thread = True
+    assert update_threads(tiny_config(), ppo, cpu, background) == 1
+    assert update_threads(tiny_config(), ppo, cpu, RecordingCuriosity()) == 2
+    assert update_threads(tiny_config(), PPOConfig(desired_kl=0.01), cpu, None) == 1
+    monkeypatch.setattr(os, "sched_getaffinity", lambda pid: {0}, raising=False)
+    assert update_threads(tiny_config(), ppo, cpu, None) == 1
+    trainer = Trainer(tiny_config(update_threads=2), env=fake_env_cls(4, time_limit=16))
+    assert trainer.ppo.update_threads == 2
+    trainer.iterate(), trainer.iterate()  # the second update runs split (Adam has its state)
+    assert math.isfinite(trainer.iterate()["loss/total"])
