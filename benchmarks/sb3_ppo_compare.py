@@ -12,6 +12,9 @@ log-std, and clips actions to the Box before the env does.
     .venv/bin/python benchmarks/sb3_ppo_compare.py --task l2fc --json
     .venv/bin/python benchmarks/sb3_ppo_compare.py --task l2fc --sb3-threads 2 --json  # SB3 best on 2 cores
 
+curiofly's update takes a second core by default (``--update-threads``, 0: auto); ``--update-threads 1``
+holds it to one.
+
 Both trainers are built and warmed up once; then ``--rounds`` rounds each time one window of
 ``--iterations`` per library, alternating which goes first, and the ratio is the median of the rounds'
 ratios (each compares two windows seconds apart, so a drift of the host's speed cancels). The last line
@@ -160,6 +163,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument(
         "--threads", type=int, default=1, help="torch threads for curiofly (0: torch default)"
     )
+    parser.add_argument("--update-threads", type=int, choices=(0, 1, 2), default=0,
+                        help="threads of curiofly's PPO update (2: the policy's and the values' "
+                        "steps side by side, each with --threads torch threads; 0: auto)")  # fmt: skip
     parser.add_argument("--sb3-threads", type=int, default=None,
                         help="torch threads for SB3 (default: --threads; on an idle 2-core CPU SB3 is "
                         "fastest with 2)")  # fmt: skip
@@ -176,8 +182,8 @@ def main(argv: list[str] | None = None) -> int:
     torch.set_flush_denormal(True)
     ours_bench = TrainBench(
         "ppo", args.task, args.num_envs, args.steps_per_env, args.warmup, threads=args.threads,
-        env_compile=args.env_compile, matmul_dtype=args.matmul_dtype, epochs=args.epochs,
-        minibatch_size=args.minibatch_size,
+        update_threads=args.update_threads, env_compile=args.env_compile, matmul_dtype=args.matmul_dtype,
+        epochs=args.epochs, minibatch_size=args.minibatch_size,
     )  # fmt: skip
     sb3_bench = SB3Bench(args.task, args.num_envs, args.steps_per_env, args.warmup, sb3_threads,
                          epochs=args.epochs, minibatch_size=args.minibatch_size,
@@ -206,6 +212,7 @@ def main(argv: list[str] | None = None) -> int:
     sb3_rate = statistics.median(x["env_steps_per_s"] for x in sb3_rounds)
     ratio = statistics.median(ratios)
     print(f"curiofly PPO   {ours_rate:>8,.0f} env-steps/s  (median; threads={ours_rounds[0]['threads']}, "
+          f"update threads {ours_rounds[0]['update_threads']}, "
           f"matmuls {ours_rounds[0]['matmul_dtype']})\n"
           f"SB3 PPO        {sb3_rate:>8,.0f} env-steps/s  (median; threads={sb3_rounds[0]['threads']})\n"
           f"ratio          {ratio:>8.2f} x  (median of {args.rounds} rounds' ratios, range "
@@ -222,6 +229,7 @@ def main(argv: list[str] | None = None) -> int:
             "iterations": args.iterations,
             "rounds": args.rounds,
             "threads": ours_rounds[0]["threads"],
+            "update_threads": ours_rounds[0]["update_threads"],
             "sb3_threads": sb3_rounds[0]["threads"],
             "curiofly": ours_rounds,
             "sb3": sb3_rounds,

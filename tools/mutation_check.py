@@ -567,8 +567,8 @@ MUTATIONS: tuple[Mutation, ...] = (
     Mutation(
         "tanh-inplace-offset",
         "curiofly/nets/tanh.py",
-        "    return torch.sigmoid(x.mul_(2.0), out=x).mul_(2.0).sub_(1.0)",
-        "    return torch.sigmoid(x.mul_(2.0), out=x).mul_(2.0).sub_(0.5)",
+        "    return x.mul_(2.0).sigmoid_().mul_(2.0).sub_(1.0)",
+        "    return x.mul_(2.0).sigmoid_().mul_(2.0).sub_(0.5)",
         "the in-place tanh of the fused PPO step is shifted by +0.5",
         ("tests/nets/test_tanh.py", "tests/algos/test_ppo_fused.py"),
     ),
@@ -643,6 +643,30 @@ MUTATIONS: tuple[Mutation, ...] = (
         "        return windows.index_select(0, start.reshape(-1) + 1).view(*slots.shape, length, c)",
         "HCM trains on windows shifted one step from the segments it stored",
         ("tests/curiosity",),
+    ),
+    Mutation(
+        "split-update-values-read-the-policy-column",
+        "curiofly/algos/ppo_fused.py",
+        "            err = out - returns[:, i - first_head : i - first_head + 1]  # (b, 1)",
+        "            err = out - returns[:, i - 1 : i]  # (b, 1)",
+        "the value heads' share of a split update fits each head to the previous head's return column",
+        ("tests/algos/test_ppo_fused.py",),
+    ),
+    Mutation(
+        "split-update-norm-per-share",
+        "curiofly/algos/ppo_split.py",
+        "        grad_norm = (policy_sq + value_sq).sqrt().sum()",
+        "        grad_norm = (policy_sq.sqrt() + value_sq.sqrt()).sum()",
+        "a split update reports the sum of its shares' gradient norms, not the norm over all tensors",
+        ("tests/algos/test_ppo_fused.py",),
+    ),
+    Mutation(
+        "split-update-log-std-not-stepped",
+        "curiofly/algos/ppo_split.py",
+        "            grad_of[id(step.model.log_std)] = self._log_std_grad",
+        "            pass",
+        "a split update leaves the learned log-std out of the policy's Adam steps",
+        ("tests/algos/test_ppo_fused.py",),
     ),
 )
 

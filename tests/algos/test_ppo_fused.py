@@ -24,6 +24,7 @@ import pytest
 import torch
 import torch.nn.functional as F
 
+from curiofly.algos.agent import NonFiniteError
 from curiofly.algos.ppo import PPO, ppo_loss
 from curiofly.algos.ppo_fused import FusedPPOStep, mkldnn_epilogues_available
 from curiofly.nets.actor_critic import ActorCritic
@@ -230,3 +231,13 @@ def test_update_split_refuses_what_couples_the_policy_and_the_values():
             PPO(model, dataclasses.replace(PPOConfig(), **{field: value}), update_threads=2)
     with pytest.raises(ValueError, match="update_threads must be 1 or 2"):
         PPO(model, PPOConfig(), update_threads=3)
+
+
+def test_a_split_update_reports_a_non_finite_value_loss():
+    model = _model(1, True, None)
+    ppo = PPO(model, PPOConfig(epochs=1, minibatch_size=128), update_threads=2)
+    ppo.update(_batch(model), torch.Generator().manual_seed(0))  # (the first update: one thread)
+    batch = _batch(model, seed=2)
+    batch.returns[5, 0] = math.nan
+    with pytest.raises(NonFiniteError, match="total loss is nan"):  # (the first non-finite statistic)
+        ppo.update(batch, torch.Generator().manual_seed(1))

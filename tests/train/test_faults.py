@@ -33,6 +33,7 @@ def tiny(tmp_path, iterations: int = 4, **ppo: int) -> TrainConfig:
         name="run",
         algo=PPOAlgo(steps_per_env=16, ppo=PPOConfig(**{"epochs": 1, "minibatch_size": 32, **ppo})),
         env_compile="off",
+        update_threads=1,  # (the poisoning below hooks the one-thread update's step and Adam)
         output=OutputConfig(tensorboard=False, progress=False, eval_episodes=0, checkpoint_every=1),
     )
 
