@@ -506,9 +506,6 @@ class FusedPPOStep:
         nets_ = {"all": [model.policy, *heads], "policy": [model.policy], "values": heads}[nets]
         self.model = model
         self.params = [p for net in nets_ for p in net.parameters()]  # W1, b1, W2, b2, Wo, bo of each
-        learned_log_std = [model.log_std] if with_policy and isinstance(model.log_std, nn.Parameter) else []
-        self.trained: list[nn.Parameter] = self.params + learned_log_std
-        """Every parameter whose ``.grad`` a call sets (the log-std's with the policy, where learned)."""
         self.upper_params = [p for net in nets_ for p in
                              (net.second.weight, net.second.bias, net.out.weight, net.out.bias)]  # fmt: skip
         self._lower_dtype = matmul_dtype != torch.float32 or nets != "all"  # (the buffered kernel)
