@@ -7,7 +7,7 @@ from typing import Any, Protocol
 import torch
 from torch import Tensor
 
-__all__ = ["BatchedEnv", "env_state", "load_env_state"]
+__all__ = ["BatchedEnv", "clone_info", "env_state", "load_env_state"]
 
 
 class BatchedEnv(Protocol):
@@ -42,3 +42,10 @@ def load_env_state(env: BatchedEnv, state: dict[str, Any] | None) -> bool:
         return False
     load(state)
     return True
+
+
+def clone_info(info: dict[str, Any]) -> dict[str, Any]:
+    """A copy of a step's info dict with every tensor cloned (nested dicts too), for an env that
+    reuses its output tensors from step to step."""
+    return {k: clone_info(v) if isinstance(v, dict) else v.clone() if isinstance(v, Tensor) else v
+            for k, v in info.items()}  # fmt: skip

@@ -58,18 +58,21 @@ class NetConfig:
     across the velocity, from the observation's velocity change and angular velocity), so that a flight
     on an arc sees what the arc will reach. Needs collision_features; not in the C export."""
 
-    obstacle_order: Literal["task", "nearest"] = "task"
+    obstacle_order: Literal["task", "nearest", "shuffle"] = "task"
     """Order of the three obstacle slots (28-36) in the networks' input. 'task' (default): the
     observation's own, where slot 0 always lies on the spawn-goal line (SPEC §3), so the network learns
     that slot's obstacle apart from the others. 'nearest': the slots sorted by XY distance, nearest
     first (`curiofly.nets.obs_features`), so that what is learned about the obstacle in the way serves
-    whichever slot it came from. A permutation of the observation: no new information."""
+    whichever slot it came from. 'shuffle': in training, each episode's slots in a random order
+    (`curiofly.train.obstacle_shuffle`); evaluation and the exports keep the task's order, one of those
+    trained on. A permutation of the observation: no new information."""
 
     def __post_init__(self) -> None:
         check_ranges(self)
-        if self.obstacle_order not in ("task", "nearest"):
+        if self.obstacle_order not in ("task", "nearest", "shuffle"):
             raise ValueError(
-                f"NetConfig.obstacle_order must be 'task' or 'nearest', got {self.obstacle_order!r}"
+                "NetConfig.obstacle_order must be 'task', 'nearest' or 'shuffle', "
+                f"got {self.obstacle_order!r}"
             )
         if self.collision_path not in ("straight", "turning"):
             raise ValueError(

@@ -39,7 +39,7 @@ from curiofly.algos.ppo import PPO
 from curiofly.algos.ppo_config import PPOConfig
 from curiofly.algos.ppo_split import split_update_blocker
 from curiofly.curiosity.base import CuriosityModule
-from curiofly.envs.contract import BatchedEnv, env_state, load_env_state
+from curiofly.envs.contract import BatchedEnv, clone_info, env_state, load_env_state
 from curiofly.nets.actor_critic import ActorCritic
 from curiofly.nets.normalizer import RunningMeanStd
 from curiofly.nets.obs_features import ObservationFeatures
@@ -48,6 +48,7 @@ from curiofly.runtime import episode_seed
 from curiofly.storage.episode_stats import EpisodeStatsBuffer
 from curiofly.storage.rollout import RolloutBuffer, TrainBatch
 from curiofly.train.config import PPOAlgo, TrainConfig
+from curiofly.train.obstacle_shuffle import ObstacleShuffle
 
 __all__ = ["BatchedEnv", "CuriosityFactory", "Trainer", "build_env", "build_model"]
 
@@ -168,6 +169,8 @@ class Trainer:
         algo = self.algo = _ppo_algo(cfg)
         self.device = torch.device(cfg.device)
         self.env = env if env is not None else build_env(cfg)
+        if algo.net.obstacle_order == "shuffle":  # (the learner's view of the training env only)
+            self.env = ObstacleShuffle(self.env, cfg.seed + 2)
         if self.env.num_envs != cfg.num_envs:
             raise ValueError(
                 f"TrainConfig.num_envs is {cfg.num_envs} but the env has {self.env.num_envs} copies"
@@ -267,7 +270,7 @@ class Trainer:
                 next_obs, reward, terminated, truncated = (
                     x.clone() for x in (next_obs, reward, terminated, truncated)
                 )
-                info = _clone_info(info)
+                info = clone_info(info)
             steps.append((actions, reward, terminated, truncated, next_obs, info))
             obs = next_obs
         _store_block(block, self.stats, self._obs, steps)
@@ -452,11 +455,6 @@ def _check_block(buf: RolloutBuffer) -> None:
             bad = x[~torch.isfinite(x)][0].item()
             source = "the policy's" if name == "action" else "the env's"
             raise NonFiniteError(f"{source} {name} during the rollout", bad)
-
-
-def _clone_info(info: dict[str, Any]) -> dict[str, Any]:
-    return {k: _clone_info(v) if isinstance(v, dict) else v.clone() if isinstance(v, Tensor) else v
-            for k, v in info.items()}  # fmt: skip
 
 
 def _stack_into(out: Tensor, tensors: list[Tensor]) -> Tensor:

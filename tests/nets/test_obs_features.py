@@ -176,7 +176,7 @@ def test_obstacle_order_comes_from_the_net_config() -> None:
 
     assert ObservationFeatures.of(NetConfig(obstacle_order="nearest")).nearest_first
     assert not ObservationFeatures.of(NetConfig()).nearest_first
-    with pytest.raises(ValueError, match="obstacle_order must be 'task' or 'nearest'"):
+    with pytest.raises(ValueError, match="obstacle_order must be 'task', 'nearest' or 'shuffle'"):
         NetConfig(obstacle_order="sorted")  # type: ignore[arg-type]
     with pytest.raises(ValueError, match="obstacle_order needs the task's 38-entry"):
         ObservationFeatures(False, nearest_first=True).input_dim(26)
