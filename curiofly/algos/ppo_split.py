@@ -15,6 +15,7 @@ overhead is as long as its kernel (docs/performance.md, "The update on two threa
 
 from __future__ import annotations
 
+import weakref
 from concurrent.futures import ThreadPoolExecutor
 
 import torch
@@ -66,6 +67,7 @@ class SplitUpdate:
         self._worker = ThreadPoolExecutor(
             1, "ppo-values", initializer=torch.set_num_threads, initargs=(torch.get_num_threads(),)
         )
+        weakref.finalize(self, self._worker.shutdown, wait=False)  # (its idle thread ends with this)
 
     def _groups(
         self, share: int, optimizers: list[torch.optim.Optimizer]

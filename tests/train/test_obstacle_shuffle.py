@@ -1,4 +1,4 @@
-"""`ObstacleShuffle`: the training env's obstacle slots in a per-episode random order, nothing else changed."""
+"""`ObstacleShuffle`: the training env's obstacle slots in a random order per episode, all else unchanged."""
 
 import itertools
 
