@@ -148,6 +148,9 @@ AUTHORS = Preset(
 # - the collision-course features (per obstacle, the miss distance and the time of closest approach at
 #   the present XY velocity) appended to the networks' input: computed from the observation, so no new
 #   information, but "on course to hit it" one number away (constant, so inert, on Hover);
+# - in training, each episode's obstacle slots in a random order, so that no slot has a role of its own
+#   (slot 0 always holds the obstacle on the spawn-goal line); evaluation and exports keep the task's
+#   order (inert on Hover, which has no obstacles);
 # - 64 x 256 rollouts (the paper's 16,384 steps per update) and 5 epochs: 3x cheaper updates;
 # - HCM trains every 8 updates (paper: 2), so that its training (100 Adam steps of all ten networks)
 #   stays in proportion to the 3x cheaper PPO update (its speed with either schedule:
@@ -166,7 +169,7 @@ FAST = Preset(
     num_envs=64,
     steps_per_env=256,
     ppo=PPOConfig(epochs=5, gamma=0.998),
-    net=NetConfig(learn_log_std=True, log_std_init=-1.0, collision_features=True),
+    net=NetConfig(learn_log_std=True, log_std_init=-1.0, collision_features=True, obstacle_order="shuffle"),
     hcm=HCMConfig(train_every=8, reward_segment_scale=500.0 / 20000.0),
     l2fc=L2FCConfig(**_FAST_SHAPING, reward_near_weight=2.0, reward_takeoff_weight=50.0),
     hover=HoverConfig(**_FAST_SHAPING),

@@ -95,3 +95,15 @@ def test_the_fast_preset_discounts_l2fc_at_0998_and_hover_at_0995(algo):
     assert preset_config("fast", algo, "l2fc").algo.ppo.gamma == 0.998
     assert preset_config("fast", algo, "hover").algo.ppo.gamma == 0.995
     assert preset_config("paper", algo, "hover").algo.ppo.gamma == 0.99  # no task override elsewhere
+
+
+@pytest.mark.parametrize("task", ["l2fc", "hover"])
+def test_the_fast_preset_shuffles_the_obstacle_slots_in_training_only(task):
+    from curiofly.train.evaluate import build_eval_env
+    from curiofly.train.obstacle_shuffle import ObstacleShuffle
+    from curiofly.train.trainer import Trainer
+
+    cfg = dataclasses.replace(preset_config("fast", "ppo", task), num_envs=2, env_compile="off")
+    assert cfg.algo.net.obstacle_order == "shuffle"  # type: ignore[union-attr]
+    assert isinstance(Trainer(cfg).env, ObstacleShuffle)
+    assert not isinstance(build_eval_env(cfg, 2, 0), ObstacleShuffle)  # evaluation: the task's order
