@@ -96,7 +96,11 @@ class ObstacleShuffle:
         }
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
-        """Restore a `state_dict`."""
+        """Restore a `state_dict`; the bare env's state (a run that trained without the shuffle, resumed
+        with it) restores the env, and its episodes go on in fresh orders."""
+        if "order" not in state:
+            self.env.load_state_dict(state)  # type: ignore[attr-defined]
+            return
         load = getattr(self.env, "load_state_dict", None)
         if state.get("env") is not None and load is not None:
             load(state["env"])

@@ -74,8 +74,16 @@ def test_the_orders_resume_from_a_checkpoint():
         a.step(actions)
     b = ObstacleShuffle(make_env("l2fc", num_envs=8, seed=5, compile=False), seed=4)
     b.load_state_dict(a.state_dict())
+    bare = make_env("l2fc", num_envs=8, seed=6, compile=False)
+    c = ObstacleShuffle(make_env("l2fc", num_envs=8, seed=7, compile=False), seed=5)
+    bare.load_state_dict(a.env.state_dict())
+    c.load_state_dict(a.env.state_dict())  # a bare env's state: the env resumes, the orders start afresh
     for _ in range(100):
-        assert torch.equal(a.step(actions)[0], b.step(actions)[0])
+        shown, inner = a.step(actions)[0], c.step(actions)[0]
+        assert torch.equal(shown, b.step(actions)[0])
+        assert torch.equal(
+            torch.sort(_triplets(inner), 1).values, torch.sort(_triplets(bare.step(actions)[0]), 1).values
+        )
 
 
 def test_only_training_shuffles():
