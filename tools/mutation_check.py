@@ -591,9 +591,19 @@ MUTATIONS: tuple[Mutation, ...] = (
     Mutation(
         "fast-preset-without-collision-features",
         "curiofly/train/presets.py",
-        "    net=NetConfig(learn_log_std=True, log_std_init=-1.0, collision_features=True),",
-        "    net=NetConfig(learn_log_std=True, log_std_init=-1.0),",
+        "    net=NetConfig(learn_log_std=True, log_std_init=-1.0, collision_features=True, "
+        'obstacle_order="shuffle"),',
+        '    net=NetConfig(learn_log_std=True, log_std_init=-1.0, obstacle_order="shuffle"),',
         "--preset fast loses its collision-course features",
+        ("tests/train/test_fast_preset.py", "tests/grid/test_spec.py"),
+    ),
+    Mutation(
+        "fast-preset-without-obstacle-shuffle",
+        "curiofly/train/presets.py",
+        "    net=NetConfig(learn_log_std=True, log_std_init=-1.0, collision_features=True, "
+        'obstacle_order="shuffle"),',
+        "    net=NetConfig(learn_log_std=True, log_std_init=-1.0, collision_features=True),",
+        "--preset fast trains on the obstacles in the task's order",
         ("tests/train/test_fast_preset.py", "tests/grid/test_spec.py"),
     ),
     Mutation(
