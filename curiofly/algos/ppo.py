@@ -267,11 +267,10 @@ class PPO:
         totals = torch.zeros(5 + heads + 1, device=adv.device)
         count = 0
         adaptive = cfg.desired_kl > 0
-        split = None if self.split is None else self.split.run(pack_batch(batch), self.optimizers, generator)
-        if split is not None:  # the policy's steps apart from the values' (None: Adam has no state yet)
-            totals, count = split
+        plan = self._adam_plan() if self.fused is not None else None
+        if self.split is not None and plan is not None:  # the policy's steps apart from the values'
+            totals, count = self.split.run(pack_batch(batch), plan, generator)
         elif self.fused is not None:  # hand-written backward: the same gradients, set directly
-            plan = self._adam_plan()
             for rows in iterate_packed_minibatches(
                 pack_batch(batch), cfg.minibatch_size, cfg.epochs, generator
             ):

@@ -69,41 +69,28 @@ class SplitUpdate:
         )
         weakref.finalize(self, self._worker.shutdown, wait=False)  # (its idle thread ends with this)
 
-    def _groups(
-        self, share: int, optimizers: list[torch.optim.Optimizer]
-    ) -> tuple[list[AdamTensors], list[AdamHyper]] | None:
-        """A share's parameters per Adam group, with their gradient buffers and state; None until Adam
-        has its state (a run's first update steps through ``Optimizer.step``, in one thread)."""
+    def _groups(self, share: int, plan: list) -> tuple[list[AdamTensors], list[AdamHyper]]:
+        """A share's part of `PPO`'s Adam plan, per set of hyperparameters, with its gradient buffers."""
         step = self.shares[share]
         grad_of = {id(p): step.grad_of(p) for p in step.params}
         if share == 0 and self._log_std_grad is not None:
             grad_of[id(step.model.log_std)] = self._log_std_grad
         tensors, hyper = [], []
-        for opt in optimizers:
-            for group in opt.param_groups:
-                if group["amsgrad"] or group["maximize"] or group["weight_decay"] or not group["fused"]:
-                    return None
-                mine = [p for p in group["params"] if id(p) in grad_of]
-                if not mine:
-                    continue
-                if not all(opt.state.get(p) for p in mine):
-                    return None
-                states = [opt.state[p] for p in mine]
-                moments = [s["exp_avg"] for s in states], [s["exp_avg_sq"] for s in states]
-                tensors.append((mine, [grad_of[id(p)] for p in mine], *moments, [s["step"] for s in states]))
+        for params, exp_avgs, exp_avg_sqs, steps, group in plan:
+            mine = [i for i, p in enumerate(params) if id(p) in grad_of]
+            if mine:
+                pick = [params[i] for i in mine]
+                tensors.append((pick, [grad_of[id(p)] for p in pick], [exp_avgs[i] for i in mine],
+                                [exp_avg_sqs[i] for i in mine], [steps[i] for i in mine]))  # fmt: skip
                 beta1, beta2 = group["betas"]
                 hyper.append((float(group["lr"]), float(beta1), float(beta2), float(group["eps"])))
         return tensors, hyper
 
-    def run(
-        self, packed: Tensor, optimizers: list[torch.optim.Optimizer], generator: torch.Generator | None
-    ) -> tuple[Tensor, int] | None:
-        """The update's minibatch steps over ``packed`` (B, F); returns the summed statistics as the
-        one-thread loop of `PPO.update` sums them (5 + H + 1: the last the gradient norms) and the
-        minibatch count, or None (nothing done) where Adam has no state yet."""
-        policy_groups, value_groups = (self._groups(share, optimizers) for share in (0, 1))
-        if policy_groups is None or value_groups is None:
-            return None
+    def run(self, packed: Tensor, plan: list, generator: torch.Generator | None) -> tuple[Tensor, int]:
+        """The update's minibatch steps over ``packed`` (B, F) with `PPO`'s Adam plan (``_adam_plan``,
+        once Adam has its state); returns the summed statistics as the one-thread loop of `PPO.update`
+        sums them (5 + H + 1: the last the gradient norms) and the minibatch count."""
+        policy_groups, value_groups = (self._groups(share, plan) for share in (0, 1))
         cfg = self.cfg
         size, mb = packed.shape[0], cfg.minibatch_size
         # iterate_packed_minibatches's permutations (the same draws), up front for both threads
