@@ -371,6 +371,15 @@ class TaskConfig:
     above has no gradient to give (a ground spawn needs u >= 0.9 on every motor from its first step).
     Below ``ground_altitude`` the ground rule ends the episode after ``grace_steps``, so the term pays only
     during a take-off. 0 (default): not in the paper."""
+    reward_wall_weight: float = ranged(0.0, "[0, inf)")
+    """r_near includes -weight sum_(x, y) max(0, 1 - c / reward_wall_margin), c the clearance to the
+    arena's wall on that axis (``arena_half_width`` - |x|): a cost that grows as the vehicle nears the
+    out-of-bounds rule, before it ends the episode. Beyond 5 m from the goal the position score of an
+    axis is flat (``reward_pos_outside``), so nothing else pays a vehicle that spawns near a wall for
+    moving away from it; the fast preset's out-of-bounds crashes all come from spawns within 2 m of a
+    wall, in their first 2.6 s (docs/results.md). 0 (default): not in the paper."""
+    reward_wall_margin: float = ranged(2.0, "(0, inf)")
+    """Clearance to a wall below which the wall part of r_near starts, m."""
     crash_reward: float = ranged(-10.0, "(-inf, inf)")
     """Reward of a crash step; replaces the whole step reward (see ``terminal_reward``)."""
     success_reward: float = ranged(500.0, "(-inf, inf)")

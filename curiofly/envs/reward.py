@@ -1,5 +1,6 @@
 """The reward terms of the L2FC and Hover tasks (SPEC §3) and this project's two optional shaping terms
-(r_prog, r_near: 0 unless a preset turns them on), as pure functions of the state.
+(r_prog, r_near: 0 unless a preset turns them on; r_near sums the proximity costs of the obstacles and
+of the arena's walls), as pure functions of the state.
 
 r_ext = r_pos + r_att + r_yaw + r_vel + r_obs, replaced as a whole by the crash (-10) or success (+500)
 reward on a terminal step (the paper's equation; the authors' code still added three of the terms, taken
@@ -31,7 +32,7 @@ class RewardTerms(NamedTuple):
     r_vel: Tensor  # +0.3 ||v|| + 0.06 ||omega||
     r_obs: Tensor  # 0.01 D / mean(D); zero without obstacles
     r_prog: Tensor  # shaping: speed towards the goal, and the command on the ground (0 by default)
-    r_near: Tensor  # shaping: -weights * sums of obstacle proximities and collision courses (0 by default)
+    r_near: Tensor  # shaping: -weights * proximities to obstacles and walls, collision courses (0 by default)
 
     def total(self) -> Tensor:
         """Sum of the terms, (N,)."""
@@ -142,6 +143,10 @@ def reward_terms(
     if obstacles is not None and obstacles.near_weight != 0.0 and obstacle_dist is not None:
         closeness = (1.0 - (obstacle_dist - hit_distance) / obstacles.near_margin).clamp(min=0.0)
         r_near = -obstacles.near_weight * closeness.sum(-1)
+    if cfg.reward_wall_weight != 0.0:
+        clearance = cfg.arena_half_width - pos[:, :2].abs()  # (N, 2) m to the wall on x and y
+        closeness = (1.0 - clearance / cfg.reward_wall_margin).clamp(min=0.0)
+        r_near = r_near - cfg.reward_wall_weight * closeness.sum(-1)
     if obstacles is not None and obstacles.course_weight != 0.0 and obstacle_xy is not None:
         r_near = r_near - obstacles.course_weight * course_closeness(
             obstacle_xy - pos[:, None, :2], vel[:, None, :2], hit_distance, obstacles.near_margin,
