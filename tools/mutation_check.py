@@ -517,6 +517,14 @@ MUTATIONS: tuple[Mutation, ...] = (
         ("tests/envs/test_reward.py",),
     ),
     Mutation(
+        "wall-term-one-sided",
+        "curiofly/envs/reward.py",
+        "        clearance = cfg.arena_half_width - pos[:, :2].abs()  # (N, 2) m to the wall on x and y",
+        "        clearance = cfg.arena_half_width - pos[:, :2]  # (N, 2)",
+        "the wall cost sees only the +x and +y walls (the clearance of a signed position)",
+        ("tests/envs/test_reward.py",),
+    ),
+    Mutation(
         "yaw-radius-fades-from-zero",
         "curiofly/envs/reward.py",
         "        abs_yaw = abs_yaw * (2.0 - goal_dist / cfg.reward_yaw_radius).clamp(0.0, 1.0)",

@@ -233,6 +233,19 @@ def test_near_term_grows_linearly_inside_the_margin_and_sums_over_obstacles() ->
     )
 
 
+def test_wall_term_grows_linearly_inside_the_margin_on_each_axis_and_adds_to_r_near() -> None:
+    cfg = L2FCConfig(reward_wall_weight=2.0, reward_wall_margin=2.0, reward_near_weight=3.0)
+    # 0.5 m from the +x wall; 1.5 m from -x and 1 m from +y (a corner: both axes); mid-arena; at a wall.
+    pos = torch.tensor([[9.5, -3.0, 1.5], [-8.5, 9.0, 1.5], [0.0, 0.0, 1.5], [10.0, 0.0, 1.5]])
+    z4 = torch.zeros(4)
+    dist = torch.tensor([[0.65 + 0.5, 9.0, 9.0]] + [[9.0, 9.0, 9.0]] * 3)  # row 0 also near an obstacle
+    r = reward_terms(pos, z4, z4, z4, torch.zeros(4, 3), torch.zeros(4, 3), z4 + 3, z4 + 3, cfg, dist, 0.65)
+    expected = [-2.0 * 0.75 - 3.0 * 0.5, -2.0 * (0.25 + 0.5), 0.0, -2.0 * 1.0]
+    assert r.r_near.tolist() == pytest.approx(expected, abs=1e-6)
+    default = reward_terms(pos, z4, z4, z4, torch.zeros(4, 3), torch.zeros(4, 3), z4 + 3, z4 + 3, CFG)
+    assert default.r_near.tolist() == [0.0] * 4  # off by default
+
+
 def test_course_closeness_costs_a_course_that_hits_soon_not_one_that_passes_or_recedes() -> None:
     from curiofly.envs.reward import course_closeness
 
