@@ -9,8 +9,10 @@ across it), and the horizontal speed at the hit. Per obstacle slot: how often it
 straight spawn-goal segment passes within the hit distance of it; always for obstacle 0) and how often it
 is hit when it does and when it does not. Per flight: the hit and success rates binned by the
 clearance of the nearest obstacle at the spawn (its XY distance minus the 0.65 m hit distance), by the
-yaw error at the spawn (the turn the vehicle must make), and for ground and air spawns. The last
-line (with --json) is one JSON object of the same figures.
+yaw error at the spawn (the turn the vehicle must make), by the clearance to the arena's nearest wall
+at the spawn (with the out-of-bounds and time-out rates: the out-of-bounds rule is |x| or |y| >= 10 m,
+and spawns lie 0-5 m inside it), and for ground and air spawns. The last line (with --json) is one JSON
+object of the same figures.
 
 ``--blind 1,2`` asks whether the policy reacts to where obstacles stand: the policy sees the named slots
 as if their obstacles stood `BLIND_DISTANCE` behind it (on the far side from the goal, never in its way),
@@ -28,18 +30,23 @@ import numpy as np
 import torch
 
 from curiofly.envs.observation import MAX_OBSTACLES, OBS_INDEX
+from curiofly.envs.termination import CRASH_NONE, CRASH_OUT_OF_BOUNDS
 from curiofly.train.evaluate import build_eval_env, evaluate_policy, load_policy, scoring_config
 
 HIT_DISTANCE = 0.65  # m: SPEC §3, obstacle radius 0.25 + vehicle 0.40
 BLIND_DISTANCE = 8.0  # m: where a blinded obstacle seems to stand, behind the vehicle
 CLEARANCE_BINS = ((0.35, 1.0), (1.0, 2.0), (2.0, 4.0), (4.0, float("inf")))  # m; spawns are >= 1 m away
 YAW_ERROR_BINS = ((0.0, 45.0), (45.0, 90.0), (90.0, 135.0), (135.0, 180.01))  # deg, |e_psi| at the spawn
+WALL_BINS = ((0.0, 1.0), (1.0, 2.0), (2.0, 5.01))  # m to the nearest wall; the spawn ring is 0-5 m inside
 
 
-def analyse(trajectories: dict[str, np.ndarray], ground_spawn_z: float = 0.1) -> dict[str, object]:
+def analyse(
+    trajectories: dict[str, np.ndarray], ground_spawn_z: float = 0.1, arena_half_width: float = 10.0
+) -> dict[str, object]:
     """The figures of the module docstring from `evaluate_policy`'s trajectories (one per episode);
     a flight that starts at ``ground_spawn_z`` (the task's, SPEC §3: 0.1 m) is a ground spawn (an air
-    spawn at exactly that height has probability 0)."""
+    spawn at exactly that height has probability 0). The wall bins' out-of-bounds and time-out rates
+    need the trajectories' ``crash_reason`` (NaN without it)."""
     pos, obstacles, lengths = trajectories["positions"], trajectories["obstacles"], trajectories["lengths"]
     hit, success = trajectories["obstacle_hit"], trajectories["success"]
     flights = np.arange(len(lengths))
@@ -61,14 +68,24 @@ def analyse(trajectories: dict[str, np.ndarray], ground_spawn_z: float = 0.1) ->
     def quartiles(values: np.ndarray) -> list[float]:
         return [round(float(v), 2) for v in np.percentile(values, [25, 50, 75])] if len(values) else []
 
+    reason = trajectories.get("crash_reason")
+    out_of_bounds = None if reason is None else reason == CRASH_OUT_OF_BOUNDS
+    timeout = None if reason is None else (reason == CRASH_NONE) & ~success  # neither crashed nor arrived
+
     def rates(m: np.ndarray) -> dict[str, float]:
         return {"flights": int(m.sum()), "hit_rate": _rate(hit[m]), "success_rate": _rate(success[m])}
+
+    def wall_rates(m: np.ndarray) -> dict[str, float]:
+        nan = float("nan")
+        return {**rates(m), "out_of_bounds_rate": nan if out_of_bounds is None else _rate(out_of_bounds[m]),
+                "timeout_rate": nan if timeout is None else _rate(timeout[m])}  # fmt: skip
 
     def binned(values: np.ndarray, edges: tuple[tuple[float, float], ...], name: str) -> list[dict]:
         return [{name: [lo, hi if np.isfinite(hi) else None], **rates((values >= lo) & (values < hi))}
                 for lo, hi in edges]  # fmt: skip
 
     spawn_yaw_error = np.degrees(np.abs(trajectories["yaw_error"][:, 0]))
+    wall_clearance = arena_half_width - np.abs(spawn).max(1)
     ground = np.abs(pos[:, 0, 2] - ground_spawn_z) < 1e-4
     return {
         "flights": len(lengths),
@@ -80,6 +97,10 @@ def analyse(trajectories: dict[str, np.ndarray], ground_spawn_z: float = 0.1) ->
         "hit_speed_m_s_quartiles": quartiles(speed[hit]),
         "by_spawn_clearance": binned(clearance, CLEARANCE_BINS, "clearance_m"),
         "by_spawn_yaw_error": binned(spawn_yaw_error, YAW_ERROR_BINS, "yaw_error_deg"),
+        "by_spawn_wall_clearance": [
+            {"wall_clearance_m": [lo, hi], **wall_rates((wall_clearance >= lo) & (wall_clearance < hi))}
+            for lo, hi in WALL_BINS
+        ],
         "by_spawn_height": [
             {"spawn": where, **rates(m)} for where, m in (("ground", ground), ("air", ~ground))
         ],
@@ -137,7 +158,8 @@ def main(argv: list[str] | None = None) -> int:
     if slots:
         policy = blinded(policy, slots)
     result = evaluate_policy(policy, env, args.episodes, trajectories=args.episodes, seed=args.seed)
-    figures = analyse(result.trajectories, getattr(cfg.task, "ground_spawn_z", 0.1))  # Hover: none
+    ground_z = getattr(cfg.task, "ground_spawn_z", 0.1)  # Hover: none
+    figures = analyse(result.trajectories, ground_z, cfg.task.arena_half_width)
     figures["success_rate"] = result.summary["success_rate"]
     figures["obstacle_hit_rate"] = result.summary["obstacle_hit_rate"]
     for key, value in figures.items():
@@ -151,6 +173,12 @@ def main(argv: list[str] | None = None) -> int:
         lo, hi = row["yaw_error_deg"]
         print(f"  |yaw error| at spawn [{lo:.0f}, {hi:.0f}) deg:       {row['flights']:4d} flights, "
               f"hit {row['hit_rate']:.2f}, success {row['success_rate']:.2f}")  # fmt: skip
+    for row in figures["by_spawn_wall_clearance"]:  # type: ignore[attr-defined]
+        lo, hi = row["wall_clearance_m"]
+        print(f"  nearest wall at spawn [{lo:.0f}, {hi:.0f}) m:          {row['flights']:4d} flights, "
+              f"hit {row['hit_rate']:.2f}, success {row['success_rate']:.2f}, "
+              f"out of bounds {row['out_of_bounds_rate']:.2f}, "
+              f"time-out {row['timeout_rate']:.2f}")  # fmt: skip
     for row in figures["by_spawn_height"]:  # type: ignore[attr-defined]
         print(f"  {row['spawn']} spawns:                          {row['flights']:4d} flights, "
               f"hit {row['hit_rate']:.2f}, success {row['success_rate']:.2f}")  # fmt: skip
