@@ -615,6 +615,14 @@ MUTATIONS: tuple[Mutation, ...] = (
         ("tests/train/test_fast_preset.py", "tests/grid/test_spec.py"),
     ),
     Mutation(
+        "fast-preset-without-wall-cost",
+        "curiofly/train/presets.py",
+        "        **_FAST_SHAPING, reward_near_weight=2.0, reward_takeoff_weight=50.0, reward_wall_weight=1.0",
+        "        **_FAST_SHAPING, reward_near_weight=2.0, reward_takeoff_weight=50.0",
+        "--preset fast loses its cost of nearing the walls",
+        ("tests/train/test_fast_preset.py", "tests/grid/test_spec.py"),
+    ),
+    Mutation(
         "course-cost-when-receding",
         "curiofly/envs/reward.py",
         "    soon = (1.0 - t / horizon).clamp(max=1.0) * (t > 0)",

@@ -171,7 +171,9 @@ FAST = Preset(
     ppo=PPOConfig(epochs=5, gamma=0.998),
     net=NetConfig(learn_log_std=True, log_std_init=-1.0, collision_features=True, obstacle_order="shuffle"),
     hcm=HCMConfig(train_every=8, reward_segment_scale=500.0 / 20000.0),
-    l2fc=L2FCConfig(**_FAST_SHAPING, reward_near_weight=2.0, reward_takeoff_weight=50.0),
+    l2fc=L2FCConfig(
+        **_FAST_SHAPING, reward_near_weight=2.0, reward_takeoff_weight=50.0, reward_wall_weight=1.0
+    ),
     hover=HoverConfig(**_FAST_SHAPING),
     output=OutputConfig(checkpoint_every=50, visitation_every=50, eval_episodes=100),
     task_gamma=(("hover", 0.995),),

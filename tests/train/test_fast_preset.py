@@ -20,7 +20,8 @@ SHAPING_FIELDS = {
     "reward_lin_vel_weight", "reward_ang_vel_weight", "success_reward", "crash_reward",
     "reward_pos_scale", "reward_att_deg_divisor", "reward_yaw_weight", "reward_yaw_radius",
     "reward_progress_xy_weight", "reward_progress_z_weight", "reward_near_weight", "reward_near_margin",
-    "reward_takeoff_weight", "reward_course_weight", "reward_course_horizon",
+    "reward_takeoff_weight", "reward_course_weight", "reward_course_horizon", "reward_wall_weight",
+    "reward_wall_margin",
 }  # fmt: skip
 """The task fields a preset may change: the reward (issue 12). Everything else is the task itself."""
 
@@ -68,7 +69,7 @@ def test_short_sac_run_with_the_fast_preset(tmp_path):
                       "--name", "run"]) == 0  # fmt: skip
     saved = json.loads((tmp_path / "run" / "config.json").read_text())
     assert saved["task"]["success_reward"] == 20000.0 and saved["task"]["reward_near_weight"] == 2.0
-    assert saved["task"]["reward_takeoff_weight"] == 50.0
+    assert saved["task"]["reward_takeoff_weight"] == 50.0 and saved["task"]["reward_wall_weight"] == 1.0
 
 
 def test_the_fast_presets_collision_features_are_on_and_inert_on_hover():
