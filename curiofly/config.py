@@ -376,8 +376,8 @@ class TaskConfig:
     arena's wall on that axis (``arena_half_width`` - |x|): a cost that grows as the vehicle nears the
     out-of-bounds rule, before it ends the episode. Beyond 5 m from the goal the position score of an
     axis is flat (``reward_pos_outside``), so nothing else pays a vehicle that spawns near a wall for
-    moving away from it; the fast preset's out-of-bounds crashes all come from spawns within 2 m of a
-    wall, in their first 2.6 s (docs/results.md). 0 (default): not in the paper."""
+    moving away from it, and the out-of-bounds crashes of the fast preset's policies start from spawns
+    near a wall (docs/results.md). 0 (default): not in the paper."""
     reward_wall_margin: float = ranged(2.0, "(0, inf)")
     """Clearance to a wall below which the wall part of r_near starts, m."""
     crash_reward: float = ranged(-10.0, "(-inf, inf)")
