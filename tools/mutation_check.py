@@ -517,6 +517,14 @@ MUTATIONS: tuple[Mutation, ...] = (
         ("tests/envs/test_reward.py",),
     ),
     Mutation(
+        "checkpoint-choice-prefers-crashes",
+        "tools/select_checkpoint.py",
+        '    return max(rows, key=lambda r: (r["success_rate"], -r["crash_rate"], r["train_env_steps"]))',
+        '    return max(rows, key=lambda r: (r["success_rate"], r["crash_rate"], r["train_env_steps"]))',
+        "the checkpoint choice breaks a tie in success towards more crashes",
+        ("tests/tools/test_select_checkpoint.py",),
+    ),
+    Mutation(
         "wall-term-one-sided",
         "curiofly/envs/reward.py",
         "        clearance = cfg.arena_half_width - pos[:, :2].abs()  # (N, 2) m to the wall on x and y",
