@@ -2,27 +2,13 @@
 
 from __future__ import annotations
 
-import importlib.util
 import json
 import math
-import sys
-from pathlib import Path
 
 import pytest
 import torch
 
-ROOT = Path(__file__).resolve().parents[2]
-
-
-def load_tool():
-    spec = importlib.util.spec_from_file_location(
-        "flight_handedness", ROOT / "tools" / "flight_handedness.py"
-    )
-    assert spec is not None and spec.loader is not None
-    module = importlib.util.module_from_spec(spec)
-    sys.modules[spec.name] = module
-    spec.loader.exec_module(module)
-    return module
+from .conftest import ROOT, load_tool
 
 
 def _circle(direction: float, steps: int = 400) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
@@ -46,7 +32,7 @@ def _circle(direction: float, steps: int = 400) -> tuple[torch.Tensor, torch.Ten
 
 @pytest.mark.parametrize("direction", [1.0, -1.0])
 def test_a_circle_reads_as_its_own_handedness(direction: float) -> None:
-    out = load_tool().handedness(*_circle(direction))
+    out = load_tool("flight_handedness").handedness(*_circle(direction))
     ccw = direction > 0
     assert out["sideways"] == 1.0
     assert out["left"] == (0.0 if ccw else 1.0)
@@ -60,11 +46,11 @@ def test_steps_on_the_ground_or_after_the_end_do_not_count() -> None:
     obs, actions, alive = _circle(1.0)
     alive[200:] = False
     obs[:50, 0, 2] = 0.1  # on the ground
-    assert load_tool().handedness(obs, actions, alive)["moving_steps"] == 150
+    assert load_tool("flight_handedness").handedness(obs, actions, alive)["moving_steps"] == 150
 
 
 def test_runs_on_the_shipped_model(capsys) -> None:
-    load_tool().main([str(ROOT / "models" / "l2fc"), "--episodes", "2", "--json"])
+    load_tool("flight_handedness").main([str(ROOT / "models" / "l2fc"), "--episodes", "2", "--json"])
     out = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
     assert out["moving_steps"] > 0 and 0.0 <= out["circling_ccw"] <= 1.0
     assert not math.isnan(out["action_cw_pair"])

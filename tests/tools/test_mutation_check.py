@@ -2,25 +2,15 @@
 
 from __future__ import annotations
 
-import importlib.util
 import os
 import subprocess
 import sys
-from pathlib import Path
 
 import pytest
 
-ROOT = Path(__file__).resolve().parents[2]
+from .conftest import ROOT, load_tool
+
 SCRIPT = ROOT / "tools" / "mutation_check.py"
-
-
-def load_tool():
-    spec = importlib.util.spec_from_file_location("mutation_check", SCRIPT)
-    assert spec is not None and spec.loader is not None
-    module = importlib.util.module_from_spec(spec)
-    sys.modules[spec.name] = module  # dataclasses look their module up by name
-    spec.loader.exec_module(module)
-    return module
 
 
 INSIDE = pytest.mark.skipif(
@@ -31,14 +21,14 @@ INSIDE = pytest.mark.skipif(
 @INSIDE
 def test_every_fragment_occurs_exactly_once() -> None:
     """A mutation whose fragment no longer matches the source is stale: update the table with the code."""
-    tool = load_tool()
+    tool = load_tool("mutation_check")
     counts = {m.name: tool.fragment_count(ROOT, m) for m in tool.MUTATIONS}
     assert {name: c for name, c in counts.items() if c != 1} == {}
     assert len({m.name for m in tool.MUTATIONS}) == len(tool.MUTATIONS)
 
 
 def test_a_missing_fragment_is_reported_stale(tmp_path) -> None:
-    tool = load_tool()
+    tool = load_tool("mutation_check")
     (tmp_path / "a.py").write_text("x = 1\n")
     m = tool.Mutation("gone", "a.py", "x = 2", "x = 3", "a fragment the code no longer has", ("t.py",))
     outcome = tool.evaluate(m, tmp_path, full=False, timeout=10)

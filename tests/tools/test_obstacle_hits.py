@@ -2,23 +2,11 @@
 
 from __future__ import annotations
 
-import importlib.util
 import json
-import sys
-from pathlib import Path
 
 import numpy as np
 
-ROOT = Path(__file__).resolve().parents[2]
-
-
-def load_tool():
-    spec = importlib.util.spec_from_file_location("obstacle_hits", ROOT / "tools" / "obstacle_hits.py")
-    assert spec is not None and spec.loader is not None
-    module = importlib.util.module_from_spec(spec)
-    sys.modules[spec.name] = module
-    spec.loader.exec_module(module)
-    return module
+from .conftest import ROOT, load_tool
 
 
 def _flights() -> dict[str, np.ndarray]:
@@ -46,7 +34,7 @@ def _flights() -> dict[str, np.ndarray]:
 
 
 def test_a_hit_is_placed_against_the_layout_it_started_from():
-    figures = load_tool().analyse(_flights())
+    figures = load_tool("obstacle_hits").analyse(_flights())
     assert figures["flights"] == 2 and figures["hits"] == 1
     assert figures["hits_by_obstacle"] == [0, 1, 0]
     assert figures["hit_obstacle_along_m_quartiles"][1] == 3.0
@@ -79,17 +67,27 @@ def test_the_wall_bins_count_out_of_bounds_and_time_outs_by_the_spawns_clearance
     flights["positions"][1, 0, :2] = (-3.0, 7.5)  # flight 1 from 2.5 m inside the +y wall
     flights["success"] = np.array([False, False])
     flights["crash_reason"] = np.array([2, 0])  # flight 0 out of bounds, flight 1 neither (a time-out)
-    bins = {tuple(b["wall_clearance_m"]): b for b in load_tool().analyse(flights)["by_spawn_wall_clearance"]}
+    bins = {
+        tuple(b["wall_clearance_m"]): b
+        for b in load_tool("obstacle_hits").analyse(flights)["by_spawn_wall_clearance"]
+    }
     assert bins[(0.0, 1.0)]["flights"] == 1 and bins[(0.0, 1.0)]["out_of_bounds_rate"] == 1.0
     assert bins[(0.0, 1.0)]["timeout_rate"] == 0.0
     assert bins[(2.0, 5.01)]["flights"] == 1 and bins[(2.0, 5.01)]["timeout_rate"] == 1.0
     assert bins[(2.0, 5.01)]["out_of_bounds_rate"] == 0.0 and bins[(1.0, 2.0)]["flights"] == 0
-    walls = load_tool().analyse(_flights())["by_spawn_wall_clearance"]  # no crash reasons recorded
+    walls = load_tool("obstacle_hits").analyse(_flights())[
+        "by_spawn_wall_clearance"
+    ]  # no crash reasons recorded
     assert walls[0]["flights"] == 2 and np.isnan(walls[0]["out_of_bounds_rate"])
 
 
 def test_a_short_run_on_the_shipped_model(capsys):
-    assert load_tool().main([str(ROOT / "models" / "l2fc"), "--episodes", "4", "--seed", "3", "--json"]) == 0
+    assert (
+        load_tool("obstacle_hits").main(
+            [str(ROOT / "models" / "l2fc"), "--episodes", "4", "--seed", "3", "--json"]
+        )
+        == 0
+    )
     figures = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
     assert figures["flights"] == 4 and 0.0 <= figures["success_rate"] <= 1.0
     assert sum(b["flights"] for b in figures["by_spawn_clearance"]) == 4
@@ -99,7 +97,7 @@ def test_a_blinded_slot_seems_to_stand_behind_the_vehicle_and_the_others_are_unt
     import pytest
     import torch
 
-    tool = load_tool()
+    tool = load_tool("obstacle_hits")
     seen = []
     act = tool.blinded(lambda o: seen.append(o) or torch.zeros(len(o), 4), [1])
     obs = torch.arange(2 * 38, dtype=torch.float32).reshape(2, 38)

@@ -2,27 +2,14 @@
 
 from __future__ import annotations
 
-import importlib.util
 import json
 import shutil
-import sys
 from pathlib import Path
 
 import pytest
 import torch
 
-ROOT = Path(__file__).resolve().parents[2]
-
-
-def load_tool():
-    spec = importlib.util.spec_from_file_location(
-        "select_checkpoint", ROOT / "tools" / "select_checkpoint.py"
-    )
-    assert spec is not None and spec.loader is not None
-    module = importlib.util.module_from_spec(spec)
-    sys.modules[spec.name] = module
-    spec.loader.exec_module(module)
-    return module
+from .conftest import ROOT, load_tool
 
 
 def _row(steps: float, success: float, crash: float) -> dict:
@@ -30,7 +17,7 @@ def _row(steps: float, success: float, crash: float) -> dict:
 
 
 def test_the_best_row_is_the_highest_success_then_the_fewest_crashes_then_the_latest():
-    best = load_tool().best
+    best = load_tool("select_checkpoint").best
     assert best([_row(1, 0.8, 0.2), _row(2, 0.9, 0.1), _row(3, 0.7, 0.3)])["train_env_steps"] == 2
     assert best([_row(1, 0.8, 0.1), _row(2, 0.8, 0.2)])["train_env_steps"] == 1  # fewer crashes
     assert best([_row(1, 0.8, 0.2), _row(2, 0.8, 0.2)])["train_env_steps"] == 2  # later on a tie
@@ -51,14 +38,16 @@ def test_it_chooses_the_shipped_policy_over_a_broken_copy_of_it(tmp_path, capsys
     state["model"]["policy.out.weight"].zero_()
     state["model"]["policy.out.bias"].zero_()
     torch.save(state, run / "checkpoints" / "ckpt_0000009.pt")
-    assert load_tool().main([str(run), "--seed", "7", "--episodes", "4", "--json"]) == 0
+    assert load_tool("select_checkpoint").main([str(run), "--seed", "7", "--episodes", "4", "--json"]) == 0
     out = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
     assert [Path(r["checkpoint"]).name for r in out["rows"]] == ["ckpt_0000005.pt", "ckpt_0000009.pt"]
     assert Path(out["best"]["checkpoint"]).name == "ckpt_0000005.pt"
     assert out["rows"][0]["success_rate"] > 0 and out["rows"][1]["success_rate"] == 0.0
     # --min-steps past the first leaves only the broken one, which is then the choice
     assert (
-        load_tool().main([str(run), "--seed", "7", "--episodes", "4", "--json", "--min-steps", str(later)])
+        load_tool("select_checkpoint").main(
+            [str(run), "--seed", "7", "--episodes", "4", "--json", "--min-steps", str(later)]
+        )
         == 0
     )
     out = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
@@ -66,7 +55,7 @@ def test_it_chooses_the_shipped_policy_over_a_broken_copy_of_it(tmp_path, capsys
 
 
 def test_bad_input_names_the_field(tmp_path, capsys):
-    tool = load_tool()
+    tool = load_tool("select_checkpoint")
     with pytest.raises(SystemExit):
         tool.main([str(tmp_path), "--seed", "7", "--episodes", "0"])
     assert "--episodes must be >= 1" in capsys.readouterr().err
