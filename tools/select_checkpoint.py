@@ -22,7 +22,7 @@ from pathlib import Path
 
 from tqdm import tqdm
 
-from curiofly.train.checkpoint import load_checkpoint
+from curiofly.train.checkpoint import checkpoints_in, load_checkpoint
 from curiofly.train.evaluate import build_eval_env, evaluate_run, load_policy
 
 
@@ -37,7 +37,9 @@ def evaluate_checkpoints(
     run: Path, checkpoints: list[Path], episodes: int, seed: int, min_steps: int = 0
 ) -> list[dict]:
     """One summary row per checkpoint at or past ``min_steps`` env steps, all on the same episodes."""
-    chosen = [p for p in checkpoints if load_checkpoint(p)["counters"]["env_steps"] >= min_steps]
+    chosen = [
+        p for p in checkpoints if not min_steps or load_checkpoint(p)["counters"]["env_steps"] >= min_steps
+    ]
     if not chosen:
         raise ValueError(f"no checkpoint at or past {min_steps:,} env steps")
     cfg, _, _ = load_policy(run, str(chosen[-1]))
@@ -70,7 +72,7 @@ def _parse(argv: list[str] | None) -> argparse.Namespace:
 def main(argv: list[str] | None = None) -> int:
     args = _parse(argv)
     folder = args.folder or args.run / "checkpoints"
-    checkpoints = sorted(folder.glob("ckpt_*.pt"))  # zero-padded iterations: oldest first
+    checkpoints = checkpoints_in(folder)
     if not checkpoints:
         print(f"select_checkpoint: no ckpt_<iteration>.pt in {folder}", file=sys.stderr)
         return 2

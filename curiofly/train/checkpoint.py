@@ -23,6 +23,7 @@ __all__ = [
     "atomic_write_bytes",
     "atomic_write_text",
     "checkpoint_paths",
+    "checkpoints_in",
     "latest_checkpoint",
     "load_checkpoint",
     "load_resumable",
@@ -73,7 +74,13 @@ def atomic_write_bytes(path: str | Path, write: Any) -> None:
 
 def checkpoint_paths(run_dir: str | Path) -> list[Path]:
     """The run's checkpoints, oldest first."""
-    folder = Path(run_dir) / "checkpoints"
+    return checkpoints_in(Path(run_dir) / "checkpoints")
+
+
+def checkpoints_in(folder: str | Path) -> list[Path]:
+    """The ``ckpt_<iteration>.pt`` files of a folder (a run's checkpoints/, or a copy of them), oldest
+    first."""
+    folder = Path(folder)
     if not folder.is_dir():
         return []
     found = [(int(m.group(1)), p) for p in folder.iterdir() if (m := _NAME.match(p.name))]

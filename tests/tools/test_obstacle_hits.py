@@ -67,27 +67,19 @@ def test_the_wall_bins_count_out_of_bounds_and_time_outs_by_the_spawns_clearance
     flights["positions"][1, 0, :2] = (-3.0, 7.5)  # flight 1 from 2.5 m inside the +y wall
     flights["success"] = np.array([False, False])
     flights["crash_reason"] = np.array([2, 0])  # flight 0 out of bounds, flight 1 neither (a time-out)
-    bins = {
-        tuple(b["wall_clearance_m"]): b
-        for b in load_tool("obstacle_hits").analyse(flights)["by_spawn_wall_clearance"]
-    }
+    tool = load_tool("obstacle_hits")
+    bins = {tuple(b["wall_clearance_m"]): b for b in tool.analyse(flights)["by_spawn_wall_clearance"]}
     assert bins[(0.0, 1.0)]["flights"] == 1 and bins[(0.0, 1.0)]["out_of_bounds_rate"] == 1.0
     assert bins[(0.0, 1.0)]["timeout_rate"] == 0.0
     assert bins[(2.0, 5.01)]["flights"] == 1 and bins[(2.0, 5.01)]["timeout_rate"] == 1.0
     assert bins[(2.0, 5.01)]["out_of_bounds_rate"] == 0.0 and bins[(1.0, 2.0)]["flights"] == 0
-    walls = load_tool("obstacle_hits").analyse(_flights())[
-        "by_spawn_wall_clearance"
-    ]  # no crash reasons recorded
+    walls = tool.analyse(_flights())["by_spawn_wall_clearance"]  # no crash reasons recorded
     assert walls[0]["flights"] == 2 and np.isnan(walls[0]["out_of_bounds_rate"])
 
 
 def test_a_short_run_on_the_shipped_model(capsys):
-    assert (
-        load_tool("obstacle_hits").main(
-            [str(ROOT / "models" / "l2fc"), "--episodes", "4", "--seed", "3", "--json"]
-        )
-        == 0
-    )
+    tool = load_tool("obstacle_hits")
+    assert tool.main([str(ROOT / "models" / "l2fc"), "--episodes", "4", "--seed", "3", "--json"]) == 0
     figures = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
     assert figures["flights"] == 4 and 0.0 <= figures["success_rate"] <= 1.0
     assert sum(b["flights"] for b in figures["by_spawn_clearance"]) == 4

@@ -38,18 +38,14 @@ def test_it_chooses_the_shipped_policy_over_a_broken_copy_of_it(tmp_path, capsys
     state["model"]["policy.out.weight"].zero_()
     state["model"]["policy.out.bias"].zero_()
     torch.save(state, run / "checkpoints" / "ckpt_0000009.pt")
-    assert load_tool("select_checkpoint").main([str(run), "--seed", "7", "--episodes", "4", "--json"]) == 0
+    tool = load_tool("select_checkpoint")
+    assert tool.main([str(run), "--seed", "7", "--episodes", "4", "--json"]) == 0
     out = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
     assert [Path(r["checkpoint"]).name for r in out["rows"]] == ["ckpt_0000005.pt", "ckpt_0000009.pt"]
     assert Path(out["best"]["checkpoint"]).name == "ckpt_0000005.pt"
     assert out["rows"][0]["success_rate"] > 0 and out["rows"][1]["success_rate"] == 0.0
     # --min-steps past the first leaves only the broken one, which is then the choice
-    assert (
-        load_tool("select_checkpoint").main(
-            [str(run), "--seed", "7", "--episodes", "4", "--json", "--min-steps", str(later)]
-        )
-        == 0
-    )
+    assert tool.main([str(run), "--seed", "7", "--episodes", "4", "--json", "--min-steps", str(later)]) == 0
     out = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
     assert [Path(r["checkpoint"]).name for r in out["rows"]] == ["ckpt_0000009.pt"]
 
