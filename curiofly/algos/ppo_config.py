@@ -36,6 +36,9 @@ class PPOConfig:
     """Adam epsilon of both optimisers."""
     anneal_lr: bool = False
     """Decay both learning rates linearly to 0 over the run (the paper: constant)."""
+    anneal_lr_from: float = ranged(0.0, "[0, 1)")
+    """With anneal_lr, the fraction of the run's iterations that keep the full rates before the linear
+    decay to 0 starts (0: decay from the first iteration)."""
     desired_kl: float = ranged(0.0, "[0, inf)")
     """Adapt both learning rates to the policy's drift (RSL-RL's 'adaptive' schedule): before each
     minibatch step, divide them by 1.5 when the approximate KL from the rollout's policy exceeds
@@ -70,6 +73,8 @@ class PPOConfig:
         check_ranges(self)
         if self.desired_kl > 0 and self.anneal_lr:
             raise ValueError("PPOConfig.desired_kl > 0 (an adaptive learning rate) excludes anneal_lr")
+        if self.anneal_lr_from > 0 and not self.anneal_lr:
+            raise ValueError("PPOConfig.anneal_lr_from > 0 needs anneal_lr (it says when the decay starts)")
         if self.grad_clip not in ("per-tensor", "global", "none"):
             raise ValueError(
                 f"PPOConfig.grad_clip must be 'per-tensor', 'global' or 'none', got {self.grad_clip!r}"

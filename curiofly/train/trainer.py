@@ -338,7 +338,8 @@ class Trainer:
                 raise NonFiniteError("intrinsic reward (mean)", out["reward/int"])
         t1 = time.perf_counter()
         if self.algo.ppo.anneal_lr:
-            self.ppo.set_learning_rate(1.0 - self.iteration / self.cfg.num_iterations)
+            left = 1.0 - self.iteration / self.cfg.num_iterations  # share of the run still to come
+            self.ppo.set_learning_rate(min(1.0, left / (1.0 - self.algo.ppo.anneal_lr_from)))
         batch = self._advantages(r_int, trained)
         out.update(self.ppo.update(batch, self.generator))
         cap = self.algo.net.log_std_max

@@ -198,14 +198,36 @@ def test_learning_rates_anneal_linearly_per_iteration(heads: int, anneal: bool) 
     """With anneal_lr, iteration k (0-based) of K updates with lr x (1 - k / K), each optimiser from
     its own configured rate; without it the rates stay put."""
     ppo = PPOConfig(epochs=1, minibatch_size=8, lr=4e-3, lr_int=2e-3, anneal_lr=anneal)
+    seen = _learning_rates(ppo, heads, iterations=4)
+    expected = [[lr * (1 - k / 4 if anneal else 1) for lr in (4e-3, 2e-3)[:heads]] for k in range(4)]
+    assert seen == [pytest.approx(e) for e in expected]
+
+
+def test_learning_rates_hold_until_anneal_lr_from_then_decay_to_zero() -> None:
+    """anneal_lr_from = 0.5 of K = 8 updates: iterations 0-4 at the full rates, then (1 - k / K) / 0.5,
+    i.e. 0.75, 0.5, 0.25 of them: the decay reaches 0 at the run's end as the plain schedule does."""
+    ppo = PPOConfig(epochs=1, minibatch_size=8, lr=4e-3, lr_int=2e-3, anneal_lr=True, anneal_lr_from=0.5)
+    seen = _learning_rates(ppo, heads=2, iterations=8)
+    fractions = [1, 1, 1, 1, 1, 0.75, 0.5, 0.25]
+    assert seen == [pytest.approx([4e-3 * f, 2e-3 * f]) for f in fractions]
+
+
+def test_anneal_lr_from_without_anneal_lr_is_refused() -> None:
+    with pytest.raises(ValueError, match="anneal_lr_from > 0 needs anneal_lr"):
+        PPOConfig(anneal_lr_from=0.5)
+    with pytest.raises(ValueError, match="anneal_lr_from"):
+        PPOConfig(anneal_lr=True, anneal_lr_from=1.0)
+
+
+def _learning_rates(ppo: PPOConfig, heads: int, iterations: int) -> list[list[float]]:
+    """Each iteration's learning rates of a Trainer whose run is ``iterations`` updates long."""
     trainer = Trainer(
-        config(ppo=ppo, total_steps=N * T * 4),
+        config(ppo=ppo, total_steps=N * T * iterations),
         env=ScriptedEnv(),
         curiosity=KnownCuriosity() if heads == 2 else None,
     )
     seen = []
-    for _ in range(4):
+    for _ in range(iterations):
         trainer.iterate()
         seen.append([opt.param_groups[0]["lr"] for opt in trainer.ppo.optimizers])
-    expected = [[lr * (1 - k / 4 if anneal else 1) for lr in (4e-3, 2e-3)[:heads]] for k in range(4)]
-    assert seen == [pytest.approx(e) for e in expected]
+    return seen
