@@ -31,7 +31,7 @@ class RewardTerms(NamedTuple):
     r_yaw: Tensor  # -|e_psi| (rad)
     r_vel: Tensor  # +0.3 ||v|| + 0.06 ||omega||
     r_obs: Tensor  # 0.01 D / mean(D); zero without obstacles
-    r_prog: Tensor  # shaping: speed towards the goal, and the command on the ground (0 by default)
+    r_prog: Tensor  # shaping: speed towards the goal less overspeed, command on the ground (0 by default)
     r_near: Tensor  # shaping: -weights * proximities to obstacles and walls, collision courses (0 by default)
 
     def total(self) -> Tensor:
@@ -135,6 +135,9 @@ def reward_terms(
             r_prog = r_prog - w_across * (vel[:, :2] - towards.unsqueeze(-1) * unit).norm(dim=-1)
     if w_z != 0.0:
         r_prog = r_prog + w_z * vel[:, 2] * torch.sign(goal[2] - pos[:, 2])
+    if cfg.reward_overspeed_weight != 0.0:
+        overspeed = (vel[:, :2].norm(dim=-1) - cfg.reward_speed_limit).clamp(min=0.0)
+        r_prog = r_prog - cfg.reward_overspeed_weight * overspeed
     w_takeoff = cfg.reward_takeoff_weight
     if w_takeoff != 0.0 and command is not None:
         on_ground = (pos[:, 2] <= cfg.ground_altitude).to(r_prog.dtype)

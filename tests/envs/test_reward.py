@@ -209,6 +209,19 @@ def test_takeoff_term_pays_the_mean_command_only_at_or_below_the_ground_altitude
     assert off.r_prog.tolist() == [0.0] * 4  # off by default
 
 
+def test_overspeed_term_costs_horizontal_speed_above_the_limit_in_any_direction() -> None:
+    cfg = L2FCConfig(reward_overspeed_weight=2.0, reward_speed_limit=1.5)
+    pos = torch.tensor([[4.0, 0.0, 1.5]] * 4)  # the goal lies towards -x
+    # 3 m/s away from the goal; 2 m/s sideways while climbing at 1.5 (|v| = 2.5, |v_xy| = 2); at the
+    # limit; climbing only.
+    vel = torch.tensor([[3.0, 0.0, 0.0], [0.0, 2.0, 1.5], [0.0, -1.5, 0.0], [0.0, 0.0, 4.0]])
+    z4 = torch.zeros(4)
+    r = reward_terms(pos, z4, z4, z4, vel, torch.zeros(4, 3), z4 + 3, z4 + 3, cfg)
+    assert r.r_prog.tolist() == pytest.approx([-2.0 * 1.5, -2.0 * 0.5, 0.0, 0.0], abs=1e-6)
+    off = reward_terms(pos, z4, z4, z4, vel, torch.zeros(4, 3), z4 + 3, z4 + 3, CFG)
+    assert off.r_prog.tolist() == [0.0] * 4  # off by default
+
+
 def test_env_takeoff_term_sees_the_steps_command(make) -> None:
     env = make(quiet_l2fc(reward_takeoff_weight=2.0))
     place(env, pos=(4.0, 0.0, 0.1), heading_deg=180.0, step=0)  # a ground spawn, at rest
