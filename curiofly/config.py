@@ -362,10 +362,10 @@ class TaskConfig:
     (docs/results.md). 0 (default): not in the paper."""
     reward_overspeed_weight: float = ranged(0.0, "[0, inf)")
     """r_prog includes -weight max(0, |v_xy| - ``reward_speed_limit``): horizontal speed above the limit
-    costs, whatever its direction. The fast preset's obstacle hits come in the first ~2 s of a flight, at
-    2-4 m/s, on obstacles beside the line to the goal, where its successful flights average ~1 m/s
-    (docs/results.md). At a weight of at least ``reward_progress_xy_weight`` speed towards the goal above the
-    limit no longer pays. 0 (default): not in the paper."""
+    costs, whatever its direction. The fast preset's obstacle hits come in the first seconds of a flight,
+    at the flight's top speed, on obstacles beside the line to the goal (docs/results.md): a slower
+    flight leaves more time to steer round them. At a weight of at least ``reward_progress_xy_weight``,
+    speed towards the goal above the limit no longer pays. 0 (default): not in the paper."""
     reward_speed_limit: float = ranged(2.0, "(0, inf)")
     """Horizontal speed above which the overspeed part of r_prog costs, m/s."""
     reward_progress_z_weight: float = ranged(0.0, "(-inf, inf)")
