@@ -184,8 +184,8 @@ MUTATIONS: tuple[Mutation, ...] = (
     Mutation(
         "ppo-lr-anneal-off-by-one",
         TRAINER,
-        "self.ppo.set_learning_rate(1.0 - self.iteration / self.cfg.num_iterations)",
-        "self.ppo.set_learning_rate(1.0 - (self.iteration + 1) / self.cfg.num_iterations)",
+        "left = 1.0 - self.iteration / self.cfg.num_iterations",
+        "left = 1.0 - (self.iteration + 1) / self.cfg.num_iterations",
         "learning-rate annealing one iteration ahead (the first update already decayed)",
         (T_ADV,),
     ),
@@ -196,6 +196,14 @@ MUTATIONS: tuple[Mutation, ...] = (
         "zip(self.optimizers, (self.cfg.lr, self.cfg.lr), strict=False)",
         "annealing sets the curiosity head's Adam from the policy's rate",
         (T_PPO, T_ADV),
+    ),
+    Mutation(
+        "ppo-lr-anneal-from-no-hold",
+        TRAINER,
+        "self.ppo.set_learning_rate(min(1.0, left / (1.0 - self.algo.ppo.anneal_lr_from)))",
+        "self.ppo.set_learning_rate(left / (1.0 - self.algo.ppo.anneal_lr_from))",
+        "anneal_lr_from scales the rates above their configured values before the decay starts",
+        (T_ADV,),
     ),
     Mutation(
         "ppo-global-clip-is-per-tensor",
@@ -629,6 +637,14 @@ MUTATIONS: tuple[Mutation, ...] = (
         "        **_FAST_SHAPING, reward_near_weight=2.0, reward_takeoff_weight=50.0",
         "--preset fast loses its cost of nearing the walls",
         ("tests/train/test_fast_preset.py", "tests/grid/test_spec.py"),
+    ),
+    Mutation(
+        "overspeed-costs-below-the-limit",
+        "curiofly/envs/reward.py",
+        "overspeed = (vel[:, :2].norm(dim=-1) - cfg.reward_speed_limit).clamp(min=0.0)",
+        "overspeed = vel[:, :2].norm(dim=-1) - cfg.reward_speed_limit",
+        "the overspeed cost pays for flying slower than the limit",
+        ("tests/envs/test_reward.py",),
     ),
     Mutation(
         "course-cost-when-receding",
