@@ -21,7 +21,7 @@ SHAPING_FIELDS = {
     "reward_pos_scale", "reward_att_deg_divisor", "reward_yaw_weight", "reward_yaw_radius",
     "reward_progress_xy_weight", "reward_progress_z_weight", "reward_near_weight", "reward_near_margin",
     "reward_takeoff_weight", "reward_course_weight", "reward_course_horizon", "reward_wall_weight",
-    "reward_wall_margin",
+    "reward_wall_margin", "reward_overspeed_weight", "reward_speed_limit",
 }  # fmt: skip
 """The task fields a preset may change: the reward (issue 12). Everything else is the task itself."""
 
