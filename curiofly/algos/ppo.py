@@ -250,8 +250,11 @@ class PPO:
                 norms.append(torch.stack(torch._foreach_norm(grads)).square().sum().sqrt())
         return torch.stack(norms).square().sum().sqrt()
 
-    def update(self, batch: TrainBatch, generator: torch.Generator | None = None) -> dict[str, float]:
-        """``epochs`` passes of minibatch Adam over ``batch``; returns the mean statistics.
+    def update(
+        self, batch: TrainBatch, generator: torch.Generator | None = None, minibatch_size: int | None = None
+    ) -> dict[str, float]:
+        """``epochs`` passes of minibatch Adam over ``batch``, ``minibatch_size`` samples per step
+        (default: the config's); returns the mean statistics.
 
         Keys: loss/policy, loss/entropy, ppo/approx_kl, ppo/clip_frac, loss/total, loss/value
         (and loss/value_int with two heads), ppo/grad_norm (before clipping), ppo/explained_var
@@ -259,6 +262,9 @@ class PPO:
         learning rate at the end of the update).
         """
         cfg = self.cfg
+        mb_size = cfg.minibatch_size if minibatch_size is None else minibatch_size
+        if mb_size < 1:
+            raise ValueError(f"PPO.update: minibatch_size must be >= 1, got {mb_size}")
         heads = batch.returns.shape[1]
         adv = batch.advantages
         if cfg.norm_adv:
@@ -269,11 +275,9 @@ class PPO:
         adaptive = cfg.desired_kl > 0
         plan = self._adam_plan() if self.fused is not None else None
         if self.split is not None and plan is not None:  # the policy's steps apart from the values'
-            totals, count = self.split.run(pack_batch(batch), plan, generator)
+            totals, count = self.split.run(pack_batch(batch), plan, mb_size, generator)
         elif self.fused is not None:  # hand-written backward: the same gradients, set directly
-            for rows in iterate_packed_minibatches(
-                pack_batch(batch), cfg.minibatch_size, cfg.epochs, generator
-            ):
+            for rows in iterate_packed_minibatches(pack_batch(batch), mb_size, cfg.epochs, generator):
                 stats = self.fused(rows)
                 if adaptive:
                     self._adapt_learning_rate(float(stats[_APPROX_KL]))  # (a host read per minibatch)
@@ -285,7 +289,7 @@ class PPO:
                 totals[-1] += grad_norm
                 count += 1
         else:  # the reference: ppo_loss + autograd
-            for mb in iterate_minibatches(batch, cfg.minibatch_size, cfg.epochs, generator):
+            for mb in iterate_minibatches(batch, mb_size, cfg.epochs, generator):
                 loss, stats = ppo_loss(self.model, mb, cfg)
                 if adaptive:
                     self._adapt_learning_rate(float(stats[_APPROX_KL]))

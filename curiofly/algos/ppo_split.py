@@ -86,13 +86,16 @@ class SplitUpdate:
                 hyper.append((float(group["lr"]), float(beta1), float(beta2), float(group["eps"])))
         return tensors, hyper
 
-    def run(self, packed: Tensor, plan: list, generator: torch.Generator | None) -> tuple[Tensor, int]:
-        """The update's minibatch steps over ``packed`` (B, F) with `PPO`'s Adam plan (``_adam_plan``,
-        once Adam has its state); returns the summed statistics as the one-thread loop of `PPO.update`
-        sums them (5 + H + 1: the last the gradient norms) and the minibatch count."""
+    def run(
+        self, packed: Tensor, plan: list, minibatch_size: int, generator: torch.Generator | None
+    ) -> tuple[Tensor, int]:
+        """The update's minibatch steps over ``packed`` (B, F), ``minibatch_size`` rows each, with
+        `PPO`'s Adam plan (``_adam_plan``, once Adam has its state); returns the summed statistics as
+        the one-thread loop of `PPO.update` sums them (5 + H + 1: the last the gradient norms) and the
+        minibatch count."""
         policy_groups, value_groups = (self._groups(share, plan) for share in (0, 1))
         cfg = self.cfg
-        size, mb = packed.shape[0], cfg.minibatch_size
+        size, mb = packed.shape[0], minibatch_size
         # iterate_packed_minibatches's permutations (the same draws), up front for both threads
         perms = [torch.randperm(size, generator=generator, device=packed.device) for _ in range(cfg.epochs)]
         picks = [perm[start : start + mb] for perm in perms for start in range(0, size, mb)]

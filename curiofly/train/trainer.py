@@ -341,7 +341,7 @@ class Trainer:
             left = 1.0 - self.iteration / self.cfg.num_iterations  # share of the run still to come
             self.ppo.set_learning_rate(min(1.0, left / (1.0 - self.algo.ppo.anneal_lr_from)))
         batch = self._advantages(r_int, trained)
-        out.update(self.ppo.update(batch, self.generator))
+        out.update(self.ppo.update(batch, self.generator, self._minibatch_size()))
         cap = self.algo.net.log_std_max
         if cap is not None and self.algo.net.learn_log_std:
             self.model.log_std.data.clamp_(max=cap)
@@ -352,6 +352,14 @@ class Trainer:
         self.iteration += 1
         out["time/curiosity_s"] = t1 - t0
         return out
+
+    def _minibatch_size(self) -> int:
+        """This update's minibatch size: `PPOConfig.late_minibatch_size` from late_minibatch_from of the
+        run's iterations on, minibatch_size before."""
+        p = self.algo.ppo
+        if p.late_minibatch_size and self.iteration >= p.late_minibatch_from * self.cfg.num_iterations:
+            return p.late_minibatch_size
+        return p.minibatch_size
 
     def iterate(self, on_steps: StepsHook | None = None) -> dict[str, float]:
         """One rollout and one update; returns every metric of the iteration (dict[str, float]).

@@ -174,7 +174,7 @@ def test_a_real_iteration_hands_ppo_the_reference_batch() -> None:
     checked: list[int] = []
     frozen: list = []
 
-    def check_then_update(batch, generator=None):
+    def check_then_update(batch, generator=None, minibatch_size=None):
         first = T * len(checked)
         returns, policy, _ = reference(trainer, env, curiosity.r_int, first=first, rms=frozen[-1])
         torch.testing.assert_close(batch.returns.reshape(T, N, 2), returns)
@@ -182,7 +182,7 @@ def test_a_real_iteration_hands_ppo_the_reference_batch() -> None:
         obs = torch.stack(env.obs_seen[first : first + T]).reshape(T * N, 38)
         torch.testing.assert_close(batch.obs, frozen[-1].normalize(obs))
         checked.append(first)
-        return update(batch, generator)
+        return update(batch, generator, minibatch_size)
 
     trainer.ppo.update = check_then_update  # type: ignore[method-assign]
     for k in range(2):
@@ -217,6 +217,27 @@ def test_anneal_lr_from_without_anneal_lr_is_refused() -> None:
         PPOConfig(anneal_lr_from=0.5)
     with pytest.raises(ValueError, match="anneal_lr_from"):
         PPOConfig(anneal_lr=True, anneal_lr_from=1.0)
+
+
+@pytest.mark.parametrize("update_threads", [1, 2])
+def test_minibatch_size_switches_at_late_minibatch_from(update_threads: int) -> None:
+    """late_minibatch_from = 0.5 of 8 updates of N x T = 24 samples, 2 epochs: updates 0-3 take
+    minibatches of 8 (3 per epoch), updates 4-7 one of 24 per epoch, on one or two update threads."""
+    ppo = PPOConfig(epochs=2, minibatch_size=8, late_minibatch_size=24, late_minibatch_from=0.5)
+    trainer = Trainer(
+        config(ppo=ppo, total_steps=N * T * 8, update_threads=update_threads),
+        env=ScriptedEnv(),
+        curiosity=KnownCuriosity(),
+    )
+    counts = [trainer.iterate()["ppo/minibatches"] for _ in range(8)]
+    assert counts == [6.0] * 4 + [2.0] * 4
+
+
+def test_late_minibatch_from_without_late_minibatch_size_is_refused() -> None:
+    with pytest.raises(ValueError, match="late_minibatch_from > 0 needs late_minibatch_size"):
+        PPOConfig(late_minibatch_from=0.5)
+    with pytest.raises(ValueError, match="late_minibatch_from"):
+        PPOConfig(late_minibatch_size=2048, late_minibatch_from=1.0)
 
 
 def _learning_rates(ppo: PPOConfig, heads: int, iterations: int) -> list[list[float]]:
