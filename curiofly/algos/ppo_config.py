@@ -27,13 +27,13 @@ class PPOConfig:
     epochs: int = ranged(15, "[1, inf)")
     """Passes over the rollout per update."""
     minibatch_size: int = ranged(512, "[1, inf)")
-    """Samples per Adam step (until late_minibatch_from, with late_minibatch_size)."""
+    """Samples per Adam step (until late_minibatch_from_step, with late_minibatch_size)."""
     late_minibatch_size: int = ranged(0, "[0, inf)")
-    """Samples per Adam step from late_minibatch_from of the run on: fewer, less noisy Adam steps per
-    update once the policy has learnt the task (0: minibatch_size throughout, the paper)."""
-    late_minibatch_from: float = ranged(0.0, "[0, 1)")
-    """With late_minibatch_size, the fraction of the run's iterations that keep minibatch_size before
-    the switch (of the run's current --total-steps: a resumed run given a longer budget switches later)."""
+    """Samples per Adam step from late_minibatch_from_step on: fewer, less noisy Adam steps per update
+    once the policy has learnt the task (0: minibatch_size throughout, the paper)."""
+    late_minibatch_from_step: int = ranged(0, "[0, inf)")
+    """With late_minibatch_size, the env step (counted as --total-steps counts them) from which the
+    updates take late_minibatch_size: the first update whose rollout starts there or later."""
     lr: float = ranged(3e-4, "(0, inf)")
     """Adam learning rate of the policy and the extrinsic value (constant unless anneal_lr or desired_kl)."""
     lr_int: float = ranged(3e-4, "(0, inf)")
@@ -81,9 +81,9 @@ class PPOConfig:
             raise ValueError("PPOConfig.desired_kl > 0 (an adaptive learning rate) excludes anneal_lr")
         if self.anneal_lr_from > 0 and not self.anneal_lr:
             raise ValueError("PPOConfig.anneal_lr_from > 0 needs anneal_lr (it says when the decay starts)")
-        if self.late_minibatch_from > 0 and not self.late_minibatch_size:
+        if self.late_minibatch_from_step > 0 and not self.late_minibatch_size:
             raise ValueError(
-                "PPOConfig.late_minibatch_from > 0 needs late_minibatch_size (the size it switches to)"
+                "PPOConfig.late_minibatch_from_step > 0 needs late_minibatch_size (the size it switches to)"
             )
         if self.grad_clip not in ("per-tensor", "global", "none"):
             raise ValueError(

@@ -354,10 +354,13 @@ class Trainer:
         return out
 
     def _minibatch_size(self) -> int:
-        """This update's minibatch size: `PPOConfig.late_minibatch_size` from late_minibatch_from of the
-        run's iterations on, minibatch_size before."""
+        """This update's minibatch size: `PPOConfig.late_minibatch_size` once its rollout starts at or
+        after late_minibatch_from_step, minibatch_size before."""
         p = self.algo.ppo
-        if p.late_minibatch_size and self.iteration >= p.late_minibatch_from * self.cfg.num_iterations:
+        if (
+            p.late_minibatch_size
+            and self.iteration * self.cfg.iteration_env_steps >= p.late_minibatch_from_step
+        ):
             return p.late_minibatch_size
         return p.minibatch_size
 

@@ -220,10 +220,11 @@ def test_anneal_lr_from_without_anneal_lr_is_refused() -> None:
 
 
 @pytest.mark.parametrize("update_threads", [1, 2])
-def test_minibatch_size_switches_at_late_minibatch_from(update_threads: int) -> None:
-    """late_minibatch_from = 0.5 of 8 updates of N x T = 24 samples, 2 epochs: updates 0-3 take
-    minibatches of 8 (3 per epoch), updates 4-7 one of 24 per epoch, on one or two update threads."""
-    ppo = PPOConfig(epochs=2, minibatch_size=8, late_minibatch_size=24, late_minibatch_from=0.5)
+def test_minibatch_size_switches_at_late_minibatch_from_step(update_threads: int) -> None:
+    """Updates of N x T = 24 samples, 2 epochs, the switch at env step 96: updates 0-3 (rollouts from
+    steps 0-72) take minibatches of 8 (3 per epoch), updates 4-7 one of 24 per epoch, on one or two
+    update threads."""
+    ppo = PPOConfig(epochs=2, minibatch_size=8, late_minibatch_size=24, late_minibatch_from_step=96)
     trainer = Trainer(
         config(ppo=ppo, total_steps=N * T * 8, update_threads=update_threads),
         env=ScriptedEnv(),
@@ -233,11 +234,11 @@ def test_minibatch_size_switches_at_late_minibatch_from(update_threads: int) -> 
     assert counts == [6.0] * 4 + [2.0] * 4
 
 
-def test_late_minibatch_from_without_late_minibatch_size_is_refused() -> None:
-    with pytest.raises(ValueError, match="late_minibatch_from > 0 needs late_minibatch_size"):
-        PPOConfig(late_minibatch_from=0.5)
-    with pytest.raises(ValueError, match="late_minibatch_from"):
-        PPOConfig(late_minibatch_size=2048, late_minibatch_from=1.0)
+def test_late_minibatch_from_step_without_late_minibatch_size_is_refused() -> None:
+    with pytest.raises(ValueError, match="late_minibatch_from_step > 0 needs late_minibatch_size"):
+        PPOConfig(late_minibatch_from_step=16_000_000)
+    with pytest.raises(ValueError, match="late_minibatch_from_step"):
+        PPOConfig(late_minibatch_size=2048, late_minibatch_from_step=-1)
 
 
 def _learning_rates(ppo: PPOConfig, heads: int, iterations: int) -> list[list[float]]:
