@@ -206,6 +206,22 @@ MUTATIONS: tuple[Mutation, ...] = (
         (T_ADV,),
     ),
     Mutation(
+        "ppo-late-minibatch-one-update-early",
+        TRAINER,
+        "self.iteration * self.cfg.iteration_env_steps >= p.late_minibatch_from_step",
+        "(self.iteration + 1) * self.cfg.iteration_env_steps >= p.late_minibatch_from_step",
+        "the late minibatch size starts one update before late_minibatch_from_step",
+        (T_ADV,),
+    ),
+    Mutation(
+        "ppo-split-ignores-the-late-minibatch",
+        PPO,
+        "totals, count = self.split.run(pack_batch(batch), plan, mb_size, generator)",
+        "totals, count = self.split.run(pack_batch(batch), plan, cfg.minibatch_size, generator)",
+        "the two-thread update keeps minibatch_size after the late switch",
+        (T_ADV,),
+    ),
+    Mutation(
         "ppo-global-clip-is-per-tensor",
         PPO,
         'if cfg.grad_clip == "per-tensor":',
