@@ -45,17 +45,17 @@ def _poison_from(monkeypatch, iteration: int, where: str) -> None:
     the Adam step). The run's updates have one minibatch each."""
     update, adam_step, calls = PPO.update, PPO._adam_step, [0]
 
-    def counted_update(self: PPO, batch: TrainBatch, generator=None) -> dict[str, float]:
+    def counted_update(self: PPO, batch: TrainBatch, generator=None, minibatch_size=None) -> dict[str, float]:
         calls[0] += 1
         if calls[0] >= iteration and where == "loss":
             fused = self.fused
             assert fused is not None
             self.fused = lambda rows: fused(rows) * torch.tensor([math.nan] + [1.0] * 5)  # type: ignore[assignment]
             try:
-                return update(self, batch, generator)
+                return update(self, batch, generator, minibatch_size)
             finally:
                 self.fused = fused
-        return update(self, batch, generator)
+        return update(self, batch, generator, minibatch_size)
 
     def poisoned_step(self: PPO, plan) -> None:
         adam_step(self, plan)
