@@ -7,11 +7,11 @@ Per hit: the time into the flight, which obstacle (0 lies on the spawn-goal line
 offset from it by U([-2, 2]^2)), where it stood relative to the spawn (along the line to the goal and
 across it), and the horizontal speed at the hit. Per obstacle slot: how often it stands in the way (the
 straight spawn-goal segment passes within the hit distance of it; always for obstacle 0) and how often it
-is hit when it does and when it does not. Per flight: the hit and success rates binned by the
-clearance of the nearest obstacle at the spawn (its XY distance minus the 0.65 m hit distance), by the
-yaw error at the spawn (the turn the vehicle must make), by the clearance to the arena's nearest wall
-at the spawn (with the out-of-bounds and time-out rates: the out-of-bounds rule is |x| or |y| >= 10 m,
-and spawns lie 0-5 m inside it), and for ground and air spawns. The last line (with --json) is one JSON
+is hit when it does and when it does not. Per flight: the hit, success, out-of-bounds and time-out
+rates binned by the clearance of the nearest obstacle at the spawn (its XY distance minus the 0.65 m
+hit distance), by the yaw error at the spawn (the turn the vehicle must make), by the clearance to the
+arena's nearest wall at the spawn (the out-of-bounds rule is |x| or |y| >= 10 m, and spawns lie 0-5 m
+inside it), and for ground and air spawns. The last line (with --json) is one JSON
 object of the same figures.
 
 ``--blind 1,2`` asks whether the policy reacts to where obstacles stand: the policy sees the named slots
@@ -45,7 +45,7 @@ def analyse(
 ) -> dict[str, object]:
     """The figures of the module docstring from `evaluate_policy`'s trajectories (one per episode);
     a flight that starts at ``ground_spawn_z`` (the task's, SPEC §3: 0.1 m) is a ground spawn (an air
-    spawn at exactly that height has probability 0). The wall bins' out-of-bounds and time-out rates
+    spawn at exactly that height has probability 0). The bins' out-of-bounds and time-out rates
     need the trajectories' ``crash_reason`` (NaN without it)."""
     pos, obstacles, lengths = trajectories["positions"], trajectories["obstacles"], trajectories["lengths"]
     hit, success = trajectories["obstacle_hit"], trajectories["success"]
@@ -73,11 +73,9 @@ def analyse(
     timeout = None if reason is None else (reason == CRASH_NONE) & ~success  # neither crashed nor arrived
 
     def rates(m: np.ndarray) -> dict[str, float]:
-        return {"flights": int(m.sum()), "hit_rate": _rate(hit[m]), "success_rate": _rate(success[m])}
-
-    def wall_rates(m: np.ndarray) -> dict[str, float]:
         nan = float("nan")
-        return {**rates(m), "out_of_bounds_rate": nan if out_of_bounds is None else _rate(out_of_bounds[m]),
+        return {"flights": int(m.sum()), "hit_rate": _rate(hit[m]), "success_rate": _rate(success[m]),
+                "out_of_bounds_rate": nan if out_of_bounds is None else _rate(out_of_bounds[m]),
                 "timeout_rate": nan if timeout is None else _rate(timeout[m])}  # fmt: skip
 
     def binned(values: np.ndarray, edges: tuple[tuple[float, float], ...], name: str) -> list[dict]:
@@ -98,7 +96,7 @@ def analyse(
         "by_spawn_clearance": binned(clearance, CLEARANCE_BINS, "clearance_m"),
         "by_spawn_yaw_error": binned(spawn_yaw_error, YAW_ERROR_BINS, "yaw_error_deg"),
         "by_spawn_wall_clearance": [
-            {"wall_clearance_m": [lo, hi], **wall_rates((wall_clearance >= lo) & (wall_clearance < hi))}
+            {"wall_clearance_m": [lo, hi], **rates((wall_clearance >= lo) & (wall_clearance < hi))}
             for lo, hi in WALL_BINS
         ],
         "by_spawn_height": [
@@ -135,6 +133,14 @@ def _rate(flags: np.ndarray) -> float:
     return float(flags.mean()) if len(flags) else float("nan")
 
 
+def _outcomes(row: dict) -> str:
+    """One bin's rates, as the printed lines give them."""
+    return (
+        f"hit {row['hit_rate']:.2f}, success {row['success_rate']:.2f}, "
+        f"out of bounds {row['out_of_bounds_rate']:.2f}, time-out {row['timeout_rate']:.2f}"
+    )
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("run", help="a run folder or a model folder (models/l2fc)")
@@ -167,21 +173,27 @@ def main(argv: list[str] | None = None) -> int:
             print(f"{key:34s} {value}")
     for row in figures["by_spawn_clearance"]:  # type: ignore[attr-defined]
         lo, hi = row["clearance_m"]
-        print(f"  nearest obstacle clearance at spawn [{lo}, {hi or 'inf'}) m: {row['flights']:4d} flights, "
-              f"hit {row['hit_rate']:.2f}, success {row['success_rate']:.2f}")  # fmt: skip
+        print(
+            f"  nearest obstacle clearance at spawn [{lo}, {hi or 'inf'}) m: {row['flights']:4d} flights, "
+            + _outcomes(row)
+        )
     for row in figures["by_spawn_yaw_error"]:  # type: ignore[attr-defined]
         lo, hi = row["yaw_error_deg"]
-        print(f"  |yaw error| at spawn [{lo:.0f}, {hi:.0f}) deg:       {row['flights']:4d} flights, "
-              f"hit {row['hit_rate']:.2f}, success {row['success_rate']:.2f}")  # fmt: skip
+        print(
+            f"  |yaw error| at spawn [{lo:.0f}, {hi:.0f}) deg:       {row['flights']:4d} flights, "
+            + _outcomes(row)
+        )
     for row in figures["by_spawn_wall_clearance"]:  # type: ignore[attr-defined]
         lo, hi = row["wall_clearance_m"]
-        print(f"  nearest wall at spawn [{lo:.0f}, {hi:.0f}) m:          {row['flights']:4d} flights, "
-              f"hit {row['hit_rate']:.2f}, success {row['success_rate']:.2f}, "
-              f"out of bounds {row['out_of_bounds_rate']:.2f}, "
-              f"time-out {row['timeout_rate']:.2f}")  # fmt: skip
+        print(
+            f"  nearest wall at spawn [{lo:.0f}, {hi:.0f}) m:          {row['flights']:4d} flights, "
+            + _outcomes(row)
+        )
     for row in figures["by_spawn_height"]:  # type: ignore[attr-defined]
-        print(f"  {row['spawn']} spawns:                          {row['flights']:4d} flights, "
-              f"hit {row['hit_rate']:.2f}, success {row['success_rate']:.2f}")  # fmt: skip
+        print(
+            f"  {row['spawn']} spawns:                          {row['flights']:4d} flights, "
+            + _outcomes(row)
+        )
     for row in figures["by_obstacle"]:  # type: ignore[attr-defined]
         rates = f"hit then {row['hit_rate_in_the_way']:.2f}, otherwise {row['hit_rate_not_in_the_way']:.2f}"
         print(f"  obstacle {row['obstacle']}: in the way of {row['in_the_way']:4d} flights, {rates}")

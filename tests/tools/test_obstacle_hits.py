@@ -62,17 +62,21 @@ def test_a_hit_is_placed_against_the_layout_it_started_from():
     assert np.isnan(slots[2]["hit_rate_in_the_way"]) and slots[2]["hit_rate_not_in_the_way"] == 0.0
 
 
-def test_the_wall_bins_count_out_of_bounds_and_time_outs_by_the_spawns_clearance_to_a_wall():
+def test_the_bins_count_out_of_bounds_and_time_outs_by_the_spawns_clearance_to_a_wall_and_yaw_error():
     flights = _flights()  # both spawn at (10, 0): on the wall
     flights["positions"][1, 0, :2] = (-3.0, 7.5)  # flight 1 from 2.5 m inside the +y wall
     flights["success"] = np.array([False, False])
     flights["crash_reason"] = np.array([2, 0])  # flight 0 out of bounds, flight 1 neither (a time-out)
     tool = load_tool("obstacle_hits")
-    bins = {tuple(b["wall_clearance_m"]): b for b in tool.analyse(flights)["by_spawn_wall_clearance"]}
+    figures = tool.analyse(flights)
+    bins = {tuple(b["wall_clearance_m"]): b for b in figures["by_spawn_wall_clearance"]}
     assert bins[(0.0, 1.0)]["flights"] == 1 and bins[(0.0, 1.0)]["out_of_bounds_rate"] == 1.0
     assert bins[(0.0, 1.0)]["timeout_rate"] == 0.0
     assert bins[(2.0, 5.01)]["flights"] == 1 and bins[(2.0, 5.01)]["timeout_rate"] == 1.0
     assert bins[(2.0, 5.01)]["out_of_bounds_rate"] == 0.0 and bins[(1.0, 2.0)]["flights"] == 0
+    yaw = {tuple(b["yaw_error_deg"]): b for b in figures["by_spawn_yaw_error"]}
+    assert yaw[(90.0, 135.0)]["out_of_bounds_rate"] == 1.0 and yaw[(90.0, 135.0)]["timeout_rate"] == 0.0
+    assert yaw[(0.0, 45.0)]["out_of_bounds_rate"] == 0.0 and yaw[(0.0, 45.0)]["timeout_rate"] == 1.0
     walls = tool.analyse(_flights())["by_spawn_wall_clearance"]  # no crash reasons recorded
     assert walls[0]["flights"] == 2 and np.isnan(walls[0]["out_of_bounds_rate"])
 
