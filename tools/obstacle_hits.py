@@ -2,6 +2,7 @@
 recorded, then the hits set against the layout each flight started from.
 
     .venv/bin/python tools/obstacle_hits.py models/l2fc --episodes 400 --seed 424242 [--json]
+    .venv/bin/python tools/obstacle_hits.py runs/NAME --checkpoint runs/NAME/checkpoints/ckpt_0000950.pt
 
 Per hit: the time into the flight, which obstacle (0 lies on the spawn-goal line, SPEC §3; 1 and 2 are
 offset from it by U([-2, 2]^2)), where it stood relative to the spawn (along the line to the goal and
@@ -144,6 +145,7 @@ def _outcomes(row: dict) -> str:
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("run", help="a run folder or a model folder (models/l2fc)")
+    parser.add_argument("--checkpoint", default="", help="a checkpoint file of the run (default: its latest)")
     parser.add_argument("--episodes", type=int, default=400, help="flights, one per env copy (default 400)")
     parser.add_argument("--seed", type=int, default=424242, help="evaluation seed (default 424242)")
     parser.add_argument("--json", action="store_true", help="print the figures as one JSON line too")
@@ -158,7 +160,10 @@ def main(argv: list[str] | None = None) -> int:
     if any(not 0 <= j < MAX_OBSTACLES for j in slots):
         parser.error(f"--blind must be obstacle slots 0-2 separated by commas, got {args.blind!r}")
     torch.set_num_threads(1)
-    cfg, policy, _ = load_policy(args.run)
+    try:
+        cfg, policy, _ = load_policy(args.run, args.checkpoint)
+    except ValueError as err:  # no run folder, no such checkpoint
+        parser.error(str(err))
     cfg = scoring_config(cfg)
     env = build_eval_env(cfg, args.episodes, args.seed)
     if slots:

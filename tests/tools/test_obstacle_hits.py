@@ -89,6 +89,21 @@ def test_a_short_run_on_the_shipped_model(capsys):
     assert sum(b["flights"] for b in figures["by_spawn_clearance"]) == 4
 
 
+def test_a_named_checkpoint_is_the_one_flown(capsys, tmp_path):
+    import pytest
+
+    tool = load_tool("obstacle_hits")
+    model = ROOT / "models" / "l2fc"
+    args = ["--episodes", "2", "--seed", "5", "--json"]
+    tool.main([str(model), *args])
+    default = capsys.readouterr().out.strip().splitlines()[-1]
+    tool.main([str(model), "--checkpoint", str(model / "policy.pt"), *args])
+    assert capsys.readouterr().out.strip().splitlines()[-1] == default
+    with pytest.raises(SystemExit):
+        tool.main([str(model), "--checkpoint", str(tmp_path / "none.pt"), *args])
+    assert "no checkpoint file" in capsys.readouterr().err
+
+
 def test_a_blinded_slot_seems_to_stand_behind_the_vehicle_and_the_others_are_untouched():
     import pytest
     import torch
