@@ -15,6 +15,9 @@ arena's nearest wall at the spawn (the out-of-bounds rule is |x| or |y| >= 10 m,
 inside it), and for ground and air spawns. The last line (with --json) is one JSON
 object of the same figures.
 
+``--plot PATH`` draws the binned outcomes (success, obstacle hit, out of bounds, other) as stacked bars,
+one panel per binning, to a PNG (written atomically).
+
 ``--blind 1,2`` asks whether the policy reacts to where obstacles stand: the policy sees the named slots
 as if their obstacles stood `BLIND_DISTANCE` behind it (on the far side from the goal, never in its way),
 while the physics keeps them where they are. A policy that steers round what it sees hits the blinded
@@ -26,6 +29,7 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+from pathlib import Path
 
 import numpy as np
 import torch
@@ -142,6 +146,67 @@ def _outcomes(row: dict) -> str:
     )
 
 
+OUTCOME_COLOURS = (
+    ("success", "success_rate", "tab:green"),
+    ("obstacle hit", "hit_rate", "tab:red"),
+    ("out of bounds", "out_of_bounds_rate", "tab:orange"),
+)
+"""The stacked bars of `plot_bins`, bottom up; the rest of each bar (ground, tilt, time-out) is grey."""
+
+
+def stacked_shares(rows: list[dict]) -> np.ndarray:
+    """(bins, 4) percentages of each bin's flights: success, obstacle hit, out of bounds, and the rest
+    (ground, tilt, time-out); a bin without flights (or without crash reasons) has zeros where unknown."""
+    known = np.nan_to_num(np.array([[100.0 * r[rate] for _, rate, _ in OUTCOME_COLOURS] for r in rows]))
+    rest = np.where(np.array([r["flights"] for r in rows]) > 0, 100.0 - known.sum(1), 0.0)
+    return np.concatenate([known, rest[:, None]], 1)
+
+
+def _bin_label(lo: float, hi: float | None) -> str:
+    """A bin's edges as its bar's label ('135-180', '>= 4'); the edges' 0.01 overhangs rounded off."""
+    return f">= {lo:g}" if hi is None else f"{lo:g}-{round(hi, 1):g}"
+
+
+def plot_bins(figures: dict, out: Path, title: str = "") -> Path:
+    """The binned outcomes of `analyse`'s ``figures`` as stacked bars to ``out`` (PNG, atomically): one
+    panel each for the spawn's yaw error, obstacle clearance and wall clearance, the flights per bin
+    under each bar."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    panels = (
+        ("by_spawn_yaw_error", "yaw_error_deg", "|yaw error| at the spawn (deg)"),
+        ("by_spawn_clearance", "clearance_m", "nearest obstacle's clearance at the spawn (m)"),
+        ("by_spawn_wall_clearance", "wall_clearance_m", "nearest wall at the spawn (m)"),
+    )
+    fig, axes = plt.subplots(1, len(panels), figsize=(4.2 * len(panels), 3.8), sharey=True)
+    for ax, (key, edge, xlabel) in zip(axes, panels, strict=True):
+        rows = figures[key]
+        labels = [_bin_label(*r[edge]) + f"\n({r['flights']})" for r in rows]
+        shares = stacked_shares(rows)
+        bottom = np.zeros(len(rows))
+        names = [name for name, _, _ in OUTCOME_COLOURS] + ["other"]
+        colours = [colour for _, _, colour in OUTCOME_COLOURS] + ["0.8"]
+        for k, (name, colour) in enumerate(zip(names, colours, strict=True)):
+            ax.bar(labels, shares[:, k], bottom=bottom, color=colour, label=name)
+            bottom += shares[:, k]
+        ax.set(xlabel=xlabel + "; flights", ylim=(0, 100))
+    axes[0].set_ylabel("% of the bin's flights")
+    handles, names = axes[0].get_legend_handles_labels()
+    fig.legend(handles, names, loc="lower center", ncol=len(names), fontsize=8, frameon=False)
+    if title:
+        fig.suptitle(title, fontsize=10)
+    fig.tight_layout(rect=(0, 0.06, 1, 1))
+    out.parent.mkdir(parents=True, exist_ok=True)
+    tmp = out.with_name(out.stem + ".tmp" + out.suffix)
+    fig.savefig(tmp, dpi=110)
+    plt.close(fig)
+    tmp.replace(out)
+    return out
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("run", help="a run folder or a model folder (models/l2fc)")
@@ -149,6 +214,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--episodes", type=int, default=400, help="flights, one per env copy (default 400)")
     parser.add_argument("--seed", type=int, default=424242, help="evaluation seed (default 424242)")
     parser.add_argument("--json", action="store_true", help="print the figures as one JSON line too")
+    parser.add_argument("--plot", default="", help="also draw the binned outcomes to this PNG")
     parser.add_argument("--blind", default="", help="obstacle slots the policy does not see, e.g. '1,2'")
     args = parser.parse_args(argv)
     if args.episodes < 1:
@@ -202,6 +268,11 @@ def main(argv: list[str] | None = None) -> int:
     for row in figures["by_obstacle"]:  # type: ignore[attr-defined]
         rates = f"hit then {row['hit_rate_in_the_way']:.2f}, otherwise {row['hit_rate_not_in_the_way']:.2f}"
         print(f"  obstacle {row['obstacle']}: in the way of {row['in_the_way']:4d} flights, {rates}")
+    if args.plot:
+        title = (
+            f"{args.run}: {args.episodes} flights at seed {args.seed}, success {figures['success_rate']:.1%}"
+        )
+        print(f"figure: {plot_bins(figures, Path(args.plot), title)}")
     if args.json:
         print(json.dumps(figures))
     return 0

@@ -81,10 +81,26 @@ def test_the_bins_count_out_of_bounds_and_time_outs_by_the_spawns_clearance_to_a
     assert walls[0]["flights"] == 2 and np.isnan(walls[0]["out_of_bounds_rate"])
 
 
-def test_a_short_run_on_the_shipped_model(capsys):
+def test_the_stacked_shares_split_each_bin_into_its_outcomes():
+    flights = _flights()
+    flights["crash_reason"] = np.array([0, 0])  # flight 0 hit an obstacle, flight 1 arrived
     tool = load_tool("obstacle_hits")
-    assert tool.main([str(ROOT / "models" / "l2fc"), "--episodes", "4", "--seed", "3", "--json"]) == 0
+    shares = tool.stacked_shares(tool.analyse(flights)["by_spawn_yaw_error"])
+    # bins 0-45 (flight 1: success), 45-90 (none), 90-135 (flight 0: obstacle), 135-180 (none)
+    assert shares.tolist() == [[100.0, 0, 0, 0], [0, 0, 0, 0], [0, 100.0, 0, 0], [0, 0, 0, 0]]
+    flights["obstacle_hit"] = np.array([False, False])
+    flights["crash_reason"] = np.array([2, 0])  # flight 0 out of bounds instead
+    shares = tool.stacked_shares(tool.analyse(flights)["by_spawn_yaw_error"])
+    assert shares[2].tolist() == [0, 0, 100.0, 0]
+
+
+def test_a_short_run_on_the_shipped_model(capsys, tmp_path):
+    tool = load_tool("obstacle_hits")
+    png = tmp_path / "bins.png"
+    args = ["--episodes", "4", "--seed", "3", "--json", "--plot", str(png)]
+    assert tool.main([str(ROOT / "models" / "l2fc"), *args]) == 0
     figures = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and not list(tmp_path.glob("*.tmp.png"))
     assert figures["flights"] == 4 and 0.0 <= figures["success_rate"] <= 1.0
     assert sum(b["flights"] for b in figures["by_spawn_clearance"]) == 4
 
