@@ -36,6 +36,7 @@ import torch
 
 from curiofly.envs.observation import MAX_OBSTACLES, OBS_INDEX
 from curiofly.envs.termination import CRASH_NONE, CRASH_OUT_OF_BOUNDS
+from curiofly.train.checkpoint import atomic_write_bytes
 from curiofly.train.evaluate import build_eval_env, evaluate_policy, load_policy, scoring_config
 
 HIT_DISTANCE = 0.65  # m: SPEC §3, obstacle radius 0.25 + vehicle 0.40
@@ -199,11 +200,8 @@ def plot_bins(figures: dict, out: Path, title: str = "") -> Path:
     if title:
         fig.suptitle(title, fontsize=10)
     fig.tight_layout(rect=(0, 0.06, 1, 1))
-    out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = out.with_name(out.stem + ".tmp" + out.suffix)
-    fig.savefig(tmp, dpi=110)
+    atomic_write_bytes(out, lambda f: fig.savefig(f, format="png", dpi=110))
     plt.close(fig)
-    tmp.replace(out)
     return out
 
 

@@ -100,7 +100,7 @@ def test_a_short_run_on_the_shipped_model(capsys, tmp_path):
     args = ["--episodes", "4", "--seed", "3", "--json", "--plot", str(png)]
     assert tool.main([str(ROOT / "models" / "l2fc"), *args]) == 0
     figures = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
-    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and not list(tmp_path.glob("*.tmp.png"))
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and list(tmp_path.iterdir()) == [png]
     assert figures["flights"] == 4 and 0.0 <= figures["success_rate"] <= 1.0
     assert sum(b["flights"] for b in figures["by_spawn_clearance"]) == 4
 
