@@ -1,0 +1,131 @@
+"""Several policies flown from the same spawns (issue 12): is a failure the spawn's or the policy's?
+
+    .venv/bin/python tools/spawn_outcomes.py models/l2fc runs/A runs/B@runs/B/checkpoints/ckpt_0000950.pt \
+        --episodes 200 --seed 424242 [--json]
+
+Each policy (a run or model folder, ``@CHECKPOINT`` for one checkpoint of a run) flies the first episode
+of every env copy from the evaluation env of ``--seed``, so all of them start from the same spawns,
+obstacles and goal (checked: a policy whose spawns differ is an error). Per spawn: how many of the
+policies succeed from it. Over the spawns: the share that at least one policy solves (a lower bound on
+what one policy could reach), the share that every policy solves, the mean pairwise correlation of the
+failures (near 0: each policy fails on spawns of its own; near 1: the same spawns fail for all), and the
+spawns that none solves, with their position, yaw error and each policy's crash reason. The last line
+(with --json) is one JSON object of the same figures.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+
+import numpy as np
+import torch
+
+from curiofly.envs.termination import CRASH_NONE, CRASH_REASONS
+from curiofly.train.evaluate import build_eval_env, evaluate_policy, load_policy, scoring_config
+
+
+def fly(spec: str, episodes: int, seed: int) -> dict[str, np.ndarray]:
+    """The first flight of each of ``episodes`` env copies of policy ``spec`` (RUN or RUN@CHECKPOINT)."""
+    run, _, checkpoint = spec.partition("@")
+    cfg, policy, _ = load_policy(run, checkpoint)
+    env = build_eval_env(scoring_config(cfg), episodes, seed)
+    trajectories = evaluate_policy(policy, env, episodes, trajectories=episodes, seed=seed).trajectories
+    return {
+        "success": trajectories["success"],
+        "crash_reason": trajectories["crash_reason"],
+        "spawn": trajectories["positions"][:, 0, :],
+        "yaw_error": trajectories["yaw_error"][:, 0],
+        "obstacles": trajectories["obstacles"],
+    }
+
+
+def compare(names: list[str], flights: list[dict[str, np.ndarray]]) -> dict[str, object]:
+    """The figures of the module docstring from `fly`'s flights of each policy (same spawns, same order).
+
+    Raises:
+        ValueError: if two policies did not start from the same spawns and obstacles.
+    """
+    for name, f in zip(names[1:], flights[1:], strict=True):
+        if not (
+            np.allclose(f["spawn"], flights[0]["spawn"])
+            and np.allclose(f["obstacles"], flights[0]["obstacles"], equal_nan=True)
+        ):
+            raise ValueError(f"{name} did not start from the spawns of {names[0]} (another task config?)")
+    solved = np.stack([f["success"].astype(bool) for f in flights])  # (P, E)
+    n_policies, n_spawns = solved.shape
+    by_count = solved.sum(0)  # (E,) policies that solve each spawn
+    failed = ~solved
+    pairs = [
+        float(np.corrcoef(failed[i], failed[j])[0, 1])
+        for i in range(n_policies)
+        for j in range(i + 1, n_policies)
+        if failed[i].std() > 0 and failed[j].std() > 0  # a policy that never (or always) fails has none
+    ]
+    unsolved = []
+    for k in np.nonzero(by_count == 0)[0]:
+        codes = [int(f["crash_reason"][k]) for f in flights]  # no crash and no success: a time-out
+        reasons = ["time-out" if c == CRASH_NONE else CRASH_REASONS[c] for c in codes]
+        unsolved.append(
+            {
+                "spawn": int(k),
+                "position_m": [round(float(v), 2) for v in flights[0]["spawn"][k]],
+                "yaw_error_deg": round(float(np.degrees(flights[0]["yaw_error"][k])), 1),
+                "crash_reasons": reasons,
+            }
+        )
+    return {
+        "policies": names,
+        "spawns": n_spawns,
+        "success_rate": [float(s.mean()) for s in solved],
+        "solved_by_any": float((by_count > 0).mean()),
+        "solved_by_all": float((by_count == n_policies).mean()),
+        "spawns_by_policies_solving": np.bincount(by_count, minlength=n_policies + 1).tolist(),
+        "failure_correlation_mean": float(np.mean(pairs)) if pairs else float("nan"),
+        "unsolved": unsolved,
+    }
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("policies", nargs="+", help="run or model folders, RUN@CHECKPOINT for a checkpoint")
+    parser.add_argument("--episodes", type=int, default=200, help="spawns, one per env copy (default 200)")
+    parser.add_argument("--seed", type=int, default=424242, help="evaluation seed (default 424242)")
+    parser.add_argument("--json", action="store_true", help="print the figures as one JSON line too")
+    args = parser.parse_args(argv)
+    if args.episodes < 1:
+        parser.error(f"--episodes must be >= 1, got {args.episodes}")
+    if len(args.policies) < 2:
+        parser.error(f"name at least two policies to compare, got {len(args.policies)}")
+    torch.set_num_threads(1)
+    flights = []
+    for spec in args.policies:
+        try:
+            flights.append(fly(spec, args.episodes, args.seed))
+        except ValueError as err:  # no run folder, no such checkpoint
+            parser.error(f"{spec}: {err}")
+        print(f"{spec}: success {flights[-1]['success'].mean():.1%}", flush=True)
+    try:
+        figures = compare(args.policies, flights)
+    except ValueError as err:
+        parser.error(str(err))
+    print(f"spawns solved by at least one policy: {figures['solved_by_any']:.1%}")
+    print(f"spawns solved by every policy:        {figures['solved_by_all']:.1%}")
+    print(
+        f"spawns by the number of policies solving them (0..{len(flights)}):",
+        figures["spawns_by_policies_solving"],
+    )
+    print(f"mean pairwise correlation of the failures: {figures['failure_correlation_mean']:.2f}")
+    for row in figures["unsolved"]:  # type: ignore[attr-defined]
+        print(
+            f"  unsolved spawn {row['spawn']}: at {row['position_m']} m, yaw error "
+            f"{row['yaw_error_deg']} deg, ends {', '.join(row['crash_reasons'])}"
+        )
+    if args.json:
+        print(json.dumps(figures))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
