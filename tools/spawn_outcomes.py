@@ -7,10 +7,10 @@ Each policy (a run or model folder, ``@CHECKPOINT`` for one checkpoint of a run)
 of every env copy from the evaluation env of ``--seed``, so all of them start from the same spawns,
 obstacles and goal (checked: a policy whose spawns or obstacles differ is an error). Per spawn: how many
 of the policies succeed from it. Over the spawns: the share that at least one policy solves (a lower
-bound on what one policy could reach), the share that every policy solves, the mean pairwise correlation
-of the failures (near 0: each policy fails on spawns of its own; near 1: the same spawns fail for all),
-and the spawns that none solves, with their position, yaw error and each policy's crash reason. The last
-line (with --json) is one JSON object of the same figures.
+bound on the share of spawns that can be solved at all), the share that every policy solves, the mean
+pairwise correlation of the failures (near 0: each policy fails on spawns of its own; near 1: the same
+spawns fail for all), and the spawns that none solves, with their position, yaw error and each policy's
+crash reason. The last line (with --json) is one JSON object of the same figures.
 """
 
 from __future__ import annotations
