@@ -56,13 +56,8 @@ def compare(names: list[str], flights: list[dict[str, np.ndarray]]) -> dict[str,
     solved = np.stack([f["success"].astype(bool) for f in flights])  # (P, E)
     n_policies, n_spawns = solved.shape
     by_count = solved.sum(0)  # (E,) policies that solve each spawn
-    failed = ~solved
-    pairs = [
-        float(np.corrcoef(failed[i], failed[j])[0, 1])
-        for i in range(n_policies)
-        for j in range(i + 1, n_policies)
-        if failed[i].std() > 0 and failed[j].std() > 0  # a policy that never (or always) fails has none
-    ]
+    failed = (~solved)[solved.std(1) > 0]  # a policy that never (or always) fails has no correlation
+    pairs = np.corrcoef(failed)[np.triu_indices(len(failed), 1)] if len(failed) > 1 else np.array([])
     unsolved = []
     for k in np.nonzero(by_count == 0)[0]:
         codes = [int(f["crash_reason"][k]) for f in flights]  # no crash and no success: a time-out
@@ -82,7 +77,7 @@ def compare(names: list[str], flights: list[dict[str, np.ndarray]]) -> dict[str,
         "solved_by_any": float((by_count > 0).mean()),
         "solved_by_all": float((by_count == n_policies).mean()),
         "spawns_by_policies_solving": np.bincount(by_count, minlength=n_policies + 1).tolist(),
-        "failure_correlation_mean": float(np.mean(pairs)) if pairs else float("nan"),
+        "failure_correlation_mean": float(pairs.mean()) if pairs.size else float("nan"),
         "unsolved": unsolved,
     }
 
