@@ -6,6 +6,7 @@ Layout (``curiofly export RUN --format model --out DIR``)::
     DIR/policy.pt     the policy's weights, its log-std and the observation normaliser; no value heads,
                       optimiser, curiosity or random-generator state
     DIR/eval.json     the run's evaluation of that policy, when it has one
+    DIR/distill.json  (``curiofly distill`` only) the teachers, seeds and rounds the policy was distilled with
 
 `curiofly.train.checkpoint.load_checkpoint` reads ``policy.pt`` where a run folder has ``checkpoints/``,
 so ``curiofly eval DIR``, ``curiofly plot flights DIR`` and `curiofly.train.evaluate.load_policy` take
@@ -15,6 +16,7 @@ either.
 from __future__ import annotations
 
 import json
+import math
 import shutil
 from pathlib import Path
 from typing import Any
@@ -29,7 +31,17 @@ from curiofly.train.checkpoint import (
     read_json,
 )
 
-__all__ = ["MODEL_FILE", "POLICY_KEYS", "policy_state", "write_model_folder"]
+__all__ = [
+    "DISTILL_FILE",
+    "MODEL_FILE",
+    "POLICY_KEYS",
+    "policy_state",
+    "write_model_folder",
+    "write_policy_folder",
+]
+
+DISTILL_FILE = "distill.json"
+"""How ``curiofly distill`` made a model folder: teachers, seeds and each round's figures."""
 
 POLICY_KEYS = ("log_std", "policy.")
 """Prefixes of the model state a deterministic or sampling policy needs (the value heads are left out)."""
@@ -70,14 +82,35 @@ def write_model_folder(run: str | Path, out: str | Path, checkpoint: str = "") -
         raise ValueError(f"{run}: no checkpoint in {run / 'checkpoints'}")
     state = load_checkpoint(source)  # checks the format version
     iteration = int(state["counters"]["iteration"])
+    own_eval = run / "eval" / f"eval_{iteration:07d}.json"
+    summary = read_json(own_eval) if own_eval.exists() else None
+    return write_policy_folder(state, config, out, summary)
+
+
+def write_policy_folder(
+    state: dict[str, Any],
+    config: dict[str, Any],
+    out: str | Path,
+    eval_summary: dict[str, Any] | None = None,
+    record: dict[str, Any] | None = None,
+) -> Path:
+    """Write a model folder at ``out`` from a PPO checkpoint ``state`` (its policy part only), the run
+    configuration ``config``, an evaluation summary for eval.json and, from ``curiofly distill``, its
+    ``record`` as distill.json.
+
+    Every file is written under a temporary name and renamed, and the folder itself is assembled beside
+    ``out`` and renamed into place, so an interrupted write leaves either the old folder or the new one.
+    """
+    out = Path(out)
     tmp = out.with_name(out.name + ".tmp")
     shutil.rmtree(tmp, ignore_errors=True)
     tmp.mkdir(parents=True)
     torch.save(policy_state(state), tmp / MODEL_FILE)
     atomic_write_text(tmp / "config.json", json.dumps(config, indent=1) + "\n")
-    own_eval = run / "eval" / f"eval_{iteration:07d}.json"
-    if own_eval.exists():
-        atomic_write_text(tmp / "eval.json", own_eval.read_text())
+    if eval_summary is not None:
+        atomic_write_text(tmp / "eval.json", json.dumps(_finite(eval_summary), indent=1) + "\n")
+    if record is not None:
+        atomic_write_text(tmp / DISTILL_FILE, json.dumps(record, indent=1) + "\n")
     if out.exists():
         old = out.with_name(out.name + ".old")
         shutil.rmtree(old, ignore_errors=True)
@@ -87,3 +120,8 @@ def write_model_folder(run: str | Path, out: str | Path, checkpoint: str = "") -
     else:
         tmp.replace(out)
     return out
+
+
+def _finite(summary: dict[str, Any]) -> dict[str, Any]:
+    """JSON has no NaN: None in its place (as `curiofly eval` writes)."""
+    return {k: None if isinstance(v, float) and not math.isfinite(v) else v for k, v in summary.items()}

@@ -41,6 +41,7 @@ __all__ = [
     "load_numpy_policy",
     "load_policy",
     "main",
+    "ppo_policy_parts",
 ]
 
 _RATES = {"success": "success_rate", "crashed": "crash_rate", "obstacle_hit": "obstacle_hit_rate"}
@@ -250,7 +251,9 @@ def load_policy(run: str | Path, checkpoint: str = "", device: str = "") -> tupl
     return cfg, policy, state
 
 
-def _ppo_policy(cfg: TrainConfig, state: dict[str, Any]) -> Callable[[Tensor], Tensor]:
+def ppo_policy_parts(cfg: TrainConfig, state: dict[str, Any]) -> tuple[Any, Any, Any]:
+    """(model, observation normaliser, input features) of a PPO checkpoint or model folder's ``state``:
+    the deterministic action of raw obs is ``model.action_mean(rms.normalize(features(obs)))``."""
     from curiofly.nets.normalizer import RunningMeanStd
     from curiofly.nets.obs_features import ObservationFeatures
     from curiofly.train.trainer import build_model
@@ -271,7 +274,11 @@ def _ppo_policy(cfg: TrainConfig, state: dict[str, Any]) -> Callable[[Tensor], T
     net = cfg.algo.net  # type: ignore[union-attr]  # a PPOAlgo
     rms = RunningMeanStd((obs_dim,), net.obs_clip, net.obs_var_floor).to(cfg.device)
     rms.load_state_dict(state["obs_rms"])
-    features = ObservationFeatures.of(net)
+    return model, rms, ObservationFeatures.of(net)
+
+
+def _ppo_policy(cfg: TrainConfig, state: dict[str, Any]) -> Callable[[Tensor], Tensor]:
+    model, rms, features = ppo_policy_parts(cfg, state)
 
     @torch.no_grad()
     def policy(obs: Tensor) -> Tensor:
