@@ -38,6 +38,7 @@ from typing import Annotated, Any
 import torch
 import tyro
 from torch import Tensor
+from tqdm import tqdm
 
 from curiofly.algos.sac_config import SACAlgo
 from curiofly.train.config import TrainConfig
@@ -50,6 +51,7 @@ from curiofly.train.evaluate import (
     ppo_policy_parts,
     scoring_config,
 )
+from curiofly.train.progress import bar_interval
 
 __all__ = [
     "DistillArgs",
@@ -228,8 +230,9 @@ def _check_args(args: DistillArgs) -> None:
 # ------------------------------------------------------------------------------------------- the loop
 
 
-def distill(args: DistillArgs, log: Callable[[str], None] = print) -> tuple[Path, dict[str, Any]]:
+def distill(args: DistillArgs, progress: bool = True) -> tuple[Path, dict[str, Any]]:
     """Run the distillation of the module docstring; write the student's model folder to ``args.out``.
+    Each round's figures are printed (and a progress bar drawn on stderr unless not ``progress``).
 
     Returns:
         (the model folder, the record written as its distill.json).
@@ -275,18 +278,36 @@ def distill(args: DistillArgs, log: Callable[[str], None] = print) -> tuple[Path
     all_obs: list[Tensor] = []
     all_labels: list[Tensor] = []
     rounds: list[dict[str, Any]] = []
+    # One bar tick per teacher screened, per labelled rollout and per fit: the phases take minutes each.
+    bar = tqdm(
+        total=args.rounds * (len(teachers) + 2),
+        unit="phase",
+        file=sys.stderr,
+        mininterval=bar_interval(sys.stderr),
+        disable=not progress,
+        desc="distill",
+    )
     for r in range(args.rounds):
         t0 = time.perf_counter()
         seed = args.seed + r
-        solved = torch.stack([first_flights(t, env, seed) for t in teachers])  # (M, N)
+        screened = []
+        for j, teacher in enumerate(teachers):
+            bar.set_postfix_str(f"round {r + 1}: screening teacher {j + 1}", refresh=False)
+            screened.append(first_flights(teacher, env, seed))
+            bar.update()
+        solved = torch.stack(screened)  # (M, N)
         assignment = assign_teachers(solved)
         teacher_flies = r < args.teacher_rounds
+        bar.set_postfix_str(f"round {r + 1}: labelling", refresh=False)
         obs, labels, flown = label_rollout(student, teachers, assignment, env, seed, teacher_flies)
+        bar.update()
         all_obs.append(obs)
         all_labels.append(labels)
+        bar.set_postfix_str(f"round {r + 1}: fitting", refresh=False)
         model.train()
         loss = _fit(model, prepare, torch.cat(all_obs), torch.cat(all_labels), args, optimizer, generator)
         model.eval()
+        bar.update()
         rates = [float(s.float().mean()) for s in solved]
         row = {
             "round": r,
@@ -302,11 +323,12 @@ def distill(args: DistillArgs, log: Callable[[str], None] = print) -> tuple[Path
         }
         rounds.append(row)
         who = "teachers" if teacher_flies else "student"
-        log(
+        bar.write(
             f"round {r + 1}/{args.rounds} (seed {seed}): teachers {_pcts(rates)}, "
             f"any {row['solved_by_any']:.1%}; {who} flew {row['flown_success']:.1%}; "
             f"{row['labels']:,} labels, loss {loss:.2e}, {row['seconds']:.0f} s"
         )
+    bar.close()
     student_state = dict(state)
     trained = {k: v.detach().clone() for k, v in model.state_dict().items()}
     student_state["model"] = {**state["model"], **trained}
@@ -325,7 +347,7 @@ def distill(args: DistillArgs, log: Callable[[str], None] = print) -> tuple[Path
             student, eval_env, args.eval_episodes, 0, seed, task.goal, task.yaw_freeze_half_width
         ).summary
         summary["eval_seed"] = float(seed)
-        log(f"student at seed {seed}:\n{format_eval(summary)}")
+        print(f"student at seed {seed}:\n{format_eval(summary)}", flush=True)
     run = Path(init.partition("@")[0])
     out = write_policy_folder(student_state, read_json(run / "config.json"), args.out, summary, record)
     return out, record
@@ -341,7 +363,7 @@ def main(argv: list[str] | None = None) -> int:
     if args.threads:
         torch.set_num_threads(args.threads)
     try:
-        out, _ = distill(args, log=lambda line: print(line, flush=True))
+        out, _ = distill(args)
     except ValueError as err:
         print(f"curiofly distill: error: {err}", file=sys.stderr)
         return 2

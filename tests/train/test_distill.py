@@ -111,7 +111,7 @@ def test_a_policy_distilled_into_itself_comes_out_unchanged(tmp_path):
     the executed actions where they were."""
     out = tmp_path / "student"
     args = DistillArgs(teachers=(str(MODEL),), out=str(out), rounds=1, spawns=3, eval_episodes=0)
-    folder, record = distill(args, log=lambda _: None)
+    folder, record = distill(args, progress=False)
     assert folder == out and {p.name for p in out.iterdir()} == {"config.json", "policy.pt", "distill.json"}
     (row,) = record["rounds"]
     assert row["fit_loss"] < 1e-5 and row["taught_by"] == [3]
