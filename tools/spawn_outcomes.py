@@ -11,6 +11,11 @@ bound on the share of spawns that can be solved at all), the share that every po
 pairwise correlation of the failures (near 0: each policy fails on spawns of its own; near 1: the same
 spawns fail for all), and the spawns that none solves, with their position, yaw error and each policy's
 crash reason. The last line (with --json) is one JSON object of the same figures.
+
+With ``--noise-draws K`` (one policy is then enough) each policy also flies every spawn under K draws
+of the motor noise (draw 0 the seed's own, the others `BatchedQuadEnv.reset`'s ``noise_seed`` 1..K-1):
+the spawns it solves at every draw, at none (its own blind spots) and at some (chance). The JSON then
+holds ``noise`` with these shares per policy.
 """
 
 from __future__ import annotations
@@ -23,6 +28,7 @@ import numpy as np
 import torch
 
 from curiofly.envs.termination import CRASH_NONE, CRASH_REASONS
+from curiofly.train.distill import first_flights
 from curiofly.train.evaluate import build_eval_env, evaluate_policy, load_policy, scoring_config
 
 
@@ -38,6 +44,28 @@ def fly(spec: str, episodes: int, seed: int) -> dict[str, np.ndarray]:
         "spawn": trajectories["positions"][:, 0, :],
         "yaw_error": trajectories["yaw_error"][:, 0],
         "obstacles": trajectories["obstacles"],
+    }
+
+
+def noise_draws(spec: str, episodes: int, seed: int, draws: int) -> np.ndarray:
+    """(draws, episodes) success of policy ``spec``'s first flight from each spawn of ``--seed`` under
+    ``draws`` draws of the motor noise (draw 0: the seed's own noise, as `fly` flies)."""
+    run, _, checkpoint = spec.partition("@")
+    cfg, policy, _ = load_policy(run, checkpoint)
+    env = build_eval_env(scoring_config(cfg), episodes, seed)
+    flights = [first_flights(policy, env, seed, noise_seed=k or None) for k in range(draws)]
+    return torch.stack(flights).cpu().numpy()
+
+
+def noise_figures(solved: np.ndarray) -> dict[str, float]:
+    """Shares of the spawns a policy solves at every, at no and at some of its noise draws (draws, E)."""
+    count = solved.sum(0)
+    draws = solved.shape[0]
+    return {
+        "success_rate": float(solved.mean()),
+        "solved_always": float((count == draws).mean()),
+        "solved_never": float((count == 0).mean()),
+        "solved_sometimes": float(((count > 0) & (count < draws)).mean()),
     }
 
 
@@ -87,13 +115,38 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("policies", nargs="+", help="run or model folders, RUN@CHECKPOINT for a checkpoint")
     parser.add_argument("--episodes", type=int, default=200, help="spawns, one per env copy (default 200)")
     parser.add_argument("--seed", type=int, default=424242, help="evaluation seed (default 424242)")
+    parser.add_argument(
+        "--noise-draws", type=int, default=1, help="motor-noise draws per spawn and policy (default 1)"
+    )
     parser.add_argument("--json", action="store_true", help="print the figures as one JSON line too")
     args = parser.parse_args(argv)
     if args.episodes < 1:
         parser.error(f"--episodes must be >= 1, got {args.episodes}")
-    if len(args.policies) < 2:
-        parser.error(f"name at least two policies to compare, got {len(args.policies)}")
+    if args.noise_draws < 1:
+        parser.error(f"--noise-draws must be >= 1, got {args.noise_draws}")
+    if len(args.policies) < 2 and args.noise_draws == 1:
+        parser.error(
+            f"name at least two policies to compare (or --noise-draws > 1), got {len(args.policies)}"
+        )
     torch.set_num_threads(1)
+    if args.noise_draws > 1:
+        noise = {}
+        for spec in args.policies:
+            try:
+                noise[spec] = noise_figures(noise_draws(spec, args.episodes, args.seed, args.noise_draws))
+            except ValueError as err:
+                parser.error(f"{spec}: {err}")
+            f = noise[spec]
+            print(
+                f"{spec}: success {f['success_rate']:.1%} over {args.noise_draws} noise draws; spawns solved "
+                f"at every draw {f['solved_always']:.1%}, at none {f['solved_never']:.1%}, at some "
+                f"{f['solved_sometimes']:.1%}",
+                flush=True,
+            )
+        if len(args.policies) < 2:
+            if args.json:
+                print(json.dumps({"policies": args.policies, "noise": noise}))
+            return 0
     flights = []
     for spec in args.policies:
         try:
@@ -118,7 +171,7 @@ def main(argv: list[str] | None = None) -> int:
             f"{row['yaw_error_deg']} deg, ends {', '.join(row['crash_reasons'])}"
         )
     if args.json:
-        print(json.dumps(figures))
+        print(json.dumps({**figures, "noise": noise} if args.noise_draws > 1 else figures))
     return 0
 
 

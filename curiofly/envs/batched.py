@@ -204,12 +204,14 @@ class BatchedQuadEnv:
 
     # --------------------------------------------------------------------------------------------- API
 
-    def reset(self, seed: int | None = None) -> tuple[Tensor, dict[str, Any]]:
+    def reset(self, seed: int | None = None, noise_seed: int | None = None) -> tuple[Tensor, dict[str, Any]]:
         """Start a new episode in every copy.
 
         With a seed (or at the first reset, which uses the constructor's seed) the random streams are
         reseeded and every copy's spawn cycle restarts, so the same seed gives the same episodes. Without
-        one, the streams and cycles continue.
+        one, the streams and cycles continue. ``noise_seed`` then reseeds the motor-noise stream alone:
+        the same spawns and obstacles under another draw of the motor noise (is a failure the spawn's or
+        chance?).
 
         Returns:
             obs (N, 38) and an info dict (empty).
@@ -227,6 +229,8 @@ class BatchedQuadEnv:
         rows = self._pool[torch.arange(n, device=self.device), slot]  # (N, FRESH_DIM)
         state, obs = unpack_fresh(rows, resets + 1)
         self._refill_used(state.resets)
+        if noise_seed is not None:
+            self._noise_gen.manual_seed(_noise_stream_seed(int(noise_seed)))
         self._draw_noise()
         self.state = state
         return obs.clone(), {}
@@ -431,6 +435,12 @@ class BatchedQuadEnv:
             f"BatchedQuadEnv(task={self.task!r}, num_envs={self.num_envs}, device={str(self.device)!r}, "
             f"compiled={self.compiled})"
         )
+
+
+def _noise_stream_seed(noise_seed: int) -> int:
+    """The motor-noise generator's seed for `BatchedQuadEnv.reset`'s ``noise_seed``: drawn from its own
+    seed sequence, so it never repeats a seed's own noise stream by accident."""
+    return int(np.random.SeedSequence([noise_seed, 1]).generate_state(1, dtype=np.uint64)[0])
 
 
 def make_env(

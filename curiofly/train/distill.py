@@ -122,9 +122,10 @@ def task_mismatch(a: TrainConfig, b: TrainConfig) -> str:
 
 
 @torch.no_grad()
-def first_flights(policy: Policy, env: Any, seed: int) -> Tensor:
-    """Success (N,) bool of the first episode of each of ``env``'s copies after ``reset(seed)``."""
-    obs, _ = env.reset(seed=seed)
+def first_flights(policy: Policy, env: Any, seed: int, noise_seed: int | None = None) -> Tensor:
+    """Success (N,) bool of the first episode of each of ``env``'s copies after ``reset(seed)`` (with
+    ``noise_seed``: the same spawns under another motor-noise draw, `BatchedQuadEnv.reset`)."""
+    obs, _ = env.reset(seed=seed, noise_seed=noise_seed)
     running = torch.ones(env.num_envs, dtype=torch.bool, device=env.device)
     success = torch.zeros_like(running)
     while bool(running.any()):

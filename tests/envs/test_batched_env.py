@@ -191,6 +191,24 @@ def test_same_seed_gives_identical_rollouts() -> None:
     assert not torch.equal(a[0], c[0])
 
 
+def test_a_noise_seed_redraws_the_motor_noise_and_keeps_the_spawns() -> None:
+    def rollout(noise_seed: int | None) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        env = make_env("l2fc", 3, compile=False)
+        start, _ = env.reset(seed=7, noise_seed=noise_seed)
+        pool = env._pool.clone()
+        for _ in range(30):  # hovering thrust: the episodes run on, and only the noise moves them apart
+            obs, *_ = env.step(torch.full((3, 4), 0.1))
+        return start, pool, obs
+
+    own, same, other = rollout(None), rollout(3), rollout(4)
+    again = rollout(3)
+    assert torch.equal(own[0], same[0]) and torch.equal(
+        own[1], other[1]
+    )  # the seed's spawns, all later ones too
+    assert torch.equal(same[2], again[2])  # a noise seed is reproducible
+    assert not torch.equal(own[2], same[2]) and not torch.equal(same[2], other[2])
+
+
 def test_a_state_saved_with_another_pool_size_continues_exactly() -> None:
     # The pool size is a buffer size (training envs took a larger one): a checkpoint's env state brings
     # its own, so a run saved with the env's default resumes into a training env and steps exactly as

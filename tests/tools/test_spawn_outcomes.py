@@ -60,3 +60,25 @@ def test_a_short_run_on_the_shipped_model_against_itself(capsys):
     with pytest.raises(SystemExit):
         tool.main([str(model), "--episodes", "3"])
     assert "at least two policies" in capsys.readouterr().err
+
+
+def test_noise_draws_split_the_spawns_into_always_never_and_sometimes():
+    solved = np.array([[1, 1, 0, 0, 1], [1, 0, 0, 0, 1], [1, 1, 0, 1, 1]], bool)  # 3 draws x 5 spawns
+    figures = load_tool("spawn_outcomes").noise_figures(solved)
+    assert figures["success_rate"] == pytest.approx(9 / 15)
+    assert figures["solved_always"] == 0.4 and figures["solved_never"] == 0.2  # spawns 0, 4; spawn 2
+    assert figures["solved_sometimes"] == 0.4  # spawns 1, 3
+
+
+def test_noise_draws_of_one_policy_keep_its_spawns(capsys):
+    """(The command's own output with --noise-draws: measured in docs/results.md, not rerun here: each
+    flight of the shipped model is ~1,000 eager steps.)"""
+    tool = load_tool("spawn_outcomes")
+    model = ROOT / "models" / "l2fc"
+    draws = tool.noise_draws(str(model), 1, 7, 2)  # one spawn: each flight is ~1,000 steps
+    assert draws.shape == (2, 1) and draws.dtype == bool
+    own = tool.fly(str(model), 1, 7)["success"]
+    assert np.array_equal(draws[0], own)  # draw 0 is the seed's own noise: the evaluation's flights
+    with pytest.raises(SystemExit):
+        tool.main([str(model), "--noise-draws", "0"])
+    assert "--noise-draws must be >= 1, got 0" in capsys.readouterr().err
