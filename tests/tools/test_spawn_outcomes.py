@@ -71,8 +71,6 @@ def test_noise_draws_split_the_spawns_into_always_never_and_sometimes():
 
 
 def test_noise_draws_of_one_policy_keep_its_spawns(capsys):
-    """(The command's own output with --noise-draws: measured in docs/results.md, not rerun here: each
-    flight of the shipped model is ~1,000 eager steps.)"""
     tool = load_tool("spawn_outcomes")
     model = ROOT / "models" / "l2fc"
     draws = tool.noise_draws(str(model), 1, 7, 2)  # one spawn: each flight is ~1,000 steps
@@ -82,3 +80,13 @@ def test_noise_draws_of_one_policy_keep_its_spawns(capsys):
     with pytest.raises(SystemExit):
         tool.main([str(model), "--noise-draws", "0"])
     assert "--noise-draws must be >= 1, got 0" in capsys.readouterr().err
+
+
+def test_the_command_reports_each_policys_noise_shares(capsys, monkeypatch):
+    tool = load_tool("spawn_outcomes")
+    solved = np.array([[1, 0, 0, 1], [1, 1, 0, 1]], bool)
+    monkeypatch.setattr(tool, "noise_draws", lambda spec, episodes, seed, draws: solved)
+    assert tool.main(["runs/a", "--episodes", "4", "--noise-draws", "2", "--json"]) == 0
+    lines = capsys.readouterr().out.strip().splitlines()
+    assert "at every draw 50.0%, at none 25.0%, at some 25.0%" in lines[0]
+    assert json.loads(lines[-1])["noise"]["runs/a"] == tool.noise_figures(solved)
