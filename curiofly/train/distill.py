@@ -9,8 +9,11 @@ per spawn instead:
 1. **Screen.** Each round draws ``spawns`` fresh episode starts (env seed ``seed + round``, one first
    episode per env copy) and flies every teacher from them, deterministically, under the same motor noise.
 2. **Assign.** Each spawn is taught by the first teacher, in the order given, that solves it (spawns no
-   teacher solves: by the first teacher). List the student's own init first, so the student keeps its
-   manoeuvre wherever it already works and changes only where another teacher knows better.
+   teacher solves: by the first teacher). With ``screen_draws`` K > 1 every teacher flies each spawn
+   under K draws of the motor noise and the one that solves it at the most draws teaches it (the first
+   of those on a tie): the manoeuvre least left to chance. List the student's own init first, so the
+   student keeps its manoeuvre wherever it already works and changes only where another teacher knows
+   better.
 3. **Roll out and label.** From the same starts, the student flies (in the first ``teacher_rounds`` rounds
    the assigned teacher flies instead: behaviour cloning); at every state the student visits, the
    assigned teacher's deterministic action is the label. The labels of every round are kept (DAgger's
@@ -87,6 +90,9 @@ class DistillArgs:
     """The first rounds in which the teachers fly (behaviour cloning); the student flies in the rest."""
     spawns: int = 1024
     """Episode starts per round (one env copy each)."""
+    screen_draws: int = 1
+    """Motor-noise draws each teacher flies each spawn under when screened (K > 1: the most reliable
+    teacher of a spawn teaches it)."""
     seed: int = 5_000_000
     """Round r's env seed is this + r; keep clear of the seeds you evaluate on."""
     epochs: int = 2
@@ -137,12 +143,13 @@ def first_flights(policy: Policy, env: Any, seed: int, noise_seed: int | None = 
 
 
 def assign_teachers(solved: Tensor) -> Tensor:
-    """(N,) index of the first teacher whose row of ``solved`` (M, N) is True; 0 where none is."""
+    """(N,) index of the teacher whose row of ``solved`` (M, N: successes per spawn, bool or a count over
+    noise draws) is largest, the first of those on a tie; 0 where no teacher solves the spawn."""
     if solved.ndim != 2 or solved.shape[0] < 1:
         shape = tuple(solved.shape)
         raise ValueError(f"solved must be (teachers, spawns) with at least one teacher, got {shape}")
-    first = solved.int().argmax(0)  # argmax returns the first maximum: the first teacher that solves
-    return torch.where(solved.any(0), first, torch.zeros_like(first))
+    best = solved.int().argmax(0)  # argmax returns the first maximum
+    return torch.where(solved.any(0), best, torch.zeros_like(best))
 
 
 @torch.no_grad()
@@ -218,7 +225,15 @@ def _load(spec: str) -> tuple[TrainConfig, Policy, dict[str, Any]]:
 def _check_args(args: DistillArgs) -> None:
     if not args.teachers:
         raise ValueError("name at least one teacher (a run or model folder)")
-    bounds = {"rounds": 1, "spawns": 1, "epochs": 1, "minibatch": 1, "teacher_rounds": 0, "eval_episodes": 0}
+    bounds = {
+        "rounds": 1,
+        "spawns": 1,
+        "screen_draws": 1,
+        "epochs": 1,
+        "minibatch": 1,
+        "teacher_rounds": 0,
+        "eval_episodes": 0,
+    }
     for name, low in bounds.items():
         if getattr(args, name) < low:
             raise ValueError(f"--{name.replace('_', '-')} must be >= {low}, got {getattr(args, name)}")
@@ -281,7 +296,7 @@ def distill(args: DistillArgs, progress: bool = True) -> tuple[Path, dict[str, A
     rounds: list[dict[str, Any]] = []
     # One bar tick per teacher screened, per labelled rollout and per fit: the phases take minutes each.
     bar = tqdm(
-        total=args.rounds * (len(teachers) + 2),
+        total=args.rounds * (len(teachers) * args.screen_draws + 2),
         unit="phase",
         file=sys.stderr,
         mininterval=bar_interval(sys.stderr),
@@ -291,13 +306,13 @@ def distill(args: DistillArgs, progress: bool = True) -> tuple[Path, dict[str, A
     for r in range(args.rounds):
         t0 = time.perf_counter()
         seed = args.seed + r
-        screened = []
+        counts = torch.zeros(len(teachers), args.spawns, dtype=torch.long)  # (M, N) successes over draws
         for j, teacher in enumerate(teachers):
             bar.set_postfix_str(f"round {r + 1}: screening teacher {j + 1}", refresh=False)
-            screened.append(first_flights(teacher, env, seed))
-            bar.update()
-        solved = torch.stack(screened)  # (M, N)
-        assignment = assign_teachers(solved)
+            for k in range(args.screen_draws):  # draw 0: the seed's own noise, which the rollout flies
+                counts[j] += first_flights(teacher, env, seed, noise_seed=k or None).long()
+                bar.update()
+        assignment = assign_teachers(counts)
         teacher_flies = r < args.teacher_rounds
         bar.set_postfix_str(f"round {r + 1}: labelling", refresh=False)
         obs, labels, flown = label_rollout(student, teachers, assignment, env, seed, teacher_flies)
@@ -309,12 +324,12 @@ def distill(args: DistillArgs, progress: bool = True) -> tuple[Path, dict[str, A
         loss = _fit(model, prepare, torch.cat(all_obs), torch.cat(all_labels), args, optimizer, generator)
         model.eval()
         bar.update()
-        rates = [float(s.float().mean()) for s in solved]
+        rates = [float(c.float().mean()) / args.screen_draws for c in counts]
         row = {
             "round": r,
             "seed": seed,
             "teacher_success": rates,
-            "solved_by_any": float(solved.any(0).float().mean()),
+            "solved_by_any": float((counts > 0).any(0).float().mean()),
             "taught_by": torch.bincount(assignment, minlength=len(teachers)).tolist(),
             "flown_by": "teachers" if teacher_flies else "student",
             "flown_success": float(flown.float().mean()),

@@ -37,6 +37,8 @@ def test_each_spawn_goes_to_the_first_teacher_that_solves_it():
         dtype=torch.bool,
     )
     assert assign_teachers(solved).tolist() == [1, 0, 0, 2, 0]  # spawn 2: none solves it -> teacher 0
+    counts = torch.tensor([[1, 3, 0, 2], [3, 3, 0, 1], [2, 1, 0, 2]])  # successes over 3 noise draws
+    assert assign_teachers(counts).tolist() == [1, 0, 0, 0]  # the most reliable, the first on a tie
     with pytest.raises(ValueError, match="teachers, spawns"):
         assign_teachers(torch.ones(4, dtype=torch.bool))
 
