@@ -97,6 +97,9 @@ class DistillArgs:
     """Round r's env seed is this + r; keep clear of the seeds you evaluate on."""
     epochs: int = 2
     """Passes over all labels gathered so far, per round."""
+    other_teachers_weight: float = 1.0
+    """Weight in the fit of the labels of spawns taught by a teacher other than the first (the first
+    teaches most spawns; its labels otherwise outnumber the others' several times)."""
     lr: float = 1e-4
     """Adam's learning rate."""
     minibatch: int = 4096
@@ -155,13 +158,14 @@ def assign_teachers(solved: Tensor) -> Tensor:
 @torch.no_grad()
 def label_rollout(
     student: Policy, teachers: list[Policy], assignment: Tensor, env: Any, seed: int, teacher_flies: bool
-) -> tuple[Tensor, Tensor, Tensor]:
+) -> tuple[Tensor, Tensor, Tensor, Tensor]:
     """The first episode of each copy after ``reset(seed)``, flown by the student (or, with
     ``teacher_flies``, by each copy's assigned teacher), every visited state labelled with the assigned
     teacher's action clipped to [-1, 1].
 
     Returns:
-        (observations (S, O), labels (S, A), success (N,) bool of the flown episodes).
+        (observations (S, O), labels (S, A), the labelling teacher's index (S,), success (N,) bool of
+        the flown episodes).
     """
     obs, _ = env.reset(seed=seed)
     running = torch.ones(env.num_envs, dtype=torch.bool, device=env.device)
@@ -170,6 +174,7 @@ def label_rollout(
     groups = [(j, rows) for j, rows in groups if rows.numel()]
     seen: list[Tensor] = []
     labels: list[Tensor] = []
+    taught: list[Tensor] = []
     while bool(running.any()):
         own = student(obs)
         label = own.clone()  # finished copies keep a finite action; they are not recorded
@@ -180,25 +185,27 @@ def label_rollout(
         label = label.clamp(-1.0, 1.0)
         seen.append(obs[running])
         labels.append(label[running])
+        taught.append(assignment[running])
         obs, _, terminated, truncated, info = env.step(label if teacher_flies else own)
         ended = (terminated | truncated) & running
         success |= ended & (info["episode"]["success"] > 0.5)
         running &= ~ended
-    return torch.cat(seen), torch.cat(labels), success
+    return torch.cat(seen), torch.cat(labels), torch.cat(taught), success
 
 
-def action_loss(mean: Tensor, label: Tensor) -> Tensor:
+def action_loss(mean: Tensor, label: Tensor, weight: Tensor | None = None) -> Tensor:
     """Mean squared error of the action the env executes (``mean`` clipped to [-1, 1], as the env clips)
-    against labels in [-1, 1]. The clip passes the gradient straight through, so a mean far beyond a
-    bound (trained policies' means reach 10 and more) is still pulled towards a label inside; a mean
-    beyond the bound its label sits on costs nothing."""
+    against labels in [-1, 1], each row weighted by ``weight`` (B,) if given. The clip passes the
+    gradient straight through, so a mean far beyond a bound (trained policies' means reach 10 and more)
+    is still pulled towards a label inside; a mean beyond the bound its label sits on costs nothing."""
     executed = mean + (mean.clamp(-1.0, 1.0) - mean).detach()
-    return (executed - label).square().mean()
+    err = (executed - label).square().mean(1)  # (B,)
+    return err.mean() if weight is None else (err * weight).sum() / weight.sum()
 
 
 def _fit(
-    model: Any, prepare: Callable[[Tensor], Tensor], obs: Tensor, labels: Tensor, args: DistillArgs,
-    optimizer: torch.optim.Optimizer, generator: torch.Generator,
+    model: Any, prepare: Callable[[Tensor], Tensor], obs: Tensor, labels: Tensor, weight: Tensor,
+    args: DistillArgs, optimizer: torch.optim.Optimizer, generator: torch.Generator,
 ) -> float:  # fmt: skip
     """``args.epochs`` passes of minibatch regression of the policy head; the last epoch's mean loss."""
     n = obs.shape[0]
@@ -208,7 +215,7 @@ def _fit(
         total, batches = 0.0, 0
         for start in range(0, n, args.minibatch):
             rows = order[start : start + args.minibatch]
-            loss = action_loss(model.action_mean(prepare(obs[rows])), labels[rows])
+            loss = action_loss(model.action_mean(prepare(obs[rows])), labels[rows], weight[rows])
             optimizer.zero_grad(set_to_none=True)
             loss.backward()
             optimizer.step()
@@ -239,8 +246,10 @@ def _check_args(args: DistillArgs) -> None:
             raise ValueError(f"--{name.replace('_', '-')} must be >= {low}, got {getattr(args, name)}")
     if args.teacher_rounds > args.rounds:
         raise ValueError(f"--teacher-rounds must be <= --rounds ({args.rounds}), got {args.teacher_rounds}")
-    if not (args.lr > 0 and math.isfinite(args.lr)):
-        raise ValueError(f"--lr must be a positive number, got {args.lr}")
+    for name in ("lr", "other_teachers_weight"):
+        value = getattr(args, name)
+        if not (value > 0 and math.isfinite(value)):
+            raise ValueError(f"--{name.replace('_', '-')} must be a positive number, got {value}")
 
 
 # ------------------------------------------------------------------------------------------- the loop
@@ -293,6 +302,7 @@ def distill(args: DistillArgs, progress: bool = True) -> tuple[Path, dict[str, A
     env = build_env(scoring_config(cfg), args.spawns, args.seed, compile=compile, pool_size=DEFAULT_POOL_SIZE)
     all_obs: list[Tensor] = []
     all_labels: list[Tensor] = []
+    all_weights: list[Tensor] = []
     rounds: list[dict[str, Any]] = []
     # One bar tick per teacher screened, per labelled rollout and per fit: the phases take minutes each.
     bar = tqdm(
@@ -315,13 +325,15 @@ def distill(args: DistillArgs, progress: bool = True) -> tuple[Path, dict[str, A
         assignment = assign_teachers(counts)
         teacher_flies = r < args.teacher_rounds
         bar.set_postfix_str(f"round {r + 1}: labelling", refresh=False)
-        obs, labels, flown = label_rollout(student, teachers, assignment, env, seed, teacher_flies)
+        obs, labels, taught, flown = label_rollout(student, teachers, assignment, env, seed, teacher_flies)
         bar.update()
         all_obs.append(obs)
         all_labels.append(labels)
+        all_weights.append(torch.where(taught == 0, 1.0, args.other_teachers_weight))
         bar.set_postfix_str(f"round {r + 1}: fitting", refresh=False)
         model.train()
-        loss = _fit(model, prepare, torch.cat(all_obs), torch.cat(all_labels), args, optimizer, generator)
+        aggregate = torch.cat(all_obs), torch.cat(all_labels), torch.cat(all_weights)
+        loss = _fit(model, prepare, *aggregate, args, optimizer, generator)
         model.eval()
         bar.update()
         rates = [float(c.float().mean()) / args.screen_draws for c in counts]

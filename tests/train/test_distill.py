@@ -53,6 +53,9 @@ def test_the_loss_scores_the_executed_action_and_pulls_saturated_means_back():
     assert mean.grad is not None
     # d/dmean of err^2 / 4, straight through the clip: 2 err / 4
     assert mean.grad[0].tolist() == pytest.approx([0.0, 0.25, -0.15, 0.0])
+    rows = torch.tensor([[0.5, 0.5, 0.5, 0.5], [0.0, 0.0, 0.0, 0.0]])  # errors^2 0.25 and 0 per entry
+    weighted = action_loss(rows, torch.zeros(2, 4), torch.tensor([3.0, 1.0]))
+    assert weighted.item() == pytest.approx(3 * 0.25 / 4)
 
 
 def test_a_teacher_must_fly_in_the_students_task():
@@ -89,7 +92,7 @@ def test_every_state_flown_is_labelled_by_its_copys_teacher(teacher_flies):
     student, fall, climb = _constant(-1.0), _constant(-0.2), _constant(2.0)  # climb's label clips to 1
     env = make_env("l2fc", num_envs=4, compile=False)
     assignment = torch.tensor([0, 1, 0, 1])
-    obs, labels, success = label_rollout(student, [fall, climb], assignment, env, 7, teacher_flies)
+    obs, labels, taught, success = label_rollout(student, [fall, climb], assignment, env, 7, teacher_flies)
     if teacher_flies:  # copies 0, 2 flown by `fall`, 1, 3 by `climb`
         pairs = zip(_lengths(fall, 7), _lengths(climb, 7), strict=True)
         lengths = [a if k % 2 == 0 else b for k, (a, b) in enumerate(pairs)]
@@ -98,6 +101,7 @@ def test_every_state_flown_is_labelled_by_its_copys_teacher(teacher_flies):
     assert obs.shape == (sum(lengths), 38) and labels.shape == (sum(lengths), 4)
     assert int((labels == -0.2).all(1).sum()) == lengths[0] + lengths[2]
     assert int((labels == 1.0).all(1).sum()) == lengths[1] + lengths[3]
+    assert torch.equal((labels == 1.0).all(1), taught == 1)  # each row names the teacher that labelled it
     assert not success.any()  # no constant command arrives and holds
 
 
