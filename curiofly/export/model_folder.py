@@ -16,7 +16,6 @@ either.
 from __future__ import annotations
 
 import json
-import math
 import shutil
 from pathlib import Path
 from typing import Any
@@ -95,8 +94,8 @@ def write_policy_folder(
     record: dict[str, Any] | None = None,
 ) -> Path:
     """Write a model folder at ``out`` from a PPO checkpoint ``state`` (its policy part only), the run
-    configuration ``config``, an evaluation summary for eval.json and, from ``curiofly distill``, its
-    ``record`` as distill.json.
+    configuration ``config``, an evaluation summary for eval.json (JSON-ready: no NaN) and, from
+    ``curiofly distill``, its ``record`` as distill.json.
 
     Every file is written under a temporary name and renamed, and the folder itself is assembled beside
     ``out`` and renamed into place, so an interrupted write leaves either the old folder or the new one.
@@ -108,7 +107,7 @@ def write_policy_folder(
     torch.save(policy_state(state), tmp / MODEL_FILE)
     atomic_write_text(tmp / "config.json", json.dumps(config, indent=1) + "\n")
     if eval_summary is not None:
-        atomic_write_text(tmp / "eval.json", json.dumps(_finite(eval_summary), indent=1) + "\n")
+        atomic_write_text(tmp / "eval.json", json.dumps(eval_summary, indent=1) + "\n")
     if record is not None:
         atomic_write_text(tmp / DISTILL_FILE, json.dumps(record, indent=1) + "\n")
     if out.exists():
@@ -120,8 +119,3 @@ def write_policy_folder(
     else:
         tmp.replace(out)
     return out
-
-
-def _finite(summary: dict[str, Any]) -> dict[str, Any]:
-    """JSON has no NaN: None in its place (as `curiofly eval` writes)."""
-    return {k: None if isinstance(v, float) and not math.isfinite(v) else v for k, v in summary.items()}

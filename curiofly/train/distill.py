@@ -50,6 +50,7 @@ from curiofly.train.evaluate import (
     eval_seed,
     evaluate_policy,
     format_eval,
+    json_ready,
     load_policy,
     ppo_policy_parts,
     scoring_config,
@@ -377,7 +378,8 @@ def distill(args: DistillArgs, progress: bool = True) -> tuple[Path, dict[str, A
         summary["eval_seed"] = float(seed)
         print(f"student at seed {seed}:\n{format_eval(summary)}", flush=True)
     run = Path(init.partition("@")[0])
-    out = write_policy_folder(student_state, read_json(run / "config.json"), args.out, summary, record)
+    scores = json_ready(summary) if summary is not None else None
+    out = write_policy_folder(student_state, read_json(run / "config.json"), args.out, scores, record)
     return out, record
 
 

@@ -38,6 +38,7 @@ __all__ = [
     "evaluate_policy",
     "evaluate_run",
     "format_eval",
+    "json_ready",
     "load_numpy_policy",
     "load_policy",
     "main",
@@ -382,7 +383,7 @@ def evaluate_run(
     folder.mkdir(parents=True, exist_ok=True)
     tag = f"{iteration:07d}" if own else f"{iteration:07d}-{episodes}ep-seed{seed}"
     path = folder / f"eval_{tag}.json"
-    atomic_write_text(path, json.dumps(_json_ready(result.summary), indent=1) + "\n")
+    atomic_write_text(path, json.dumps(json_ready(result.summary), indent=1) + "\n")
     if result.trajectories:
         target = folder / f"trajectories_{tag}.npz"
         tmp = target.with_name(target.name + ".tmp")
@@ -392,7 +393,8 @@ def evaluate_run(
     return result, path
 
 
-def _json_ready(d: dict[str, float]) -> dict[str, float | None]:
+def json_ready(d: dict[str, float]) -> dict[str, float | None]:
+    """An evaluation summary as JSON takes it: None for NaN, the counts as ints."""
     out: dict[str, float | None] = {}
     for k, v in d.items():
         out[k] = None if not math.isfinite(v) else (int(v) if k in ("episodes", "iteration") else v)
@@ -441,5 +443,5 @@ def main(argv: list[str] | None = None) -> int:
     print(format_eval(result.summary))
     print(f"written: {path}", file=sys.stderr if args.json else sys.stdout)
     if args.json:
-        print(json.dumps(_json_ready(result.summary)))
+        print(json.dumps(json_ready(result.summary)))
     return 0
