@@ -73,9 +73,9 @@ def test_noise_draws_split_the_spawns_into_always_never_and_sometimes():
 def test_noise_draws_of_one_policy_keep_its_spawns(capsys):
     tool = load_tool("spawn_outcomes")
     model = ROOT / "models" / "l2fc"
-    draws = tool.noise_draws(str(model), 1, 7, 2)  # one spawn: each flight is ~1,000 steps
+    draws = tool.noise_draws(str(model), 1, 14, 2)  # seed 14: the flight crashes at step ~70
     assert draws.shape == (2, 1) and draws.dtype == bool
-    own = tool.fly(str(model), 1, 7)["success"]
+    own = tool.fly(str(model), 1, 14)["success"]
     assert np.array_equal(draws[0], own)  # draw 0 is the seed's own noise: the evaluation's flights
     with pytest.raises(SystemExit):
         tool.main([str(model), "--noise-draws", "0"])

@@ -116,13 +116,16 @@ def test_a_policy_distilled_into_itself_comes_out_unchanged(tmp_path):
     is 0 up to float rounding (batches of other sizes) and the few Adam steps, each ~lr per weight, leave
     the executed actions where they were."""
     out = tmp_path / "student"
-    args = DistillArgs(teachers=(str(MODEL),), out=str(out), rounds=1, spawns=3, eval_episodes=2)
+    # seed 14: the model's one flight from there crashes at step 70 (a test of seconds, not minutes)
+    args = DistillArgs(
+        (str(MODEL),), str(out), rounds=1, spawns=1, seed=14, epochs=1, eval_episodes=1, eval_seed=14
+    )
     folder, record = distill(args, progress=False)
     files = {"config.json", "policy.pt", "distill.json", "eval.json"}
     assert folder == out and {p.name for p in out.iterdir()} == files
-    assert json.loads((out / "eval.json").read_text())["episodes"] == 2
+    assert json.loads((out / "eval.json").read_text())["episodes"] == 1
     (row,) = record["rounds"]
-    assert row["fit_loss"] < 1e-5 and row["taught_by"] == [3]
+    assert row["fit_loss"] < 1e-5 and row["taught_by"] == [1]
     assert row["flown_success"] == row["teacher_success"][0]  # the teacher flew round 0, as screened
     assert json.loads((out / "distill.json").read_text())["teachers"] == [str(MODEL)]
     _, before, _ = load_policy(MODEL)
