@@ -351,10 +351,9 @@ def distill(args: DistillArgs, progress: bool = True) -> tuple[Path, dict[str, A
             "seconds": time.perf_counter() - t0,
         }
         rounds.append(row)
-        who = "teachers" if teacher_flies else "student"
         bar.write(
             f"round {r + 1}/{args.rounds} (seed {seed}): teachers {_pcts(rates)}, "
-            f"any {row['solved_by_any']:.1%}; {who} flew {row['flown_success']:.1%}; "
+            f"any {row['solved_by_any']:.1%}; {row['flown_by']} flew {row['flown_success']:.1%}; "
             f"{row['labels']:,} labels, loss {loss:.2e}, {row['seconds']:.0f} s"
         )
     bar.close()
