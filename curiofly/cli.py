@@ -17,7 +17,7 @@ COMMANDS: dict[tuple[str, str], tuple[str, str]] = {
     ("bench", "sim"): ("curiofly.bench.sim", "env-steps/s of physics + motor layer"),
     ("bench", "env"): ("curiofly.bench.env", "env-steps/s of the full task env step"),
     ("bench", "train"): ("curiofly.bench.train", "end-to-end env-steps/s of training"),
-    ("distill", ""): ("curiofly.train.distill", "one policy from several trained ones (DAgger)"),
+    ("distill", ""): ("curiofly.distill", "one policy from several trained ones (DAgger)"),
     ("export", ""): ("curiofly.export.cli", "write a run's policy: model folder, ONNX, TorchScript or C"),
     ("play", ""): ("curiofly.train.play", "render a policy's flights as an animation (gif, mp4) or a still"),
     ("plot", "compare"): ("curiofly.viz.compare", "curves of several runs by algorithm (seed mean, min-max)"),

@@ -65,6 +65,7 @@ T_HCM = "tests/curiosity/test_hcm.py"
 T_CLI = "tests/cli/test_cli_errors.py"
 T_HOLD = "tests/train/test_hold_over.py"
 T_HCM_COMPLETE = "tests/curiosity/test_hcm_complete.py"
+T_DISTILL = "tests/test_distill.py"
 
 MUTATIONS: tuple[Mutation, ...] = (
     # ---- the run loop's call into GAE
@@ -733,6 +734,47 @@ MUTATIONS: tuple[Mutation, ...] = (
         "            pass",
         "a split update leaves the learned log-std out of the policy's Adam steps",
         ("tests/algos/test_ppo_fused.py",),
+    ),
+    # ---- distillation and the noise draws
+    Mutation(
+        "distill-labels-unclipped",
+        "curiofly/distill.py",
+        "        label = label.clamp(-1.0, 1.0)",
+        "        pass",
+        "distillation labels are the teachers' raw means (up to 13), not the actions the env executes",
+        (T_DISTILL,),
+    ),
+    Mutation(
+        "distill-clip-without-straight-through",
+        "curiofly/distill.py",
+        "    executed = mean + (mean.clamp(-1.0, 1.0) - mean).detach()",
+        "    executed = mean.clamp(-1.0, 1.0)",
+        "a saturated student mean gets no gradient towards a label inside [-1, 1]",
+        (T_DISTILL,),
+    ),
+    Mutation(
+        "distill-teacher-always-flies",
+        "curiofly/distill.py",
+        "env.step(label if teacher_flies else own)",
+        "env.step(label)",
+        "the student never flies: no DAgger, only behaviour cloning",
+        (T_DISTILL,),
+    ),
+    Mutation(
+        "distill-other-teachers-unweighted",
+        "curiofly/distill.py",
+        "    return err.mean() if weight is None else (err * weight).sum() / weight.sum()",
+        "    return err.mean()",
+        "--other-teachers-weight is ignored in the fit",
+        (T_DISTILL,),
+    ),
+    Mutation(
+        "env-noise-seed-ignored",
+        "curiofly/envs/batched.py",
+        "            self._noise_gen.manual_seed(_noise_stream_seed(int(noise_seed)))",
+        "            pass",
+        "reset(noise_seed=...) keeps the seed's own motor noise",
+        ("tests/envs/test_batched_env.py",),
     ),
 )
 

@@ -27,8 +27,8 @@ import sys
 import numpy as np
 import torch
 
+from curiofly.distill import first_flights
 from curiofly.envs.termination import CRASH_NONE, CRASH_REASONS
-from curiofly.train.distill import first_flights
 from curiofly.train.evaluate import build_eval_env, evaluate_policy, load_policy, scoring_config
 
 

@@ -12,8 +12,7 @@ import torch
 
 from curiofly.cli import main as cli_main
 from curiofly.config import L2FCConfig
-from curiofly.envs import make_env
-from curiofly.train.distill import (
+from curiofly.distill import (
     DistillArgs,
     action_loss,
     assign_teachers,
@@ -22,9 +21,10 @@ from curiofly.train.distill import (
     label_rollout,
     task_mismatch,
 )
+from curiofly.envs import make_env
 from curiofly.train.evaluate import load_policy
 
-MODEL = Path(__file__).resolve().parents[2] / "models" / "l2fc"
+MODEL = Path(__file__).resolve().parents[1] / "models" / "l2fc"
 
 
 def test_each_spawn_goes_to_the_first_teacher_that_solves_it():
