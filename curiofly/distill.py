@@ -85,11 +85,12 @@ class DistillArgs:
     """The model folder to write (replaced whole if it exists)."""
     init: str = ""
     """The student's starting policy (RUN or RUN@CHECKPOINT, PPO); empty: the first teacher."""
-    rounds: int = 4
-    """Rounds of screen, roll out, label and fit."""
+    rounds: int = 5
+    """Rounds of screen, roll out, label and fit (the defaults are the settings measured in
+    docs/results.md, session 26)."""
     teacher_rounds: int = 1
     """The first rounds in which the teachers fly (behaviour cloning); the student flies in the rest."""
-    spawns: int = 1024
+    spawns: int = 2048
     """Episode starts per round (one env copy each)."""
     screen_draws: int = 1
     """Motor-noise draws each teacher flies each spawn under when screened (K > 1: the most reliable
@@ -101,7 +102,7 @@ class DistillArgs:
     other_teachers_weight: float = 1.0
     """Weight in the fit of the labels of spawns taught by a teacher other than the first (the first
     teaches most spawns; its labels otherwise outnumber the others' several times)."""
-    lr: float = 1e-4
+    lr: float = 2e-4
     """Adam's learning rate."""
     minibatch: int = 4096
     """Labelled states per gradient step."""
