@@ -278,7 +278,6 @@ def distill(args: DistillArgs, progress: bool = True) -> tuple[Path, dict[str, A
     cfg, _, state = _load(init)
     if isinstance(cfg.algo, SACAlgo):
         raise ValueError(f"--init {init}: the student must be a PPO policy, got a SAC run")
-    cfg = dataclasses.replace(cfg, device="cpu")
     teachers: list[Policy] = []
     for spec in args.teachers:
         teacher_cfg, policy, _ = _load(spec)
@@ -333,10 +332,8 @@ def distill(args: DistillArgs, progress: bool = True) -> tuple[Path, dict[str, A
         all_labels.append(labels)
         all_weights.append(torch.where(taught == 0, 1.0, args.other_teachers_weight))
         bar.set_postfix_str(f"round {r + 1}: fitting", refresh=False)
-        model.train()
         aggregate = torch.cat(all_obs), torch.cat(all_labels), torch.cat(all_weights)
         loss = _fit(model, prepare, *aggregate, args, optimizer, generator)
-        model.eval()
         bar.update()
         rates = [float(c.float().mean()) / args.screen_draws for c in counts]
         row = {

@@ -74,12 +74,12 @@ def _constant(value: float):
     return lambda obs: torch.full((obs.shape[0], 4), value)
 
 
-def _lengths(policy, seed: int) -> list[int]:
+def _lengths(policy, seed: int, n: int = 4) -> list[int]:
     """Length of each copy's first episode under ``policy`` (the lengths `label_rollout` must record)."""
-    env = make_env("l2fc", num_envs=4, compile=False)
+    env = make_env("l2fc", num_envs=n, compile=False)
     obs, _ = env.reset(seed=seed)
-    length = torch.zeros(4, dtype=torch.long)
-    running = torch.ones(4, dtype=torch.bool)
+    length = torch.zeros(n, dtype=torch.long)
+    running = torch.ones(n, dtype=torch.bool)
     while bool(running.any()):
         obs, _, terminated, truncated, _ = env.step(policy(obs))
         length += running.long()
@@ -107,8 +107,12 @@ def test_every_state_flown_is_labelled_by_its_copys_teacher(teacher_flies):
 
 def test_first_flights_scores_each_copys_first_episode_only():
     env = make_env("l2fc", num_envs=3, compile=False)
+    steps = []
+    step = env.step
+    env.step = lambda actions: steps.append(1) or step(actions)  # type: ignore[method-assign]
     success = first_flights(_constant(-1.0), env, 3)
     assert success.shape == (3,) and success.dtype == torch.bool and not success.any()
+    assert len(steps) == max(_lengths(_constant(-1.0), 3, n=3))  # it stops when the last first episode ends
 
 
 def test_a_policy_distilled_into_itself_comes_out_unchanged(tmp_path):
