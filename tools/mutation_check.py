@@ -66,6 +66,7 @@ T_CLI = "tests/cli/test_cli_errors.py"
 T_HOLD = "tests/train/test_hold_over.py"
 T_HCM_COMPLETE = "tests/curiosity/test_hcm_complete.py"
 T_DISTILL = "tests/test_distill.py"
+T_RETRY = "tests/train/test_start_retry.py"
 
 MUTATIONS: tuple[Mutation, ...] = (
     # ---- the run loop's call into GAE
@@ -775,6 +776,31 @@ MUTATIONS: tuple[Mutation, ...] = (
         "            pass",
         "reset(noise_seed=...) keeps the seed's own motor noise",
         ("tests/envs/test_batched_env.py",),
+    ),
+    # ---- retrying failed starts in training
+    Mutation(
+        "retry-successes-too",
+        "curiofly/train/start_retry.py",
+        '        failed = done & ~info["episode"]["success"].to(torch.bool) & self._known',
+        "        failed = done & self._known",
+        "a start the policy solved is flown again as if it had failed",
+        (T_RETRY,),
+    ),
+    Mutation(
+        "retry-the-fresh-start",
+        "curiofly/train/start_retry.py",
+        "            self.env.set_next_starts(retry, self._start)",
+        "            self.env.set_next_starts(retry, fresh)",
+        "the retry repeats the episode just begun, not the one that failed",
+        (T_RETRY,),
+    ),
+    Mutation(
+        "env-reset-starts-forgotten",
+        "curiofly/envs/batched.py",
+        "        self._reset_starts = rows  # (their pool slots are redrawn already)",
+        "        self._reset_starts = None",
+        "after a reset, episode_starts reads pool slots the reset has redrawn already",
+        (T_RETRY,),
     ),
 )
 

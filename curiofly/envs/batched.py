@@ -156,6 +156,7 @@ class BatchedQuadEnv:
         cells = config.visitation_cells
         self._visitation = torch.zeros(cells, cells, dtype=torch.int64, device=self.device)
         self._state: TaskState | None = None
+        self._reset_starts: Tensor | None = None  # the last reset's starts (N, FRESH_DIM), until a step
 
     @property
     def state(self) -> TaskState | None:
@@ -233,6 +234,7 @@ class BatchedQuadEnv:
             self._noise_gen.manual_seed(_noise_stream_seed(int(noise_seed)))
         self._draw_noise()
         self.state = state
+        self._reset_starts = rows  # (their pool slots are redrawn already)
         return obs.clone(), {}
 
     def horizon_reset(self) -> Tensor:
@@ -259,7 +261,8 @@ class BatchedQuadEnv:
         slot = torch.remainder(old.resets, self.pool_size)
         rows = self._pool[torch.arange(self.num_envs, device=self.device), slot]  # (N, FRESH_DIM)
         ground_z = getattr(self.config, "ground_spawn_z", self.vehicle.ground_rest_height)
-        state, obs = unpack_fresh(grounded_rows(rows, self.config, ground_z), old.resets + 1)
+        rows = grounded_rows(rows, self.config, ground_z)
+        state, obs = unpack_fresh(rows, old.resets + 1)
         if self.config.hold_across_episodes:
             state = state._replace(hold=old.hold)
         obstacles = self.config.obstacle_spec
@@ -267,6 +270,7 @@ class BatchedQuadEnv:
             state = state._replace(obstacle_leak=old.obstacle_leak)
         self._refill_used(state.resets)
         self.state = state
+        self._reset_starts = rows
         return obs.clone()
 
     def _check(self, actions: Any) -> Tensor:
@@ -315,6 +319,7 @@ class BatchedQuadEnv:
             self._refill_used(self.state.resets)
             self._draw_noise()
         out = self._run_core(actions)
+        self._reset_starts = None
         if self.check_actions and not bool(out.actions_finite):  # nothing is committed on bad input
             raise ValueError(f"actions of shape ({self.num_envs}, {ACT_DIM}) must be finite (got NaN or inf)")
         self._block_pos += 1
@@ -337,6 +342,44 @@ class BatchedQuadEnv:
             "episode": episode,
         }
         return out.obs, out.reward, out.terminated, out.truncated, info
+
+    # ------------------------------------------------------------------------ episode starts (training)
+
+    def episode_starts(self) -> Tensor:
+        """The start (N, FRESH_DIM) each copy's present episode began from, as `set_next_starts` takes
+        it. Exact for the copies whose episode began at the last `reset` or `step`: a start's pool slot
+        is redrawn at a later refill, so read it then.
+
+        Raises:
+            RuntimeError: if `reset` was never called.
+        """
+        if self.state is None:
+            raise RuntimeError("call reset() before episode_starts()")
+        if self._reset_starts is not None:  # a reset redraws the slots it used at once
+            return self._reset_starts.clone()
+        slot = torch.remainder(self.state.resets - 1, self.pool_size)
+        return self._pool[torch.arange(self.num_envs, device=self.device), slot].clone()
+
+    def set_next_starts(self, mask: Tensor, starts: Tensor) -> None:
+        """Make ``starts`` (N, FRESH_DIM; rows of `episode_starts`) the next episode's start of every copy
+        where ``mask`` (N,) bool is set, in place of its pre-drawn one: spawn, yaw and obstacle layout;
+        the motor noise is the stream's. A training device (`curiofly.train.start_retry`): the copy's
+        episode counter runs on, so its later fresh starts keep their place in the cell cycle.
+
+        Raises:
+            RuntimeError: if `reset` was never called.
+            ValueError: for a pool of one start per copy (its one slot holds the present episode's start).
+        """
+        if self.state is None:
+            raise RuntimeError("call reset() before set_next_starts()")
+        if self.pool_size < 2:
+            raise ValueError(
+                f"set_next_starts needs a pool of at least 2 starts per copy, got {self.pool_size}"
+            )
+        rows = torch.arange(self.num_envs, device=self.device)
+        slot = torch.remainder(self.state.resets, self.pool_size)
+        nxt = self._pool[rows, slot]
+        self._pool[rows, slot] = torch.where(mask.to(self.device)[:, None], starts.to(nxt), nxt)
 
     # ----------------------------------------------------------------------------------- checkpoints
 
@@ -398,6 +441,7 @@ class BatchedQuadEnv:
         self._spawn_gen.set_state(state["spawn_generator"])
         self._noise_gen.set_state(state["noise_generator"])
         self._visitation = state["visitation"].to(**kw)
+        self._reset_starts = None
         task = state["task_state"]
         if task is None:
             self._state = None

@@ -59,6 +59,10 @@ class PPOAlgo:
     (`BatchedQuadEnv.horizon_reset`), as the authors' run loop did (their "horizon" reset, SPEC §10); the
     episodes it cuts short are not reported. False (default): episodes end only by crash, success or
     the time limit."""
+    retry_failed_starts: float = ranged(0.0, "[0, 1)")
+    """In training, the chance that a copy whose episode failed (crash or time-out) flies the same start
+    (spawn, yaw, obstacles; new motor noise) again, as its episode after next
+    (`curiofly.train.start_retry`). 0 (default): every start is a fresh draw. Evaluation never retries."""
     ppo: PPOConfig = field(default_factory=PPOConfig)
     """PPO hyperparameters."""
     net: NetConfig = field(default_factory=NetConfig)

@@ -49,6 +49,7 @@ from curiofly.storage.episode_stats import EpisodeStatsBuffer
 from curiofly.storage.rollout import RolloutBuffer, TrainBatch
 from curiofly.train.config import PPOAlgo, TrainConfig
 from curiofly.train.obstacle_shuffle import ObstacleShuffle
+from curiofly.train.start_retry import FailedStartRetry
 
 __all__ = ["BatchedEnv", "CuriosityFactory", "Trainer", "build_env", "build_model"]
 
@@ -169,6 +170,8 @@ class Trainer:
         algo = self.algo = _ppo_algo(cfg)
         self.device = torch.device(cfg.device)
         self.env = env if env is not None else build_env(cfg)
+        if algo.retry_failed_starts > 0:  # (training only, like the shuffle below)
+            self.env = FailedStartRetry(self.env, algo.retry_failed_starts, cfg.seed + 3)
         if algo.net.obstacle_order == "shuffle":  # (the learner's view of the training env only)
             self.env = ObstacleShuffle(self.env, cfg.seed + 2)
         if self.env.num_envs != cfg.num_envs:
