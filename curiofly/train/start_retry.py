@@ -11,7 +11,8 @@ in the mean).
 
 The task is untouched: the spawns are the task's own draws, and evaluation, the model folder and the
 exports never see the wrapper. Training statistics (success, crash rates in the logs) count the retries
-too, so they read lower than the policy's success on fresh spawns.
+too, so they read lower than the policy's success on fresh spawns; each ended episode's
+``info["episode"]["retried"]`` (1 for a retry) gives the logs their share, ``episode/retried``.
 """
 
 from __future__ import annotations
@@ -25,7 +26,7 @@ from curiofly.envs.contract import BatchedEnv
 
 __all__ = ["FailedStartRetry"]
 
-_KEYS = ("retry_start", "retry_known", "retry_generator", "retry_count")
+_KEYS = ("retry_start", "retry_known", "retry_generator", "retry_pending", "retry_current")
 
 
 class FailedStartRetry:
@@ -54,32 +55,36 @@ class FailedStartRetry:
         self.probability = probability
         self.generator = torch.Generator(device=env.device).manual_seed(seed)
         self._start: Tensor | None = None  # (N, FRESH_DIM) each copy's present episode's start
-        self._known = torch.zeros(env.num_envs, dtype=torch.bool, device=env.device)
+        flags = torch.zeros(env.num_envs, dtype=torch.bool, device=env.device)
+        self._known = flags.clone()
         """Copies whose present start is known (False after a resume from a run without the wrapper)."""
-        self._count = torch.zeros((), dtype=torch.long, device=env.device)  # (read only when asked)
+        self._pending = flags.clone()  # the copy's episode after next is a retry
+        self._current = flags.clone()  # the copy's present episode is a retry
 
     def __getattr__(self, name: str) -> Any:
         if name == "env":  # (not set yet: copying or unpickling)
             raise AttributeError(name)
         return getattr(self.env, name)
 
-    @property
-    def retried_starts(self) -> int:
-        """Failed starts handed back to the env so far."""
-        return int(self._count)
-
-    def reset(self, seed: int | None = None, **kwargs: Any) -> tuple[Tensor, dict[str, Any]]:
-        obs, info = self.env.reset(seed=seed, **kwargs)
+    def _began_all(self, redrawn: bool) -> None:
+        """Every copy began an episode: from its next start (a pending retry), or, where the env
+        ``redrawn`` all its starts (a seeded reset), from a fresh one."""
         self._start = self.env.episode_starts()  # type: ignore[attr-defined]
         self._known.fill_(True)
+        self._current = torch.zeros_like(self._pending) if redrawn else self._pending
+        self._pending = torch.zeros_like(self._pending)
+
+    def reset(self, seed: int | None = None, **kwargs: Any) -> tuple[Tensor, dict[str, Any]]:
+        redrawn = seed is not None or self.env.state is None  # type: ignore[attr-defined]  # (the env reseeds its streams)
+        obs, info = self.env.reset(seed=seed, **kwargs)
+        self._began_all(redrawn)
         return obs, info
 
     def horizon_reset(self) -> Tensor:
         """The env's ground start of every copy (the authors' rollout start): those are the starts a
         failure there retries."""
         obs = self.env.horizon_reset()  # type: ignore[attr-defined]
-        self._start = self.env.episode_starts()  # type: ignore[attr-defined]
-        self._known.fill_(True)
+        self._began_all(redrawn=False)
         return obs
 
     def step(self, actions: Tensor) -> tuple[Tensor, Tensor, Tensor, Tensor, dict[str, Any]]:
@@ -91,9 +96,12 @@ class FailedStartRetry:
         fresh = self.env.episode_starts()  # type: ignore[attr-defined]  # (read before the write below)
         if self._start is not None:
             self.env.set_next_starts(retry, self._start)  # type: ignore[attr-defined]
-            self._count += retry.sum()
             self._start = torch.where(done[:, None], fresh, self._start)
+        ended_retry = self._current
+        self._current = torch.where(done, self._pending, self._current)  # the episode just begun
+        self._pending = torch.where(done, retry, self._pending)
         self._known |= done
+        info = {**info, "episode": {**info["episode"], "retried": ended_retry.to(reward.dtype)}}
         return obs, reward, terminated, truncated, info
 
     def state_dict(self) -> dict[str, Any]:
@@ -103,7 +111,8 @@ class FailedStartRetry:
             retry_start=None if self._start is None else self._start.clone(),
             retry_known=self._known.clone(),
             retry_generator=self.generator.get_state(),
-            retry_count=int(self._count),
+            retry_pending=self._pending.clone(),
+            retry_current=self._current.clone(),
         )
         return state
 
@@ -113,10 +122,12 @@ class FailedStartRetry:
         self.env.load_state_dict({k: v for k, v in state.items() if k not in _KEYS})  # type: ignore[attr-defined]
         if "retry_known" not in state:
             self._start = None if self.env.state is None else torch.zeros_like(self.env.episode_starts())  # type: ignore[attr-defined]
-            self._known.fill_(False)
+            for flags in (self._known, self._pending, self._current):
+                flags.fill_(False)
             return
         start = state["retry_start"]
         self._start = None if start is None else start.to(self.env.device)
         self._known = state["retry_known"].to(self.env.device)
         self.generator.set_state(state["retry_generator"])
-        self._count.fill_(int(state["retry_count"]))
+        self._pending = state["retry_pending"].to(self.env.device)
+        self._current = state["retry_current"].to(self.env.device)

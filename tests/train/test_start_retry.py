@@ -13,16 +13,19 @@ N = 8
 FALL = torch.full((N, 4), -1.0)  # no thrust: every spawn ends on the ground after the grace period
 
 
-def _fly(env, steps: int) -> list[list[torch.Tensor]]:
-    """Each copy's episode starts in order (the first from the reset), stepping ``steps`` times."""
+def _fly(env, steps: int) -> tuple[list[list[torch.Tensor]], list[list[bool]]]:
+    """Each copy's episode starts in order (the first from the reset), and for each ended episode
+    whether the env flagged it a retry, stepping ``steps`` times."""
     starts = [[row] for row in env.episode_starts()]
+    flags: list[list[bool]] = [[] for _ in range(env.num_envs)]
     for _ in range(steps):
-        _, _, terminated, truncated, _ = env.step(FALL)
+        _, _, terminated, truncated, info = env.step(FALL)
         done = terminated | truncated
         now = env.episode_starts()
         for i in done.nonzero().flatten().tolist():
             starts[i].append(now[i])
-    return starts
+            flags[i].append(bool(info["episode"].get("retried", torch.zeros(N))[i]))
+    return starts, flags
 
 
 def _repeats(starts: list[list[torch.Tensor]]) -> tuple[int, int]:
@@ -35,25 +38,26 @@ def _repeats(starts: list[list[torch.Tensor]]) -> tuple[int, int]:
     return hits, total
 
 
-def test_a_failed_start_comes_back_as_the_episode_after_next():
+def test_a_failed_start_comes_back_as_the_episode_after_next_flagged_a_retry():
     env = FailedStartRetry(make_env("l2fc", num_envs=N, seed=3, compile=False), 0.999, seed=0)
     env.reset(seed=3)
-    starts = _fly(env, 400)  # ~13 falls of ~30 steps per copy
+    starts, flags = _fly(env, 400)  # ~13 falls of ~30 steps per copy
     hits, total = _repeats(starts)
     assert total >= N * 8
     assert hits >= total - 2  # every fall is retried (p = 0.999) ...
-    assert env.retried_starts >= total - 2
-    for rows in starts:  # ... and the episode between is a fresh draw, not a retry of itself
-        assert not torch.equal(rows[0], rows[1])
+    for rows, ended in zip(starts, flags, strict=True):
+        assert not torch.equal(rows[0], rows[1])  # ... the episode between is a fresh draw ...
+        repeats = [e >= 2 and torch.equal(rows[e], rows[e - 2]) for e in range(len(ended))]
+        assert ended == repeats  # ... and the ended episodes' flags name exactly the retries
 
 
 def test_a_retry_chance_of_p_retries_about_p_of_the_failures_and_zero_none():
     base = make_env("l2fc", num_envs=N, seed=3, compile=False)
     base.reset(seed=3)
-    assert _repeats(_fly(base, 400))[0] == 0  # fresh draws never repeat
+    assert _repeats(_fly(base, 400)[0])[0] == 0  # fresh draws never repeat
     env = FailedStartRetry(make_env("l2fc", num_envs=N, seed=3, compile=False), 0.5, seed=0)
     env.reset(seed=3)
-    hits, total = _repeats(_fly(env, 400))
+    hits, total = _repeats(_fly(env, 400)[0])
     assert 0.3 < hits / total < 0.7
 
 
@@ -110,14 +114,17 @@ def test_only_failures_of_known_starts_are_retried():
     retry.reset()
     first = env.current[:, 0].clone()  # the episodes that end at the first step
     env.success = torch.tensor([True, False, True, False])
+    retried = [retry.step(None)[4]["episode"]["retried"].tolist() for _ in range(3)]
+    # the first step's failures come back two episodes later (flagged where they end, at step 3) ...
+    assert retried == [[0, 0, 0, 0], [0, 0, 0, 0], [0, 1, 0, 1]]
+    assert env.current[1, 0] != first[1]  # (the episode after a retry is fresh)
+    env = _ScriptedEnv(4)  # a resume from a run without retries: no start is known yet
+    retry = FailedStartRetry(env, 0.999, seed=0)  # type: ignore[arg-type]
+    retry.reset()
+    retry._known[:] = False
+    first = env.current[:, 0].clone()
     retry.step(None)
-    queued = env.queued[:, 0]
-    assert queued[1] == first[1] and queued[3] == first[3]  # the failures come back ...
-    assert queued[0] not in first and queued[2] not in first  # ... the successes do not
-    assert retry.retried_starts == 2
-    retry._known[:] = False  # a resume from a run without retries: nothing is known yet
-    retry.step(None)
-    assert retry.retried_starts == 2
+    assert not any(q in first for q in env.queued[:, 0])
 
 
 def test_resume_continues_exactly_and_a_bare_env_state_starts_unknown():
@@ -129,10 +136,13 @@ def test_resume_continues_exactly_and_a_bare_env_state_starts_unknown():
     _fly(a, 100)
     b = build()
     b.load_state_dict(a.state_dict())
+    retries = 0
     for _ in range(200):
         out_a, out_b = a.step(FALL), b.step(FALL)
         assert torch.equal(out_a[0], out_b[0])
-    assert a.retried_starts == b.retried_starts > 0
+        assert torch.equal(out_a[4]["episode"]["retried"], out_b[4]["episode"]["retried"])
+        retries += int(out_a[4]["episode"]["retried"].sum())
+    assert retries > 0
     bare = make_env("l2fc", num_envs=N, seed=3, compile=False)
     bare.reset(seed=3)
     c = build()
