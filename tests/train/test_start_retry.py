@@ -173,3 +173,21 @@ def test_bad_probability_and_env_are_refused_and_the_trainer_wraps_only_when_ask
     cfg = make_config(task="l2fc", retry_failed_starts=0.5)
     assert isinstance(Trainer(cfg).env, FailedStartRetry)
     assert not isinstance(Trainer(make_config(task="l2fc")).env, FailedStartRetry)
+
+
+def test_a_trainer_with_retries_and_the_shuffle_resumes_exactly():
+    from curiofly.nets.config import NetConfig
+    from curiofly.train.trainer import Trainer
+
+    cfg = make_config(
+        task="l2fc", num_envs=8, steps_per_env=64, retry_failed_starts=0.5, env_compile="off",
+        net=NetConfig(obstacle_order="shuffle"),
+    )  # fmt: skip
+    a = Trainer(cfg)
+    for _ in range(3):  # past the first falls (~30 steps), so retries are pending at the save
+        a.collect()
+    b = Trainer(cfg)
+    b.load_state_dict(a.state_dict())
+    a.collect(), b.collect()
+    assert torch.equal(a.buffer.obs, b.buffer.obs)
+    assert torch.equal(a.stats.episode, b.stats.episode)  # (the retried column too)
