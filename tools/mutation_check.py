@@ -789,8 +789,8 @@ MUTATIONS: tuple[Mutation, ...] = (
     Mutation(
         "retry-the-fresh-start",
         "curiofly/train/start_retry.py",
-        "            self.env.set_next_starts(retry, self._start)",
-        "            self.env.set_next_starts(retry, fresh)",
+        "        self.env.set_next_starts(retry, self._start)",
+        "        self.env.set_next_starts(retry, fresh)",
         "the retry repeats the episode just begun, not the one that failed",
         (T_RETRY,),
     ),

@@ -94,9 +94,9 @@ class FailedStartRetry:
         draw = torch.rand(done.shape, generator=self.generator, device=done.device)
         retry = failed & (draw < self.probability)
         fresh = self.env.episode_starts()  # type: ignore[attr-defined]  # (read before the write below)
-        if self._start is not None:
-            self.env.set_next_starts(retry, self._start)  # type: ignore[attr-defined]
-            self._start = torch.where(done[:, None], fresh, self._start)
+        assert self._start is not None  # (set by every reset, which the env's step requires)
+        self.env.set_next_starts(retry, self._start)  # type: ignore[attr-defined]
+        self._start = torch.where(done[:, None], fresh, self._start)
         ended_retry = self._current
         self._current = torch.where(done, self._pending, self._current)  # the episode just begun
         self._pending = torch.where(done, retry, self._pending)
