@@ -87,7 +87,8 @@ def ppo_loss(model: ActorCritic, mb: Minibatch, cfg: PPOConfig) -> tuple[Tensor,
     """Total loss of one minibatch and its detached statistics.
 
     loss = L^CLIP - ent_coef S + vf_coef sum_h mean((V_h(s) - target_h)^2) (paper's eq. 9 plus the
-    curiosity head's own squared error).
+    curiosity head's own squared error), plus mean_bound_coef mean_b sum_a excess^2 of the action
+    mean beyond [-mean_bound, mean_bound] where mean_bound_coef > 0 (`PPOConfig`).
 
     Returns:
         (loss scalar, stats (5 + H,): the `LossStats` fields but the gradient norm, packed).
@@ -99,6 +100,9 @@ def ppo_loss(model: ActorCritic, mb: Minibatch, cfg: PPOConfig) -> tuple[Tensor,
     value_losses = (values - mb.returns).square().mean(0)  # (H,)
     entropy = model.entropy()
     loss = policy_loss - cfg.ent_coef * entropy + cfg.vf_coef * value_losses.sum()
+    if cfg.mean_bound_coef > 0:
+        excess = (mean - cfg.mean_bound).clamp(min=0.0) + (-cfg.mean_bound - mean).clamp(min=0.0)
+        loss = loss + cfg.mean_bound_coef * excess.square().sum(1).mean()
     with torch.no_grad():
         ratio = log_ratio.exp()
         approx_kl = ((ratio - 1.0) - log_ratio).mean()  # Schulman's k3 estimator, always >= 0
@@ -164,9 +168,7 @@ class PPO:
         self.all_params = self.main_params + self.int_params
         mm = model.policy.matmul_dtype or torch.float32
         self.fused: FusedPPOStep | None = (
-            FusedPPOStep(model, mm, cfg.clip_eps, cfg.ent_coef, cfg.vf_coef, compile=cfg.compile_update)
-            if cfg.fused_update
-            else None
+            FusedPPOStep.for_config(model, mm, cfg, compile=cfg.compile_update) if cfg.fused_update else None
         )
         self.split = SplitUpdate(model, cfg, mm, device) if update_threads == 2 else None
 

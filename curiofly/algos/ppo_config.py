@@ -22,6 +22,14 @@ class PPOConfig:
     """Clip range epsilon of the surrogate objective."""
     ent_coef: float = ranged(0.01, "[0, inf)")
     """Entropy bonus coefficient (a constant term while sigma is fixed)."""
+    mean_bound_coef: float = ranged(0.0, "[0, inf)")
+    """Weight of a cost on the Gaussian's mean beyond [-mean_bound, mean_bound]: mean_bound_coef x the
+    batch mean of sum_a excess_a^2 (rl_games' bounds loss). Actions are clipped to [-1, 1], so a mean
+    beyond the clip moves no executed action and gets only noise from the surrogate, while the entropy
+    bonus pays for a wider sigma there at no cost; this keeps the mean where its samples are told apart.
+    0: off (the paper)."""
+    mean_bound: float = ranged(1.0, "(0, inf)")
+    """With mean_bound_coef > 0, the bound of the action mean beyond which it costs."""
     vf_coef: float = ranged(1.0, "[0, inf)")
     """Coefficient of each head's squared-error value loss."""
     epochs: int = ranged(15, "[1, inf)")

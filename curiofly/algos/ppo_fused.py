@@ -2,7 +2,8 @@
 
 `ppo_loss` + ``loss.backward()`` records ~150 small autograd nodes per minibatch; on a CPU that
 overhead and the elementwise passes between the matmuls cost more than the matmuls. Here the gradient of
-the same loss (clipped surrogate - ent_coef * entropy + vf_coef * sum of the heads' squared errors) is
+the same loss (clipped surrogate - ent_coef * entropy + vf_coef * sum of the heads' squared errors, plus
+the action mean's bound loss where `PPOConfig.mean_bound_coef` > 0) is
 computed by hand, network by network, with the matmuls of the paper's split-input MLP transposed:
 
     forward   h1 = tanh(x1 W1' + b1), z = [h1, x2], h2 = tanh(z W2' + b2), out = h2 Wo' + bo
@@ -43,6 +44,7 @@ from typing import Any, Literal, NamedTuple
 import torch
 from torch import Tensor, nn
 
+from curiofly.algos.ppo_config import PPOConfig
 from curiofly.nets.actor_critic import ActorCritic
 from curiofly.nets.tanh import tanh_
 
@@ -70,9 +72,12 @@ def _surrogate(
     log_std: Tensor,
     clip_eps: float,
     ent_coef: float,
-) -> tuple[tuple[Tensor, Tensor, Tensor, Tensor], Tensor, Tensor]:
+    mean_bound: float,
+    mean_bound_coef: float,
+) -> tuple[tuple[Tensor, Tensor, Tensor, Tensor, Tensor], Tensor, Tensor]:
     """The clipped surrogate of `ppo_loss` and its gradients: ((policy loss, ratio - 1, log-ratio,
-    sum of log_std), dL/dmean (b, A) float32, dL/dlog_std (A,) including the entropy bonus's -ent_coef).
+    sum of log_std, the mean's bound loss), dL/dmean (b, A) float32 (the bound loss's included),
+    dL/dlog_std (A,) including the entropy bonus's -ent_coef).
 
     Written in few operations (each costs several microseconds at these sizes, more than its arithmetic).
     """
@@ -90,11 +95,17 @@ def _surrogate(
     g_logp = unclipped.masked_fill_(unclipped > clipped, 0.0).mul_(-1.0 / b)  # dL/dlogp = dL/dr * r
     g_mean = zs.mul_(inv_std).mul_(g_logp.unsqueeze(1))  # dlogp/dmean = z / sigma
     g_log_std = torch.mv(zs2.sub_(1.0).t(), g_logp).sub_(ent_coef)  # dlogp/dlogstd = z^2 - 1
-    return (policy_loss, ratio.sub_(1.0), log_ratio, log_std_sum), g_mean, g_log_std
+    if mean_bound_coef > 0.0:  # coef * mean_b sum_a excess^2, the excess beyond [-bound, bound] signed
+        excess = (mean - mean_bound).clamp_(min=0.0) - (-mean_bound - mean).clamp_(min=0.0)
+        bound_loss = excess.square().sum().mul_(mean_bound_coef / b)
+        g_mean.add_(excess.mul_(2.0 * mean_bound_coef / b))
+    else:
+        bound_loss = torch.zeros((), dtype=g_mean.dtype, device=g_mean.device)
+    return (policy_loss, ratio.sub_(1.0), log_ratio, log_std_sum, bound_loss), g_mean, g_log_std
 
 
 def _stats(
-    policy: tuple[Tensor, Tensor, Tensor, Tensor],
+    policy: tuple[Tensor, Tensor, Tensor, Tensor, Tensor],
     value_losses: list[Tensor],
     log_std: Tensor,
     clip_eps: float,
@@ -102,9 +113,9 @@ def _stats(
     vf_coef: float,
 ) -> Tensor:
     """`ppo_loss`'s statistics (5 + H,) from the surrogate's terms and the heads' squared errors."""
-    policy_loss, ratio_m1, log_ratio, log_std_sum = policy
+    policy_loss, ratio_m1, log_ratio, log_std_sum, bound_loss = policy
     entropy = log_std_sum + log_std.shape[0] * (0.5 + 0.5 * math.log(2.0 * math.pi))
-    loss = policy_loss - ent_coef * entropy
+    loss = policy_loss - ent_coef * entropy + bound_loss
     if value_losses:  # (none in the policy's share of a split update, `FusedPPOStep(nets="policy")`)
         vl_sum = value_losses[0]
         for v in value_losses[1:]:
@@ -146,6 +157,8 @@ def fused_loss_and_grads(
     clip_eps: float,
     ent_coef: float,
     vf_coef: float,
+    mean_bound: float = 1.0,
+    mean_bound_coef: float = 0.0,
 ) -> tuple[Tensor, list[Tensor], Tensor]:
     """PPO loss statistics and the gradient of every weight for one minibatch.
 
@@ -157,7 +170,7 @@ def fused_loss_and_grads(
         nets: per network (policy first, then the H value heads) its `NetWeights`.
         log_std: (A,) the Gaussian's log-std.
         split, act_dim: S and A.
-        clip_eps, ent_coef, vf_coef: PPO's constants.
+        clip_eps, ent_coef, vf_coef, mean_bound, mean_bound_coef: PPO's constants (`PPOConfig`).
 
     Returns:
         stats (5 + H,) as `ppo_loss` returns them (policy loss, entropy, approx KL, clip fraction, total
@@ -178,7 +191,9 @@ def fused_loss_and_grads(
 
     # policy: forward, surrogate, backward (ppo_loss's clipped_surrogate and log_prob)
     z, h2, mean = _forward(h1s[0], x2, nets[0])
-    policy, g_mean, g_log_std = _surrogate(mean, actions, logp_old, adv, log_std, clip_eps, ent_coef)
+    policy, g_mean, g_log_std = _surrogate(
+        mean, actions, logp_old, adv, log_std, clip_eps, ent_coef, mean_bound, mean_bound_coef
+    )
     grads = _backward(h1s[0], z, h2, nets[0], g_mean, x1)
 
     # value heads: each squared error and its backward
@@ -231,6 +246,8 @@ def fused_steps_lowp(
     clip_eps: float,
     ent_coef: float,
     vf_coef: float,
+    mean_bound: float,
+    mean_bound_coef: float,
     epilogues: bool,
     with_policy: bool,
 ) -> tuple[Tensor, Tensor]:
@@ -261,7 +278,7 @@ def fused_steps_lowp(
         torch._foreach_copy_(copies, masters)
         stats, g_log_std = fused_loss_and_grads_lowp(
             rows, bufs if rows.shape[0] == bufs.xa.shape[0] else bufs_last, st, log_std, split, obs_dim,
-            act_dim, clip_eps, ent_coef, vf_coef, epilogues, with_policy,
+            act_dim, clip_eps, ent_coef, vf_coef, mean_bound, mean_bound_coef, epilogues, with_policy,
         )  # fmt: skip
         torch._foreach_copy_(grads, low_grads)
         if g_log_std is not None and log_std_grad is not None:
@@ -372,6 +389,8 @@ def fused_loss_and_grads_lowp(
     clip_eps: float,
     ent_coef: float,
     vf_coef: float,
+    mean_bound: float,
+    mean_bound_coef: float,
     epilogues: bool,
     with_policy: bool = True,
 ) -> tuple[Tensor, Tensor | None]:
@@ -399,7 +418,8 @@ def fused_loss_and_grads_lowp(
         rows: (b, O + A + 2 + H) packed minibatch, as `fused_loss_and_grads`.
         bufs: the minibatch-size buffers (`LowpBuffers`): ``xa``, ``zs`` and their views.
         st: the weights and the gradient buffers (`LowpState`).
-        log_std, split, act_dim, clip_eps, ent_coef, vf_coef: as `fused_loss_and_grads`; obs_dim: O.
+        log_std, split, act_dim, clip_eps, ent_coef, vf_coef, mean_bound, mean_bound_coef: as
+            `fused_loss_and_grads`; obs_dim: O.
         epilogues: the first layer through oneDNN's fused tanh (`mkldnn_epilogues_available`); False:
             a plain matmul and tanh (the same arithmetic up to rounding).
         with_policy: False: the networks are value heads only (the values' share of a split update,
@@ -429,7 +449,7 @@ def fused_loss_and_grads_lowp(
     bufs.zs_h1.copy_(h1.view(b, k, hidden).transpose(0, 1))
     value_losses: list[Tensor] = []
     g_log_std: Tensor | None = None
-    policy: tuple[Tensor, Tensor, Tensor, Tensor] | None = None
+    policy: tuple[Tensor, Tensor, Tensor, Tensor, Tensor] | None = None
     first_head = int(with_policy)  # the network of the returns' column 0
     for i in range(k):
         z = bufs.z[i]
@@ -437,7 +457,9 @@ def fused_loss_and_grads_lowp(
         h2 = tanh_(torch.mm(z, st.w2a_t[i]).float())  # (b, Hd) float32
         out = torch.addmm(bo, h2, wo_t)  # (b, P)
         if i < first_head:
-            policy, g_out, g_log_std = _surrogate(out, actions, logp_old, adv, log_std, clip_eps, ent_coef)
+            policy, g_out, g_log_std = _surrogate(
+                out, actions, logp_old, adv, log_std, clip_eps, ent_coef, mean_bound, mean_bound_coef
+            )
             g_h2 = torch.mm(g_out, wo)  # (b, Hd)
         else:
             err = out - returns[:, i - first_head : i - first_head + 1]  # (b, 1)
@@ -469,7 +491,7 @@ class FusedPPOStep:
     Args:
         model: the networks.
         matmul_dtype: dtype of the hidden layers' matmuls (torch.float32 or torch.bfloat16).
-        clip_eps, ent_coef, vf_coef: PPO's constants.
+        clip_eps, ent_coef, vf_coef, mean_bound, mean_bound_coef: PPO's constants (`PPOConfig`).
         compile: torch.compile the loss-and-gradient function (one shape; a last minibatch of another
             size runs eager). Inductor cannot lower oneDNN's post-op call, so compiling turns
             ``epilogues`` off (and measured slower than eager in low precision).
@@ -498,6 +520,8 @@ class FusedPPOStep:
         compile: bool = False,
         epilogues: bool | None = None,
         nets: Literal["all", "policy", "values"] = "all",
+        mean_bound: float = 1.0,
+        mean_bound_coef: float = 0.0,
     ) -> None:
         heads = [model.value] + ([model.value_int] if model.value_int is not None else [])
         if nets not in ("all", "policy", "values"):
@@ -517,7 +541,8 @@ class FusedPPOStep:
             self._init_lowp(nets_, matmul_dtype, epilogues, compile)
             fn = fused_loss_and_grads_lowp
             self.consts: tuple = (split, model.obs_dim, model.act_dim, float(clip_eps), float(ent_coef),
-                                  float(vf_coef), self.epilogues, with_policy)  # fmt: skip
+                                  float(vf_coef), float(mean_bound), float(mean_bound_coef), self.epilogues,
+                                  with_policy)  # fmt: skip
         else:
             self.w1 = torch.cat([layer.weight.detach() for layer in first])  # (K Hd, S) stacked copy
             self.b1 = torch.cat([layer.bias.detach() for layer in first])  # (K Hd,)
@@ -526,12 +551,26 @@ class FusedPPOStep:
                 t for pair in zip(self.w1.split(hidden), self.b1.split(hidden), strict=True) for t in pair
             ]
             fn = fused_loss_and_grads
-            self.consts = (split, model.act_dim, float(clip_eps), float(ent_coef), float(vf_coef))
+            self.consts = (split, model.act_dim, float(clip_eps), float(ent_coef), float(vf_coef),
+                           float(mean_bound), float(mean_bound_coef))  # fmt: skip
         self._fn: Callable[..., Any] = fn
         if nets != "all":
             _scripted_steps()  # built here, on the thread that builds the step, before any share runs
         self._compiled = torch.compile(fn, dynamic=False) if compile else None
         self._compiled_rows: int | None = None
+
+    @classmethod
+    def for_config(
+        cls,
+        model: ActorCritic,
+        matmul_dtype: torch.dtype,
+        cfg: PPOConfig,
+        compile: bool = False,
+        nets: Literal["all", "policy", "values"] = "all",
+    ) -> FusedPPOStep:
+        """The step of ``cfg``'s loss constants (clip, entropy, value and mean-bound coefficients)."""
+        return cls(model, matmul_dtype, cfg.clip_eps, cfg.ent_coef, cfg.vf_coef, compile=compile, nets=nets,
+                   mean_bound=cfg.mean_bound, mean_bound_coef=cfg.mean_bound_coef)  # fmt: skip
 
     def _init_lowp(self, nets: list, dtype: torch.dtype, epilogues: bool | None, compile: bool) -> None:
         model = self.model

@@ -59,8 +59,7 @@ class SplitUpdate:
             raise ValueError(f"PPO update_threads=2: the update cannot be split, the run {blocker}")
         self.cfg = cfg
         self.shares = [
-            FusedPPOStep(model, matmul_dtype, cfg.clip_eps, cfg.ent_coef, cfg.vf_coef, nets=nets)
-            for nets in ("policy", "values")
+            FusedPPOStep.for_config(model, matmul_dtype, cfg, nets=nets) for nets in ("policy", "values")
         ]
         log_std = model.log_std
         self._log_std_grad = torch.zeros_like(log_std) if isinstance(log_std, nn.Parameter) else None

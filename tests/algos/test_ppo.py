@@ -153,6 +153,28 @@ def test_entropy_bonus_raises_a_learned_log_std() -> None:
 
 
 @pytest.mark.parametrize("fused", [True, False])
+def test_the_mean_bound_pulls_a_saturated_mean_back_and_leaves_an_inner_one(fused: bool) -> None:
+    """With zero advantages and no entropy bonus only the bound loss moves the policy: action means
+    beyond +-mean_bound move towards it (both signs), and without the loss the policy does not move."""
+    batch = _batch(heads=1)._replace(advantages=torch.zeros(256))
+    moved = []
+    for coef in (0.0, 1.0):
+        model = ActorCritic(num_value_heads=1, generator=torch.Generator().manual_seed(0))
+        with torch.no_grad():
+            model.policy.out.bias.copy_(torch.tensor([3.0, -3.0, 0.0, 0.0]))  # two dims beyond the bound
+        cfg = PPOConfig(epochs=2, minibatch_size=64, ent_coef=0.0, grad_clip="none", lr=1e-3,
+                        mean_bound_coef=coef, fused_update=fused)  # fmt: skip
+        before = model.action_mean(batch.obs).detach()
+        PPO(model, cfg).update(batch, torch.Generator().manual_seed(1))
+        moved.append(model.action_mean(batch.obs).detach() - before)
+    assert moved[0].abs().max().item() < 1e-6
+    shift = moved[1].mean(0)
+    assert shift[0] < -0.03 and shift[1] > 0.03, shift  # both back towards +-1
+    # the inner dims' output rows get no gradient; they move only through the shared hidden layers
+    assert moved[1][:, 2:].abs().mean() < 0.1 * moved[1][:, :2].abs().mean()
+
+
+@pytest.mark.parametrize("fused", [True, False])
 @pytest.mark.parametrize("norm_adv", [True, False])
 def test_advantages_are_standardised_over_the_update_batch(monkeypatch, norm_adv: bool, fused: bool) -> None:
     """norm_adv: the minibatches see (A - mean A) / std A of the whole batch; without it, A itself

@@ -79,9 +79,10 @@ def _bf16_forward(self: SplitInputMLP, obs: torch.Tensor) -> torch.Tensor:
 
 
 def _compare(
-    heads, learn, mm, tol, spread, epilogues=None, bf16_reference=False, monkeypatch=None, away=False
-):
-    cfg = PPOConfig()
+    heads, learn, mm, tol, spread, epilogues=None, bf16_reference=False, monkeypatch=None, away=False,
+    cfg=None,
+):  # fmt: skip
+    cfg = cfg or PPOConfig()
     reference = _model(heads, learn, None)  # autograd through the modules: the reference
     model = _model(heads, learn, mm)
     batch = _batch(reference, spread=spread, away=away)
@@ -93,8 +94,9 @@ def _compare(
     clip_frac = stats_ref[3].item()
     assert 0.1 < clip_frac < 0.9 or spread == 0.0  # both branches of the clipped surrogate are exercised
     step = FusedPPOStep(
-        model, mm or torch.float32, cfg.clip_eps, cfg.ent_coef, cfg.vf_coef, epilogues=epilogues
-    )
+        model, mm or torch.float32, cfg.clip_eps, cfg.ent_coef, cfg.vf_coef, epilogues=epilogues,
+        mean_bound=cfg.mean_bound, mean_bound_coef=cfg.mean_bound_coef,
+    )  # fmt: skip
     stats = step(pack_batch(batch))
     assert stats.shape == stats_ref.shape
     assert torch.allclose(stats, stats_ref.detach(), rtol=tol, atol=tol * stats_ref.abs().max().item())
@@ -109,6 +111,26 @@ def _compare(
 @pytest.mark.parametrize("heads,learn", [(1, False), (2, True)])
 def test_float32_fused_matches_autograd(heads, learn):
     _compare(heads, learn, None, 1e-5, 0.3)
+
+
+BOUND = PPOConfig(mean_bound=0.3, mean_bound_coef=3.0)
+"""A bound that about half the test model's action means exceed, with a cost of the surrogate's size."""
+
+
+def test_the_bound_loss_is_in_play_on_the_test_batch():
+    model = _model(1, True, None)
+    mean = model.action_mean(_batch(model).obs)
+    outside = (mean.abs() > BOUND.mean_bound).float().mean().item()
+    assert 0.2 < outside < 0.8  # both sides of the bound are exercised
+    mb = _batch(model)
+    mb = Minibatch(mb.obs, mb.actions, mb.logp_old, mb.advantages, mb.returns)
+    with_bound = ppo_loss(model, mb, BOUND)[0] - ppo_loss(model, mb, PPOConfig())[0]
+    assert with_bound.item() > 0.1  # the bound's cost is not negligible next to the rest
+
+
+@pytest.mark.parametrize("heads,learn", [(1, False), (2, True)])
+def test_float32_fused_matches_autograd_with_the_mean_bound(heads, learn):
+    _compare(heads, learn, None, 1e-5, 0.3, cfg=BOUND)
 
 
 needs_bf16 = pytest.mark.skipif(not bf16_matmul_supported(), reason="no native bfloat16 matmuls here")
@@ -132,6 +154,14 @@ def test_bf16_fused_matches_float32_autograd(heads, learn, epilogues):
     if epilogues and not mkldnn_epilogues_available():
         pytest.skip("no oneDNN post-ops in this build")
     _compare(heads, learn, torch.bfloat16, 5e-2, 0.0, epilogues)
+
+
+@needs_bf16
+@pytest.mark.parametrize("epilogues", [True, False])
+def test_bf16_fused_matches_float32_autograd_with_the_mean_bound(epilogues):
+    if epilogues and not mkldnn_epilogues_available():
+        pytest.skip("no oneDNN post-ops in this build")
+    _compare(2, True, torch.bfloat16, 5e-2, 0.0, epilogues, cfg=BOUND)
 
 
 def test_epilogues_detection_and_fallback(monkeypatch):
@@ -200,13 +230,15 @@ def test_compiled_step_matches_eager():
 
 @pytest.mark.parametrize("heads", [1, 2])
 @pytest.mark.parametrize("mm", [None, torch.bfloat16])
-def test_update_split_over_two_threads_takes_the_same_steps(heads, mm):
+@pytest.mark.parametrize("bound_coef", [0.0, BOUND.mean_bound_coef])
+def test_update_split_over_two_threads_takes_the_same_steps(heads, mm, bound_coef):
     """update_threads=2 (the policy's steps on one thread, the values' on another) against one thread,
     over three updates (the first runs in one thread, before Adam has its state): every parameter, the
     optimisers' state and every statistic agree."""
     if mm is not None and not bf16_matmul_supported("cpu"):
         pytest.skip("no native bfloat16 matmul on this CPU")
-    cfg = PPOConfig(epochs=2, minibatch_size=100, lr_int=1e-4)  # 384 rows: 3 x 100 and one of 84
+    cfg = PPOConfig(epochs=2, minibatch_size=100, lr_int=1e-4,  # 384 rows: 3 x 100 and one of 84
+                    mean_bound=BOUND.mean_bound, mean_bound_coef=bound_coef)  # fmt: skip
     models = [_model(heads, True, mm) for _ in range(2)]
     ppos = [PPO(model, cfg, update_threads=n) for model, n in zip(models, (1, 2), strict=True)]
     assert [ppo.update_threads for ppo in ppos] == [1, 2]
