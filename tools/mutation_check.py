@@ -736,6 +736,31 @@ MUTATIONS: tuple[Mutation, ...] = (
         "a split update leaves the learned log-std out of the policy's Adam steps",
         ("tests/algos/test_ppo_fused.py",),
     ),
+    # ---- the action mean's bound loss (--ppo.mean-bound-coef)
+    Mutation(
+        "mean-bound-sign",
+        PPO,
+        "        excess = (mean - cfg.mean_bound).clamp(min=0.0) + (-cfg.mean_bound - mean).clamp(min=0.0)",
+        "        excess = (mean + cfg.mean_bound).clamp(min=0.0) + (-cfg.mean_bound - mean).clamp(min=0.0)",
+        "the reference update's bound loss costs every positive mean, not the ones beyond the bound",
+        (T_PPO, "tests/algos/test_ppo_fused.py"),
+    ),
+    Mutation(
+        "mean-bound-fused-gradient-halved",
+        "curiofly/algos/ppo_fused.py",
+        "        g_mean.add_(excess.mul_(2.0 * mean_bound_coef / b))",
+        "        g_mean.add_(excess.mul_(mean_bound_coef / b))",
+        "the fused step's bound-loss gradient is half the loss's",
+        ("tests/algos/test_ppo_fused.py",),
+    ),
+    Mutation(
+        "mean-bound-not-in-the-split-update",
+        "curiofly/algos/ppo_fused.py",
+        "                   mean_bound=cfg.mean_bound, mean_bound_coef=cfg.mean_bound_coef)  # fmt: skip",
+        "                   mean_bound=cfg.mean_bound, mean_bound_coef=cfg.mean_bound_coef * (nets == 'all'))  # fmt: skip",
+        "an update split over two threads drops the bound loss",
+        ("tests/algos/test_ppo_fused.py",),
+    ),
     # ---- distillation and the noise draws
     Mutation(
         "distill-labels-unclipped",
