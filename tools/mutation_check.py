@@ -757,7 +757,8 @@ MUTATIONS: tuple[Mutation, ...] = (
         "mean-bound-not-in-the-split-update",
         "curiofly/algos/ppo_fused.py",
         "                   mean_bound=cfg.mean_bound, mean_bound_coef=cfg.mean_bound_coef)  # fmt: skip",
-        "                   mean_bound=cfg.mean_bound, mean_bound_coef=cfg.mean_bound_coef * (nets == 'all'))  # fmt: skip",
+        "                   mean_bound=cfg.mean_bound, mean_bound_coef=cfg.mean_bound_coef * (nets == 'all'))"
+        "  # fmt: skip",
         "an update split over two threads drops the bound loss",
         ("tests/algos/test_ppo_fused.py",),
     ),
