@@ -27,7 +27,8 @@ class PPOConfig:
     batch mean of sum_a excess_a^2 (rl_games' bounds loss). Actions are clipped to [-1, 1], so a mean
     beyond the clip moves no executed action and gets only noise from the surrogate, while the entropy
     bonus pays for a wider sigma there at no cost; this keeps the mean where its samples are told apart.
-    0: off (the paper)."""
+    On L2FC a bound at the clip stops the ground spawns' take-off, which needs full throttle on every
+    motor from the first step whatever the noise (docs/results.md). 0: off (the paper)."""
     mean_bound: float = ranged(1.0, "(0, inf)")
     """With mean_bound_coef > 0, the bound of the action mean beyond which it costs."""
     vf_coef: float = ranged(1.0, "[0, inf)")
