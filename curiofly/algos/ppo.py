@@ -93,12 +93,13 @@ def ppo_loss(model: ActorCritic, mb: Minibatch, cfg: PPOConfig) -> tuple[Tensor,
     Returns:
         (loss scalar, stats (5 + H,): the `LossStats` fields but the gradient norm, packed).
     """
-    mean, values = model(mb.obs)  # (b, A), (b, H)
-    logp = model.log_prob(mean, mb.actions)  # (b,)
+    mean, log_std = model.mean_and_log_std(mb.obs)  # (b, A), (b, A) or (A,)
+    values = model.values(mb.obs)  # (b, H)
+    logp = model.log_prob(mean, mb.actions, log_std)  # (b,)
     log_ratio = logp - mb.logp_old
     policy_loss = clipped_surrogate(logp, mb.logp_old, mb.advantages, cfg.clip_eps)
     value_losses = (values - mb.returns).square().mean(0)  # (H,)
-    entropy = model.entropy()
+    entropy = model.entropy(log_std)
     loss = policy_loss - cfg.ent_coef * entropy + cfg.vf_coef * value_losses.sum()
     if cfg.mean_bound_coef > 0:
         excess = (mean - cfg.mean_bound).clamp(min=0.0) + (-cfg.mean_bound - mean).clamp(min=0.0)
@@ -237,6 +238,13 @@ class PPO:
         low, high = ADAPTIVE_LR_RANGE
         self.set_learning_rate(min(max(lr, low), high) / self.cfg.lr)
 
+    @torch.no_grad()
+    def _mean_std(self, obs: Tensor) -> float:
+        """The policy's sigma, averaged over the actions (and over the batch's states with a per-state
+        log-std)."""
+        log_std = self.model.mean_and_log_std(obs)[1] if self.model.state_log_std else self.model.log_std
+        return float(log_std.exp().mean())
+
     def _clip(self) -> Tensor:
         cfg = self.cfg
         if cfg.grad_clip == "per-tensor":  # per tensor: one pass over both optimisers' tensors at once
@@ -323,7 +331,7 @@ class PPO:
             "loss/value": means.value[0],
             "ppo/grad_norm": means.grad_norm,
             "ppo/explained_var": ev[0],
-            "ppo/std": float(self.model.log_std.detach().exp().mean()),
+            "ppo/std": self._mean_std(batch.obs),
             "ppo/minibatches": float(count),
             "ppo/lr": self.learning_rate,
         }

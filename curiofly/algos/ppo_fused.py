@@ -65,7 +65,7 @@ NetWeights = tuple[Tensor, Tensor, Tensor, Tensor]
 
 
 def _surrogate(
-    mean: Tensor,
+    out: Tensor,
     actions: Tensor,
     logp_old: Tensor,
     adv: Tensor,
@@ -74,34 +74,52 @@ def _surrogate(
     ent_coef: float,
     mean_bound: float,
     mean_bound_coef: float,
+    state_std: bool,
 ) -> tuple[tuple[Tensor, Tensor, Tensor, Tensor, Tensor], Tensor, Tensor]:
     """The clipped surrogate of `ppo_loss` and its gradients: ((policy loss, ratio - 1, log-ratio,
-    sum of log_std, the mean's bound loss), dL/dmean (b, A) float32 (the bound loss's included),
-    dL/dlog_std (A,) including the entropy bonus's -ent_coef).
+    the batch mean of sum_a log sigma, the mean's bound loss), dL/dout (b, P) float32 (the bound loss's
+    included), dL/dlog_std (A,) including the entropy bonus's -ent_coef).
 
+    ``out`` is the policy network's output: the mean (b, A), and with ``state_std`` after it the
+    per-state offsets (b, A) of the log-std (`ActorCritic.state_log_std`).
     Written in few operations (each costs several microseconds at these sizes, more than its arithmetic).
     """
-    b, act_dim = mean.shape
-    inv_std = torch.exp(-log_std)
+    b, act_dim = actions.shape
+    if state_std:
+        mean = out[:, :act_dim]
+        ls = out[:, act_dim:] + log_std  # (b, A)
+        ls_sum = ls.sum(1)  # (b,)
+    else:
+        mean = out
+        ls = log_std  # (A,)
+        ls_sum = log_std.sum()
+    inv_std = torch.exp(-ls)
     zs = (actions - mean).mul_(inv_std)  # (b, A)
     zs2 = zs.square()
-    log_std_sum = log_std.sum()
     log_sqrt_2pi = 0.5 * math.log(2.0 * math.pi)  # (a local: TorchScript reads no module globals)
-    log_ratio = zs2.sum(1).mul_(-0.5).sub_(logp_old).sub_(log_std_sum + act_dim * log_sqrt_2pi)  # (b,)
+    log_ratio = zs2.sum(1).mul_(-0.5).sub_(logp_old).sub_(ls_sum + act_dim * log_sqrt_2pi)  # (b,)
     ratio = torch.exp(log_ratio)
     unclipped = ratio * adv
     clipped = ratio.clamp(1.0 - clip_eps, 1.0 + clip_eps).mul_(adv)
     policy_loss = torch.minimum(unclipped, clipped).mean().neg_()
     g_logp = unclipped.masked_fill_(unclipped > clipped, 0.0).mul_(-1.0 / b)  # dL/dlogp = dL/dr * r
     g_mean = zs.mul_(inv_std).mul_(g_logp.unsqueeze(1))  # dlogp/dmean = z / sigma
-    g_log_std = torch.mv(zs2.sub_(1.0).t(), g_logp).sub_(ent_coef)  # dlogp/dlogstd = z^2 - 1
     if mean_bound_coef > 0.0:  # coef * mean_b sum_a excess^2, the excess beyond [-bound, bound] signed
         excess = (mean - mean_bound).clamp_(min=0.0) - (-mean_bound - mean).clamp_(min=0.0)
         bound_loss = excess.square().sum().mul_(mean_bound_coef / b)
         g_mean.add_(excess.mul_(2.0 * mean_bound_coef / b))
     else:
         bound_loss = torch.zeros((), dtype=g_mean.dtype, device=g_mean.device)
-    return (policy_loss, ratio.sub_(1.0), log_ratio, log_std_sum, bound_loss), g_mean, g_log_std
+    if state_std:  # dlogp/dlog sigma = z^2 - 1 per sample; the entropy bonus is -ent_coef * its batch mean
+        g_ls = zs2.sub_(1.0).mul_(g_logp.unsqueeze(1)).sub_(ent_coef / b)  # (b, A)
+        g_log_std = g_ls.sum(0)
+        g_out = torch.cat((g_mean, g_ls), 1)
+        ls_mean = ls_sum.mean()
+    else:
+        g_log_std = torch.mv(zs2.sub_(1.0).t(), g_logp).sub_(ent_coef)  # dlogp/dlogstd = z^2 - 1
+        g_out = g_mean
+        ls_mean = ls_sum
+    return (policy_loss, ratio.sub_(1.0), log_ratio, ls_mean, bound_loss), g_out, g_log_std
 
 
 def _stats(
@@ -113,7 +131,7 @@ def _stats(
     vf_coef: float,
 ) -> Tensor:
     """`ppo_loss`'s statistics (5 + H,) from the surrogate's terms and the heads' squared errors."""
-    policy_loss, ratio_m1, log_ratio, log_std_sum, bound_loss = policy
+    policy_loss, ratio_m1, log_ratio, log_std_sum, bound_loss = policy  # (log_std_sum: its batch mean)
     entropy = log_std_sum + log_std.shape[0] * (0.5 + 0.5 * math.log(2.0 * math.pi))
     loss = policy_loss - ent_coef * entropy + bound_loss
     if value_losses:  # (none in the policy's share of a split update, `FusedPPOStep(nets="policy")`)
@@ -159,6 +177,7 @@ def fused_loss_and_grads(
     vf_coef: float,
     mean_bound: float = 1.0,
     mean_bound_coef: float = 0.0,
+    state_std: bool = False,
 ) -> tuple[Tensor, list[Tensor], Tensor]:
     """PPO loss statistics and the gradient of every weight for one minibatch.
 
@@ -171,6 +190,7 @@ def fused_loss_and_grads(
         log_std: (A,) the Gaussian's log-std.
         split, act_dim: S and A.
         clip_eps, ent_coef, vf_coef, mean_bound, mean_bound_coef: PPO's constants (`PPOConfig`).
+        state_std: the policy's output holds per-state log-std offsets after the mean (`_surrogate`).
 
     Returns:
         stats (5 + H,) as `ppo_loss` returns them (policy loss, entropy, approx KL, clip fraction, total
@@ -190,11 +210,11 @@ def fused_loss_and_grads(
     h1s = h1_all.split(hidden, 1)
 
     # policy: forward, surrogate, backward (ppo_loss's clipped_surrogate and log_prob)
-    z, h2, mean = _forward(h1s[0], x2, nets[0])
-    policy, g_mean, g_log_std = _surrogate(
-        mean, actions, logp_old, adv, log_std, clip_eps, ent_coef, mean_bound, mean_bound_coef
+    z, h2, out = _forward(h1s[0], x2, nets[0])
+    policy, g_out, g_log_std = _surrogate(
+        out, actions, logp_old, adv, log_std, clip_eps, ent_coef, mean_bound, mean_bound_coef, state_std
     )
-    grads = _backward(h1s[0], z, h2, nets[0], g_mean, x1)
+    grads = _backward(h1s[0], z, h2, nets[0], g_out, x1)
 
     # value heads: each squared error and its backward
     value_losses = []
@@ -248,6 +268,7 @@ def fused_steps_lowp(
     vf_coef: float,
     mean_bound: float,
     mean_bound_coef: float,
+    state_std: bool,
     epilogues: bool,
     with_policy: bool,
 ) -> tuple[Tensor, Tensor]:
@@ -278,7 +299,8 @@ def fused_steps_lowp(
         torch._foreach_copy_(copies, masters)
         stats, g_log_std = fused_loss_and_grads_lowp(
             rows, bufs if rows.shape[0] == bufs.xa.shape[0] else bufs_last, st, log_std, split, obs_dim,
-            act_dim, clip_eps, ent_coef, vf_coef, mean_bound, mean_bound_coef, epilogues, with_policy,
+            act_dim, clip_eps, ent_coef, vf_coef, mean_bound, mean_bound_coef, state_std, epilogues,
+            with_policy,
         )  # fmt: skip
         torch._foreach_copy_(grads, low_grads)
         if g_log_std is not None and log_std_grad is not None:
@@ -391,6 +413,7 @@ def fused_loss_and_grads_lowp(
     vf_coef: float,
     mean_bound: float,
     mean_bound_coef: float,
+    state_std: bool,
     epilogues: bool,
     with_policy: bool = True,
 ) -> tuple[Tensor, Tensor | None]:
@@ -418,8 +441,8 @@ def fused_loss_and_grads_lowp(
         rows: (b, O + A + 2 + H) packed minibatch, as `fused_loss_and_grads`.
         bufs: the minibatch-size buffers (`LowpBuffers`): ``xa``, ``zs`` and their views.
         st: the weights and the gradient buffers (`LowpState`).
-        log_std, split, act_dim, clip_eps, ent_coef, vf_coef, mean_bound, mean_bound_coef: as
-            `fused_loss_and_grads`; obs_dim: O.
+        log_std, split, act_dim, clip_eps, ent_coef, vf_coef, mean_bound, mean_bound_coef, state_std:
+            as `fused_loss_and_grads`; obs_dim: O.
         epilogues: the first layer through oneDNN's fused tanh (`mkldnn_epilogues_available`); False:
             a plain matmul and tanh (the same arithmetic up to rounding).
         with_policy: False: the networks are value heads only (the values' share of a split update,
@@ -458,8 +481,9 @@ def fused_loss_and_grads_lowp(
         out = torch.addmm(bo, h2, wo_t)  # (b, P)
         if i < first_head:
             policy, g_out, g_log_std = _surrogate(
-                out, actions, logp_old, adv, log_std, clip_eps, ent_coef, mean_bound, mean_bound_coef
-            )
+                out, actions, logp_old, adv, log_std, clip_eps, ent_coef, mean_bound, mean_bound_coef,
+                state_std,
+            )  # fmt: skip
             g_h2 = torch.mm(g_out, wo)  # (b, Hd)
         else:
             err = out - returns[:, i - first_head : i - first_head + 1]  # (b, 1)
@@ -541,8 +565,8 @@ class FusedPPOStep:
             self._init_lowp(nets_, matmul_dtype, epilogues, compile)
             fn = fused_loss_and_grads_lowp
             self.consts: tuple = (split, model.obs_dim, model.act_dim, float(clip_eps), float(ent_coef),
-                                  float(vf_coef), float(mean_bound), float(mean_bound_coef), self.epilogues,
-                                  with_policy)  # fmt: skip
+                                  float(vf_coef), float(mean_bound), float(mean_bound_coef),
+                                  model.state_log_std, self.epilogues, with_policy)  # fmt: skip
         else:
             self.w1 = torch.cat([layer.weight.detach() for layer in first])  # (K Hd, S) stacked copy
             self.b1 = torch.cat([layer.bias.detach() for layer in first])  # (K Hd,)
@@ -552,7 +576,7 @@ class FusedPPOStep:
             ]
             fn = fused_loss_and_grads
             self.consts = (split, model.act_dim, float(clip_eps), float(ent_coef), float(vf_coef),
-                           float(mean_bound), float(mean_bound_coef))  # fmt: skip
+                           float(mean_bound), float(mean_bound_coef), model.state_log_std)  # fmt: skip
         self._fn: Callable[..., Any] = fn
         if nets != "all":
             _scripted_steps()  # built here, on the thread that builds the step, before any share runs

@@ -2,8 +2,10 @@
 
 The policy outputs the mean of a diagonal Gaussian whose log-std is state independent: fixed at
 ``log_std_init`` (0, i.e. sigma = 1, as the paper) or, with ``learn_log_std``, a learned parameter that
-starts there. Head 0 of the values is the extrinsic value V; head 1, present with two heads, is the
-curiosity value V_C (paper §Multiple Value-Function Heads).
+starts there. With ``state_log_std`` the policy network has A more outputs, a per-state offset added to
+that log-std (its weights start at zero, so the initial policy is the state-independent one). Head 0 of
+the values is the extrinsic value V; head 1, present with two heads, is the curiosity value V_C (paper
+§Multiple Value-Function Heads).
 """
 
 from __future__ import annotations
@@ -46,6 +48,8 @@ class ActorCritic(nn.Module):
         value_out_std: norm of each initial output row of the value heads (Baselines: 1.0).
         generator: random stream for the initial weights.
         matmul_dtype: dtype of the networks' big second-layer matmul (None: float32).
+        state_log_std: the policy network also outputs a per-state offset of the log-std (A outputs
+            after the mean's, initially zero).
 
     >>> ac = ActorCritic(num_value_heads=2, generator=torch.Generator().manual_seed(0))
     >>> out = ac(torch.zeros(3, 38))
@@ -68,6 +72,7 @@ class ActorCritic(nn.Module):
         value_out_std: float = 1.0,
         generator: torch.Generator | None = None,
         matmul_dtype: torch.dtype | None = None,
+        state_log_std: bool = False,
     ) -> None:
         super().__init__()
         if num_value_heads not in (1, 2):
@@ -75,6 +80,13 @@ class ActorCritic(nn.Module):
         self.obs_dim, self.act_dim, self.num_value_heads = obs_dim, act_dim, num_value_heads
         mm = matmul_dtype
         self.policy = SplitInputMLP(obs_dim, split, hidden, act_dim, policy_out_std, generator, mm)
+        self.state_log_std = state_log_std
+        if state_log_std:  # A zero rows under the mean's: the same initial policy, the same random stream
+            mean_out = self.policy.out
+            self.policy.out = nn.Linear(hidden, 2 * act_dim)
+            with torch.no_grad():
+                self.policy.out.weight.zero_()[:act_dim].copy_(mean_out.weight)
+                self.policy.out.bias.zero_()[:act_dim].copy_(mean_out.bias)
         self.value = SplitInputMLP(obs_dim, split, hidden, 1, value_out_std, generator, mm)
         self.value_int = (
             SplitInputMLP(obs_dim, split, hidden, 1, value_out_std, generator, mm)
@@ -90,11 +102,19 @@ class ActorCritic(nn.Module):
     # ----------------------------------------------------------------------------------------- forward
     def forward(self, obs: Tensor) -> PolicyOutput:
         """obs (B, O) normalised -> action means (B, A) and values (B, H)."""
-        return PolicyOutput(self.policy(obs), self.values(obs))
+        return PolicyOutput(self.action_mean(obs), self.values(obs))
 
     def action_mean(self, obs: Tensor) -> Tensor:
         """The deterministic action (the Gaussian's mean), (B, A)."""
-        return self.policy(obs)
+        out = self.policy(obs)
+        return out[..., : self.act_dim] if self.state_log_std else out
+
+    def mean_and_log_std(self, obs: Tensor) -> tuple[Tensor, Tensor]:
+        """The Gaussian's mean (B, A) and log-std: (B, A) with ``state_log_std``, else the (A,) one."""
+        if not self.state_log_std:
+            return self.policy(obs), self.log_std
+        out = self.policy(obs)
+        return out[..., : self.act_dim], out[..., self.act_dim :] + self.log_std
 
     def values(self, obs: Tensor) -> Tensor:
         """Value heads, (B, H): column 0 is V, column 1 (with two heads) V_C."""
@@ -104,28 +124,40 @@ class ActorCritic(nn.Module):
         return v
 
     # ------------------------------------------------------------------------------------ distribution
-    def sample(self, mean: Tensor, generator: torch.Generator | None = None) -> tuple[Tensor, Tensor]:
-        """Draw actions (B, A) around ``mean`` (B, A); returns (actions, log-probabilities (B,))."""
+    def sample(
+        self, mean: Tensor, generator: torch.Generator | None = None, log_std: Tensor | None = None
+    ) -> tuple[Tensor, Tensor]:
+        """Draw actions (B, A) around ``mean`` (B, A) with log-std ``log_std`` (`sample_with_noise`);
+        returns (actions, log-probabilities (B,))."""
         noise = torch.randn(mean.shape, generator=generator, device=mean.device, dtype=mean.dtype)  # (B, A)
-        return self.sample_with_noise(mean, noise)
+        return self.sample_with_noise(mean, noise, log_std)
 
-    def sample_with_noise(self, mean: Tensor, noise: Tensor) -> tuple[Tensor, Tensor]:
-        """`sample` with the standard-normal draw given: (actions (B, A), log-probabilities (B,))."""
-        return mean + noise * self.log_std.exp(), self.noise_log_prob(noise)
+    def sample_with_noise(
+        self, mean: Tensor, noise: Tensor, log_std: Tensor | None = None
+    ) -> tuple[Tensor, Tensor]:
+        """`sample` with the standard-normal draw given: (actions (B, A), log-probabilities (B,)).
+        ``log_std``: (B, A) or (A,) (None: the state-independent one)."""
+        log_std = self.log_std if log_std is None else log_std
+        return mean + noise * log_std.exp(), self.noise_log_prob(noise, log_std)
 
-    def noise_log_prob(self, noise: Tensor) -> Tensor:
-        """Log-density (...,) of ``mean + sigma * noise`` for a draw ``noise`` (..., A): it does not depend
-        on the mean, so a rollout computes it for all its steps at once."""
-        return -0.5 * noise.square().sum(-1) - (self.log_std.sum() + self.act_dim * _LOG_SQRT_2PI)
+    def noise_log_prob(self, noise: Tensor, log_std: Tensor | None = None) -> Tensor:
+        """Log-density (...,) of ``mean + sigma * noise`` for a draw ``noise`` (..., A): with the
+        state-independent log-std (``log_std`` None) it does not depend on the state, so a rollout
+        computes it for all its steps at once."""
+        log_std = self.log_std if log_std is None else log_std
+        return -0.5 * noise.square().sum(-1) - (log_std.sum(-1) + self.act_dim * _LOG_SQRT_2PI)
 
-    def log_prob(self, mean: Tensor, actions: Tensor) -> Tensor:
-        """Log-density (B,) of ``actions`` (B, A) under the Gaussian around ``mean`` (B, A)."""
-        z = (actions - mean) * torch.exp(-self.log_std)
-        return -0.5 * z.square().sum(-1) - (self.log_std.sum() + self.act_dim * _LOG_SQRT_2PI)
+    def log_prob(self, mean: Tensor, actions: Tensor, log_std: Tensor | None = None) -> Tensor:
+        """Log-density (B,) of ``actions`` (B, A) under the Gaussian around ``mean`` (B, A), of log-std
+        ``log_std`` (B, A) or (A,) (None: the state-independent one)."""
+        log_std = self.log_std if log_std is None else log_std
+        z = (actions - mean) * torch.exp(-log_std)
+        return -0.5 * z.square().sum(-1) - (log_std.sum(-1) + self.act_dim * _LOG_SQRT_2PI)
 
-    def entropy(self) -> Tensor:
-        """Entropy of the action Gaussian, a scalar (state independent)."""
-        return (self.log_std + 0.5 + _LOG_SQRT_2PI).sum()
+    def entropy(self, log_std: Tensor | None = None) -> Tensor:
+        """Entropy of the action Gaussian, a scalar: its batch mean for a (B, A) ``log_std``."""
+        log_std = self.log_std if log_std is None else log_std
+        return (log_std.sum(-1) + self.act_dim * (0.5 + _LOG_SQRT_2PI)).mean()
 
     # ---------------------------------------------------------------------------------- param groups
     def main_parameters(self) -> Iterator[nn.Parameter]:

@@ -24,6 +24,10 @@ class NetConfig:
     exp(log_std_init) = 1.0, as the paper (the authors' log-std never learned) [choice]."""
     log_std_init: float = ranged(0.0, "[-20, 2]")
     """Initial (or, unless learned, fixed) log-std of the Gaussian policy; 0 gives sigma = 1."""
+    state_log_std: bool = False
+    """The policy network also outputs a per-state offset of the log-std (A more outputs, initially
+    zero, added to the learned or fixed one): a policy may then be sure in one state and explore in
+    another. False (default): state independent, as the paper."""
     log_std_max: float | None = ranged(None, "[-20, 2]")
     """With learn_log_std: an upper bound on the learned log-std, applied after every update (None: none).
     With actions clipped to [-1, 1] and an entropy bonus, a learned sigma can grow past 1 unchecked: the

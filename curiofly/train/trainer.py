@@ -107,6 +107,7 @@ def build_model(cfg: TrainConfig, obs_dim: int, act_dim: int, num_value_heads: i
         value_out_std=n.value_out_std,
         generator=gen,
         matmul_dtype=resolve_matmul_dtype(n.matmul_dtype, cfg.device),
+        state_log_std=n.state_log_std,
     )
     return model.to(cfg.device)
 
@@ -228,11 +229,10 @@ class Trainer:
         return self.model.num_value_heads
 
     # ------------------------------------------------------------------------------------- rollout
-    def _policy_mean(self, obs: Tensor, mean_obs: Tensor, inv_std: Tensor) -> Tensor:
-        """Raw obs (N, O) -> the Gaussian's mean (N, A) on the normalised network input (N, I)."""
+    def _policy_input(self, obs: Tensor, mean_obs: Tensor, inv_std: Tensor) -> Tensor:
+        """Raw obs (N, O) -> the normalised network input (N, I)."""
         obs_n = self.obs_features(obs) - mean_obs  # (N, I)
-        obs_n.mul_(inv_std).clamp_(-self.obs_rms.clip, self.obs_rms.clip)
-        return self.model.action_mean(obs_n)
+        return obs_n.mul_(inv_std).clamp_(-self.obs_rms.clip, self.obs_rms.clip)
 
     @property
     def new_steps(self) -> int:
@@ -261,13 +261,22 @@ class Trainer:
         block = buf.rows(held, buf.num_steps)  # views of the steps this rollout writes
         mean_obs, inv_std = (s.to(torch.float32) for s in self.obs_rms.scale())
         model = self.model
-        # The whole rollout's action noise in one draw; its log-density does not depend on the mean.
+        # The whole rollout's action noise in one draw; with a state-independent log-std its
+        # log-density does not depend on the state, so it is computed here for every step at once.
         noise = torch.randn((new, n, buf.actions.shape[2]), generator=self.generator, device=self.device)
-        block.logp.copy_(model.noise_log_prob(noise))  # (T, N)
+        state_std = model.state_log_std
+        if not state_std:
+            block.logp.copy_(model.noise_log_prob(noise))  # (T, N)
         scaled = (noise * model.log_std.exp()).unbind(0)  # T x (N, A)
         steps: list[tuple[Tensor, Tensor, Tensor, Tensor, Tensor, dict[str, Any]]] = []
         for t in range(new):
-            actions = self._policy_mean(obs, mean_obs, inv_std).add_(scaled[t])  # (N, A)
+            obs_n = self._policy_input(obs, mean_obs, inv_std)
+            if state_std:  # the noise scaled by this state's sigma, and its log-density
+                mean, log_std = model.mean_and_log_std(obs_n)
+                actions, logp = model.sample_with_noise(mean, noise[t], log_std)
+                block.logp[t].copy_(logp)
+            else:
+                actions = model.action_mean(obs_n).add_(scaled[t])  # (N, A)
             next_obs, reward, terminated, truncated, info = self.env.step(actions)
             if steps and next_obs is steps[-1][4]:  # an env that reuses its output tensors
                 next_obs, reward, terminated, truncated = (
@@ -398,8 +407,10 @@ class Trainer:
     def act(self, obs: Tensor, deterministic: bool = True) -> Tensor:
         """Actions (N, A) for raw observations (N, O): the Gaussian's mean (the evaluation action), or
         a sample of the Gaussian (from torch's global generator, not the run's)."""
-        mean = self.model.action_mean(self.obs_rms.normalize(self.obs_features(obs.to(torch.float32))))
-        return mean if deterministic else mean + torch.randn_like(mean) * self.model.log_std.exp()
+        mean, log_std = self.model.mean_and_log_std(
+            self.obs_rms.normalize(self.obs_features(obs.to(torch.float32)))
+        )
+        return mean if deterministic else mean + torch.randn_like(mean) * log_std.exp()
 
     def env_steps_after(self, iterations: int) -> int:
         """`env_steps` once `iteration` reaches ``iterations``: T per copy and update, and the lookahead L

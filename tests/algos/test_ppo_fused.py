@@ -34,9 +34,12 @@ from curiofly.storage.rollout import Minibatch, TrainBatch, pack_batch
 from curiofly.train.config import PPOConfig
 
 
-def _model(heads: int, learn: bool, mm: torch.dtype | None, seed: int = 0) -> ActorCritic:
+def _model(
+    heads: int, learn: bool, mm: torch.dtype | None, seed: int = 0, state: bool = False
+) -> ActorCritic:
     g = torch.Generator().manual_seed(seed)
-    model = ActorCritic(num_value_heads=heads, learn_log_std=learn, generator=g, matmul_dtype=mm)
+    model = ActorCritic(num_value_heads=heads, learn_log_std=learn, generator=g, matmul_dtype=mm,
+                        state_log_std=state)  # fmt: skip
     with torch.no_grad():  # larger output weights than the init, so that every gradient is non-trivial
         for p in model.parameters():
             p.add_(0.05 * torch.randn(p.shape, generator=g))
@@ -52,7 +55,10 @@ def _batch(
     obs = torch.randn(b, 38, generator=g).clamp(-5, 5)
     actions = torch.randn(b, 4, generator=g)
     with torch.no_grad():
-        logp = model.log_prob(model.action_mean(obs), actions)
+        mean, log_std = model.mean_and_log_std(obs)
+        if model.state_log_std:  # drawn from the policy: a sigma of 0.3 meets no action 5 sigmas out
+            actions = mean + actions * log_std.exp()
+        logp = model.log_prob(mean, actions, log_std)
     heads = model.num_value_heads
     if away:
         shift = spread * torch.randint(-1, 2, (b,), generator=g) + 0.05 * torch.randn(b, generator=g)
@@ -80,11 +86,11 @@ def _bf16_forward(self: SplitInputMLP, obs: torch.Tensor) -> torch.Tensor:
 
 def _compare(
     heads, learn, mm, tol, spread, epilogues=None, bf16_reference=False, monkeypatch=None, away=False,
-    cfg=None,
+    cfg=None, state=False,
 ):  # fmt: skip
     cfg = cfg or PPOConfig()
-    reference = _model(heads, learn, None)  # autograd through the modules: the reference
-    model = _model(heads, learn, mm)
+    reference = _model(heads, learn, None, state=state)  # autograd through the modules: the reference
+    model = _model(heads, learn, mm, state=state)
     batch = _batch(reference, spread=spread, away=away)
     mb = Minibatch(batch.obs, batch.actions, batch.logp_old, batch.advantages, batch.returns)
     if bf16_reference:
@@ -133,17 +139,28 @@ def test_float32_fused_matches_autograd_with_the_mean_bound(heads, learn):
     _compare(heads, learn, None, 1e-5, 0.3, cfg=BOUND)
 
 
+@pytest.mark.parametrize("heads", [1, 2])
+def test_float32_fused_matches_autograd_with_a_state_log_std(heads):
+    model = _model(heads, True, None, state=True)
+    log_std = model.mean_and_log_std(_batch(model).obs)[1]
+    assert log_std.shape == (384, 4) and (log_std.std(0) > 0.01).all()  # the offsets are in play
+    _compare(heads, True, None, 1e-5, 0.3, state=True, cfg=BOUND)
+
+
 needs_bf16 = pytest.mark.skipif(not bf16_matmul_supported(), reason="no native bfloat16 matmuls here")
 
 
 @needs_bf16
-@pytest.mark.parametrize("heads,learn", [(1, False), (2, True)])
+@pytest.mark.parametrize("heads,learn,state", [(1, False, False), (2, True, False), (2, True, True)])
 @pytest.mark.parametrize("epilogues", [True, False])
-def test_bf16_fused_matches_autograd_through_the_same_rounding(heads, learn, epilogues, monkeypatch):
+def test_bf16_fused_matches_autograd_through_the_same_rounding(heads, learn, state, epilogues, monkeypatch):
+    """(With a state log-std the base log-std's gradient, a sum over the batch of terms that cancel,
+    moves by most of its size under bfloat16's rounding of the offsets: it is held to the same
+    rounding here, not to float32.)"""
     if epilogues and not mkldnn_epilogues_available():
         pytest.skip("no oneDNN post-ops in this build")
     step = _compare(heads, learn, torch.bfloat16, 1e-2, 0.5, epilogues, bf16_reference=True,
-                    monkeypatch=monkeypatch, away=True)  # fmt: skip
+                    monkeypatch=monkeypatch, away=True, state=state)  # fmt: skip
     assert step.epilogues == epilogues
 
 
@@ -230,16 +247,17 @@ def test_compiled_step_matches_eager():
 
 @pytest.mark.parametrize("heads", [1, 2])
 @pytest.mark.parametrize("mm", [None, torch.bfloat16])
-@pytest.mark.parametrize("bound_coef", [0.0, BOUND.mean_bound_coef])
-def test_update_split_over_two_threads_takes_the_same_steps(heads, mm, bound_coef):
+@pytest.mark.parametrize("variant", ["plain", "mean-bound", "state-log-std"])
+def test_update_split_over_two_threads_takes_the_same_steps(heads, mm, variant):
     """update_threads=2 (the policy's steps on one thread, the values' on another) against one thread,
     over three updates (the first runs in one thread, before Adam has its state): every parameter, the
     optimisers' state and every statistic agree."""
     if mm is not None and not bf16_matmul_supported("cpu"):
         pytest.skip("no native bfloat16 matmul on this CPU")
+    bound_coef = BOUND.mean_bound_coef if variant == "mean-bound" else 0.0
     cfg = PPOConfig(epochs=2, minibatch_size=100, lr_int=1e-4,  # 384 rows: 3 x 100 and one of 84
                     mean_bound=BOUND.mean_bound, mean_bound_coef=bound_coef)  # fmt: skip
-    models = [_model(heads, True, mm) for _ in range(2)]
+    models = [_model(heads, True, mm, state=variant == "state-log-std") for _ in range(2)]
     ppos = [PPO(model, cfg, update_threads=n) for model, n in zip(models, (1, 2), strict=True)]
     assert [ppo.update_threads for ppo in ppos] == [1, 2]
     for update in range(3):

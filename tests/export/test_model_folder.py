@@ -76,3 +76,25 @@ def test_the_readme_snippet_flies_a_model_folder_in_the_gymnasium_env(ppo_run, t
         if terminated or truncated:
             break
     assert (terminated or truncated) and "episode" in info
+
+
+def test_a_state_log_std_run_exports_the_mean_rows_only(tmp_path) -> None:
+    """--net.state-log-std: the policy network has 2A outputs; its model folder keeps them, the
+    deployable policy (every export format's source) only the mean's A, and both act as the run."""
+    from curiofly.export.deployable import load_deployable
+
+    args = "train --algo ppo --task l2fc --total-steps 128 --num-envs 4 --steps-per-env 32 --ppo.epochs 1"
+    args += " --env-compile off --l2fc.time-limit 200 --output.eval-episodes 0 --output.no-progress"
+    args += " --output.no-tensorboard --net.learn-log-std --net.state-log-std --name state --out"
+    assert cli(args.split() + [str(tmp_path)]) == 0
+    run, out = tmp_path / "state", tmp_path / "model"
+    assert cli(["export", str(run), "--out", str(out)]) == 0
+    assert torch.load(out / MODEL_FILE, weights_only=False)["model"]["policy.out.weight"].shape[0] == 8
+    _, run_policy, _ = load_policy(run)
+    _, model_policy, _ = load_policy(out)
+    obs = torch.randn(64, 38) * 3
+    assert run_policy(obs).shape == (64, 4) and torch.equal(run_policy(obs), model_policy(obs))
+    deployable, _, _ = load_deployable(out)
+    assert deployable.act_dim == 4
+    with torch.no_grad():
+        assert torch.allclose(deployable(obs), run_policy(obs).clamp(-1.0, 1.0), atol=1e-6)

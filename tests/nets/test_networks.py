@@ -61,6 +61,30 @@ def test_log_prob_and_entropy_match_torch_normal():
     assert ac.entropy().item() == pytest.approx(ref.entropy().sum(-1)[0].item(), rel=1e-6)
 
 
+def test_a_state_log_std_starts_as_the_state_independent_policy_and_matches_torch_normal():
+    """state_log_std: the same initial weights and random stream as without (zero offsets), and once the
+    offsets are not zero, a per-state sigma whose log-density and entropy are torch.distributions'."""
+    plain = ActorCritic(learn_log_std=True, log_std_init=-0.5, generator=torch.Generator().manual_seed(0))
+    state = ActorCritic(learn_log_std=True, log_std_init=-0.5, generator=torch.Generator().manual_seed(0),
+                        state_log_std=True)  # fmt: skip
+    obs = torch.randn(6, 38, generator=torch.Generator().manual_seed(1))
+    mean, log_std = state.mean_and_log_std(obs)
+    assert torch.equal(mean, plain.action_mean(obs)) and torch.equal(state.value(obs), plain.value(obs))
+    assert torch.equal(log_std, plain.log_std.expand(6, 4))
+    with torch.no_grad():
+        state.policy.out.weight[4:].normal_(0.0, 0.3, generator=torch.Generator().manual_seed(2))
+    mean, log_std = state.mean_and_log_std(obs)
+    assert log_std.shape == (6, 4) and (log_std.std(0) > 0.01).all()  # it varies from state to state
+    noise = torch.randn(6, 4, generator=torch.Generator().manual_seed(3))
+    actions, logp = state.sample_with_noise(mean, noise, log_std)
+    ref = torch.distributions.Normal(mean, log_std.exp())
+    assert torch.allclose(actions, mean + noise * log_std.exp())
+    assert torch.allclose(logp, ref.log_prob(actions).sum(-1), atol=1e-5)
+    assert torch.allclose(state.log_prob(mean, actions, log_std), logp, atol=1e-5)
+    assert state.entropy(log_std).item() == pytest.approx(ref.entropy().sum(-1).mean().item(), rel=1e-6)
+    assert state.action_mean(obs).shape == (6, 4) and state(obs).mean.shape == (6, 4)
+
+
 def test_running_mean_std_matches_numpy_and_floors_and_clips():
     g = torch.Generator().manual_seed(0)
     a, b = torch.randn(100, 3, generator=g) * 3 + 1, torch.randn(50, 3, generator=g)

@@ -1,15 +1,18 @@
 """Trainer.collect writes the rollout block-wise after the loop: it must equal a step-by-step replay."""
 
+import pytest
 import torch
 
+from curiofly.nets.config import NetConfig
 from curiofly.storage.episode_stats import EpisodeStatsBuffer
 from curiofly.train.config import OutputConfig, PPOConfig, TrainConfig
 from curiofly.train.trainer import Trainer
 from tests.train.configs import make_config
 
 
-def _config() -> TrainConfig:
+def _config(state_log_std: bool = False) -> TrainConfig:
     return make_config(
+        net=NetConfig(learn_log_std=True, state_log_std=state_log_std),
         num_envs=3,
         steps_per_env=40,
         total_steps=3 * 40 * 2,
@@ -19,8 +22,9 @@ def _config() -> TrainConfig:
     )
 
 
-def test_block_writes_equal_a_stepwise_replay(fake_env_cls):
-    cfg = _config()
+@pytest.mark.parametrize("state_log_std", [False, True])
+def test_block_writes_equal_a_stepwise_replay(fake_env_cls, state_log_std):
+    cfg = _config(state_log_std)
     trainer = Trainer(cfg, env=fake_env_cls(3, time_limit=9))
     trainer.iterate()  # the normaliser moves, so the second rollout normalises for real
     obs0 = trainer._obs.clone()
@@ -50,11 +54,13 @@ def test_block_writes_equal_a_stepwise_replay(fake_env_cls):
     assert torch.equal(stats.episode, trainer.stats.episode) and torch.equal(stats.terms, trainer.stats.terms)
     assert torch.equal(stats.done, trainer.stats.done)
     # log-probabilities: the Gaussian's around the policy mean of the normalised stored observation
+    # (with a per-state sigma, that state's: after one update its offsets are not zero)
     with torch.no_grad():
         mean_obs, inv_std = (s.float() for s in trainer.obs_rms.scale())
         obs_n = ((buf.obs - mean_obs) * inv_std).clamp(-5, 5)
-        logp = trainer.model.log_prob(
-            trainer.model.action_mean(obs_n.reshape(-1, 38)), buf.actions.reshape(-1, 4)
-        )
+        mean, log_std = trainer.model.mean_and_log_std(obs_n.reshape(-1, 38))
+        logp = trainer.model.log_prob(mean, buf.actions.reshape(-1, 4), log_std)
+    if state_log_std:
+        assert log_std.std(0).min() > 1e-4  # it varies from state to state
     assert torch.allclose(buf.logp.reshape(-1), logp, atol=1e-4)
     assert out["episode/count"] == float(stats.done.sum())
