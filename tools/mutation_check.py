@@ -762,6 +762,31 @@ MUTATIONS: tuple[Mutation, ...] = (
         "an update split over two threads drops the bound loss",
         ("tests/algos/test_ppo_fused.py",),
     ),
+    # ---- the per-state log-std (--net.state-log-std)
+    Mutation(
+        "state-log-std-no-entropy-bonus",
+        "curiofly/algos/ppo_fused.py",
+        "        g_ls = zs2.sub_(1.0).mul_(g_logp.unsqueeze(1)).sub_(ent_coef / b)  # (b, A)",
+        "        g_ls = zs2.sub_(1.0).mul_(g_logp.unsqueeze(1))  # (b, A)",
+        "the fused step leaves the entropy bonus out of the per-state log-std's gradient",
+        ("tests/algos/test_ppo_fused.py",),
+    ),
+    Mutation(
+        "state-log-std-rollout-uses-the-base-sigma",
+        TRAINER,
+        "                actions, logp = model.sample_with_noise(mean, noise[t], log_std)",
+        "                actions, logp = model.sample_with_noise(mean, noise[t])",
+        "the rollout draws and scores actions with the state-independent sigma",
+        ("tests/train/test_collect.py",),
+    ),
+    Mutation(
+        "state-log-std-export-keeps-every-output",
+        "curiofly/export/deployable.py",
+        "    if net_cfg.state_log_std:  # the mean's output rows only",
+        "    if False:  # the mean's output rows only",
+        "exports of a per-state-sigma policy keep the log-std offsets' output rows",
+        ("tests/export/test_model_folder.py",),
+    ),
     # ---- distillation and the noise draws
     Mutation(
         "distill-labels-unclipped",

@@ -145,7 +145,7 @@ def load_deployable(run: str | Path, checkpoint: str = "") -> tuple[DeployablePo
     net = SplitInputMLP(obs_dim, net_cfg.split, net_cfg.hidden, act_dim)
     prefix = "policy."
     weights = {k[len(prefix) :]: v for k, v in state["model"].items() if k.startswith(prefix)}
-    if net_cfg.state_log_std:  # the mean's output rows only: the log-std offsets after them are noise's
+    if net_cfg.state_log_std:  # the mean's output rows only: the log-std offsets' rows follow them
         weights = {k: v[:act_dim] if k.startswith("out.") else v for k, v in weights.items()}
     net.load_state_dict(weights)
     rms = RunningMeanStd((obs_dim,), net_cfg.obs_clip, net_cfg.obs_var_floor)
