@@ -27,7 +27,8 @@ class NetConfig:
     state_log_std: bool = False
     """The policy network also outputs a per-state offset of the log-std (A more outputs, initially
     zero, added to the learned or fixed one): a policy may then be sure in one state and explore in
-    another. False (default): state independent, as the paper."""
+    another. log_std_max bounds the base log-std only; with the entropy bonus the offsets can run away
+    where the noise costs nothing (docs/results.md). False (default): state independent, as the paper."""
     log_std_max: float | None = ranged(None, "[-20, 2]")
     """With learn_log_std: an upper bound on the learned log-std, applied after every update (None: none).
     With actions clipped to [-1, 1] and an entropy bonus, a learned sigma can grow past 1 unchecked: the
