@@ -772,6 +772,14 @@ MUTATIONS: tuple[Mutation, ...] = (
         ("tests/algos/test_ppo_fused.py",),
     ),
     Mutation(
+        "state-log-std-squash-without-its-derivative",
+        "curiofly/algos/ppo_fused.py",
+        "        g_raw = g_ls * (1.0 - squashed.square()) if state_range > 0.0 else g_ls",
+        "        g_raw = g_ls",
+        "the fused step passes the squashed offsets' gradient through tanh unchanged",
+        ("tests/algos/test_ppo_fused.py",),
+    ),
+    Mutation(
         "state-log-std-rollout-uses-the-base-sigma",
         TRAINER,
         "                actions, logp = model.sample_with_noise(mean, noise[t], log_std)",

@@ -75,19 +75,26 @@ def _surrogate(
     mean_bound: float,
     mean_bound_coef: float,
     state_std: bool,
+    state_range: float,
 ) -> tuple[tuple[Tensor, Tensor, Tensor, Tensor, Tensor], Tensor, Tensor]:
     """The clipped surrogate of `ppo_loss` and its gradients: ((policy loss, ratio - 1, log-ratio,
     the batch mean of sum_a log sigma, the mean's bound loss), dL/dout (b, P) float32 (the bound loss's
     included), dL/dlog_std (A,) including the entropy bonus's -ent_coef).
 
     ``out`` is the policy network's output: the mean (b, A), and with ``state_std`` after it the
-    per-state offsets (b, A) of the log-std (`ActorCritic.state_log_std`).
+    per-state offsets (b, A) of the log-std (`ActorCritic.state_log_std`), squashed to
+    state_range tanh(raw / state_range) where state_range > 0.
     Written in few operations (each costs several microseconds at these sizes, more than its arithmetic).
     """
     b, act_dim = actions.shape
+    squashed = log_std  # tanh of the offsets where they are squashed (else unused)
     if state_std:
         mean = out[:, :act_dim]
-        ls = out[:, act_dim:] + log_std  # (b, A)
+        if state_range > 0.0:
+            squashed = torch.tanh(out[:, act_dim:] * (1.0 / state_range))
+            ls = squashed * state_range + log_std  # (b, A)
+        else:
+            ls = out[:, act_dim:] + log_std
         ls_sum = ls.sum(1)  # (b,)
     else:
         mean = out
@@ -113,7 +120,8 @@ def _surrogate(
     if state_std:  # dlogp/dlog sigma = z^2 - 1 per sample; the entropy bonus is -ent_coef * its batch mean
         g_ls = zs2.sub_(1.0).mul_(g_logp.unsqueeze(1)).sub_(ent_coef / b)  # (b, A)
         g_log_std = g_ls.sum(0)
-        g_out = torch.cat((g_mean, g_ls), 1)
+        g_raw = g_ls * (1.0 - squashed.square()) if state_range > 0.0 else g_ls
+        g_out = torch.cat((g_mean, g_raw), 1)
         ls_mean = ls_sum.mean()
     else:
         g_log_std = torch.mv(zs2.sub_(1.0).t(), g_logp).sub_(ent_coef)  # dlogp/dlogstd = z^2 - 1
@@ -178,6 +186,7 @@ def fused_loss_and_grads(
     mean_bound: float = 1.0,
     mean_bound_coef: float = 0.0,
     state_std: bool = False,
+    state_range: float = 0.0,
 ) -> tuple[Tensor, list[Tensor], Tensor]:
     """PPO loss statistics and the gradient of every weight for one minibatch.
 
@@ -190,7 +199,8 @@ def fused_loss_and_grads(
         log_std: (A,) the Gaussian's log-std.
         split, act_dim: S and A.
         clip_eps, ent_coef, vf_coef, mean_bound, mean_bound_coef: PPO's constants (`PPOConfig`).
-        state_std: the policy's output holds per-state log-std offsets after the mean (`_surrogate`).
+        state_std, state_range: the policy's output holds per-state log-std offsets after the mean,
+            squashed to +-state_range where > 0 (`_surrogate`).
 
     Returns:
         stats (5 + H,) as `ppo_loss` returns them (policy loss, entropy, approx KL, clip fraction, total
@@ -212,8 +222,9 @@ def fused_loss_and_grads(
     # policy: forward, surrogate, backward (ppo_loss's clipped_surrogate and log_prob)
     z, h2, out = _forward(h1s[0], x2, nets[0])
     policy, g_out, g_log_std = _surrogate(
-        out, actions, logp_old, adv, log_std, clip_eps, ent_coef, mean_bound, mean_bound_coef, state_std
-    )
+        out, actions, logp_old, adv, log_std, clip_eps, ent_coef, mean_bound, mean_bound_coef, state_std,
+        state_range,
+    )  # fmt: skip
     grads = _backward(h1s[0], z, h2, nets[0], g_out, x1)
 
     # value heads: each squared error and its backward
@@ -269,6 +280,7 @@ def fused_steps_lowp(
     mean_bound: float,
     mean_bound_coef: float,
     state_std: bool,
+    state_range: float,
     epilogues: bool,
     with_policy: bool,
 ) -> tuple[Tensor, Tensor]:
@@ -299,8 +311,8 @@ def fused_steps_lowp(
         torch._foreach_copy_(copies, masters)
         stats, g_log_std = fused_loss_and_grads_lowp(
             rows, bufs if rows.shape[0] == bufs.xa.shape[0] else bufs_last, st, log_std, split, obs_dim,
-            act_dim, clip_eps, ent_coef, vf_coef, mean_bound, mean_bound_coef, state_std, epilogues,
-            with_policy,
+            act_dim, clip_eps, ent_coef, vf_coef, mean_bound, mean_bound_coef, state_std, state_range,
+            epilogues, with_policy,
         )  # fmt: skip
         torch._foreach_copy_(grads, low_grads)
         if g_log_std is not None and log_std_grad is not None:
@@ -414,6 +426,7 @@ def fused_loss_and_grads_lowp(
     mean_bound: float,
     mean_bound_coef: float,
     state_std: bool,
+    state_range: float,
     epilogues: bool,
     with_policy: bool = True,
 ) -> tuple[Tensor, Tensor | None]:
@@ -441,8 +454,8 @@ def fused_loss_and_grads_lowp(
         rows: (b, O + A + 2 + H) packed minibatch, as `fused_loss_and_grads`.
         bufs: the minibatch-size buffers (`LowpBuffers`): ``xa``, ``zs`` and their views.
         st: the weights and the gradient buffers (`LowpState`).
-        log_std, split, act_dim, clip_eps, ent_coef, vf_coef, mean_bound, mean_bound_coef, state_std:
-            as `fused_loss_and_grads`; obs_dim: O.
+        log_std, split, act_dim, clip_eps, ent_coef, vf_coef, mean_bound, mean_bound_coef, state_std,
+            state_range: as `fused_loss_and_grads`; obs_dim: O.
         epilogues: the first layer through oneDNN's fused tanh (`mkldnn_epilogues_available`); False:
             a plain matmul and tanh (the same arithmetic up to rounding).
         with_policy: False: the networks are value heads only (the values' share of a split update,
@@ -482,7 +495,7 @@ def fused_loss_and_grads_lowp(
         if i < first_head:
             policy, g_out, g_log_std = _surrogate(
                 out, actions, logp_old, adv, log_std, clip_eps, ent_coef, mean_bound, mean_bound_coef,
-                state_std,
+                state_std, state_range,
             )  # fmt: skip
             g_h2 = torch.mm(g_out, wo)  # (b, Hd)
         else:
@@ -566,7 +579,8 @@ class FusedPPOStep:
             fn = fused_loss_and_grads_lowp
             self.consts: tuple = (split, model.obs_dim, model.act_dim, float(clip_eps), float(ent_coef),
                                   float(vf_coef), float(mean_bound), float(mean_bound_coef),
-                                  model.state_log_std, self.epilogues, with_policy)  # fmt: skip
+                                  model.state_log_std, float(model.state_log_std_range), self.epilogues,
+                                  with_policy)  # fmt: skip
         else:
             self.w1 = torch.cat([layer.weight.detach() for layer in first])  # (K Hd, S) stacked copy
             self.b1 = torch.cat([layer.bias.detach() for layer in first])  # (K Hd,)
@@ -576,7 +590,8 @@ class FusedPPOStep:
             ]
             fn = fused_loss_and_grads
             self.consts = (split, model.act_dim, float(clip_eps), float(ent_coef), float(vf_coef),
-                           float(mean_bound), float(mean_bound_coef), model.state_log_std)  # fmt: skip
+                           float(mean_bound), float(mean_bound_coef), model.state_log_std,
+                           float(model.state_log_std_range))  # fmt: skip
         self._fn: Callable[..., Any] = fn
         if nets != "all":
             _scripted_steps()  # built here, on the thread that builds the step, before any share runs

@@ -50,6 +50,8 @@ class ActorCritic(nn.Module):
         matmul_dtype: dtype of the networks' big second-layer matmul (None: float32).
         state_log_std: the policy network also outputs a per-state offset of the log-std (A outputs
             after the mean's, initially zero).
+        state_log_std_range: with ``state_log_std`` and > 0, the offsets are squashed to
+            ``range * tanh(raw / range)``, so sigma stays within exp(+-range) of the base one.
 
     >>> ac = ActorCritic(num_value_heads=2, generator=torch.Generator().manual_seed(0))
     >>> out = ac(torch.zeros(3, 38))
@@ -73,6 +75,7 @@ class ActorCritic(nn.Module):
         generator: torch.Generator | None = None,
         matmul_dtype: torch.dtype | None = None,
         state_log_std: bool = False,
+        state_log_std_range: float = 0.0,
     ) -> None:
         super().__init__()
         if num_value_heads not in (1, 2):
@@ -81,6 +84,7 @@ class ActorCritic(nn.Module):
         mm = matmul_dtype
         self.policy = SplitInputMLP(obs_dim, split, hidden, act_dim, policy_out_std, generator, mm)
         self.state_log_std = state_log_std
+        self.state_log_std_range = state_log_std_range
         if state_log_std:  # A zero rows under the mean's: the same initial policy, the same random stream
             mean_out = self.policy.out
             self.policy.out = nn.Linear(hidden, 2 * act_dim)
@@ -114,7 +118,10 @@ class ActorCritic(nn.Module):
         if not self.state_log_std:
             return self.policy(obs), self.log_std
         out = self.policy(obs)
-        return out[..., : self.act_dim], out[..., self.act_dim :] + self.log_std
+        offset, r = out[..., self.act_dim :], self.state_log_std_range
+        if r > 0:
+            offset = torch.tanh(offset / r) * r
+        return out[..., : self.act_dim], offset + self.log_std
 
     def values(self, obs: Tensor) -> Tensor:
         """Value heads, (B, H): column 0 is V, column 1 (with two heads) V_C."""

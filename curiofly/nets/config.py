@@ -29,6 +29,9 @@ class NetConfig:
     zero, added to the learned or fixed one): a policy may then be sure in one state and explore in
     another. log_std_max bounds the base log-std only; with the entropy bonus the offsets can run away
     where the noise costs nothing (docs/results.md). False (default): state independent, as the paper."""
+    state_log_std_range: float = ranged(0.0, "[0, inf)")
+    """With state_log_std: squash the per-state offsets to +-range (range * tanh(raw / range)), so each
+    state's sigma stays within exp(+-range) of the base sigma. 0 (default): unbounded."""
     log_std_max: float | None = ranged(None, "[-20, 2]")
     """With learn_log_std: an upper bound on the learned log-std, applied after every update (None: none).
     With actions clipped to [-1, 1] and an entropy bonus, a learned sigma can grow past 1 unchecked: the

@@ -108,6 +108,7 @@ def build_model(cfg: TrainConfig, obs_dim: int, act_dim: int, num_value_heads: i
         generator=gen,
         matmul_dtype=resolve_matmul_dtype(n.matmul_dtype, cfg.device),
         state_log_std=n.state_log_std,
+        state_log_std_range=n.state_log_std_range,
     )
     return model.to(cfg.device)
 

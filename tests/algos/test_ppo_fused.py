@@ -35,11 +35,11 @@ from curiofly.train.config import PPOConfig
 
 
 def _model(
-    heads: int, learn: bool, mm: torch.dtype | None, seed: int = 0, state: bool = False
+    heads: int, learn: bool, mm: torch.dtype | None, seed: int = 0, state: bool = False, state_range=0.0
 ) -> ActorCritic:
     g = torch.Generator().manual_seed(seed)
     model = ActorCritic(num_value_heads=heads, learn_log_std=learn, generator=g, matmul_dtype=mm,
-                        state_log_std=state)  # fmt: skip
+                        state_log_std=state, state_log_std_range=state_range)  # fmt: skip
     with torch.no_grad():  # larger output weights than the init, so that every gradient is non-trivial
         for p in model.parameters():
             p.add_(0.05 * torch.randn(p.shape, generator=g))
@@ -86,11 +86,11 @@ def _bf16_forward(self: SplitInputMLP, obs: torch.Tensor) -> torch.Tensor:
 
 def _compare(
     heads, learn, mm, tol, spread, epilogues=None, bf16_reference=False, monkeypatch=None, away=False,
-    cfg=None, state=False,
+    cfg=None, state=False, state_range=0.0,
 ):  # fmt: skip
     cfg = cfg or PPOConfig()
-    reference = _model(heads, learn, None, state=state)  # autograd through the modules: the reference
-    model = _model(heads, learn, mm, state=state)
+    reference = _model(heads, learn, None, state=state, state_range=state_range)  # autograd: the reference
+    model = _model(heads, learn, mm, state=state, state_range=state_range)
     batch = _batch(reference, spread=spread, away=away)
     mb = Minibatch(batch.obs, batch.actions, batch.logp_old, batch.advantages, batch.returns)
     if bf16_reference:
@@ -139,12 +139,15 @@ def test_float32_fused_matches_autograd_with_the_mean_bound(heads, learn):
     _compare(heads, learn, None, 1e-5, 0.3, cfg=BOUND)
 
 
-@pytest.mark.parametrize("heads", [1, 2])
-def test_float32_fused_matches_autograd_with_a_state_log_std(heads):
-    model = _model(heads, True, None, state=True)
+@pytest.mark.parametrize("heads,state_range", [(1, 0.0), (2, 0.0), (2, 0.3)])
+def test_float32_fused_matches_autograd_with_a_state_log_std(heads, state_range):
+    model = _model(heads, True, None, state=True, state_range=state_range)
     log_std = model.mean_and_log_std(_batch(model).obs)[1]
     assert log_std.shape == (384, 4) and (log_std.std(0) > 0.01).all()  # the offsets are in play
-    _compare(heads, True, None, 1e-5, 0.3, state=True, cfg=BOUND)
+    if state_range:  # squashed where it bends: some offsets near the range, within it
+        offsets = (log_std - model.log_std).abs()
+        assert offsets.max() < state_range and (offsets > 0.7 * state_range).float().mean() > 0.1
+    _compare(heads, True, None, 1e-5, 0.3, state=True, cfg=BOUND, state_range=state_range)
 
 
 needs_bf16 = pytest.mark.skipif(not bf16_matmul_supported(), reason="no native bfloat16 matmuls here")
@@ -247,7 +250,7 @@ def test_compiled_step_matches_eager():
 
 @pytest.mark.parametrize("heads", [1, 2])
 @pytest.mark.parametrize("mm", [None, torch.bfloat16])
-@pytest.mark.parametrize("variant", ["plain", "mean-bound", "state-log-std"])
+@pytest.mark.parametrize("variant", ["plain", "mean-bound", "state-log-std", "state-log-std-squashed"])
 def test_update_split_over_two_threads_takes_the_same_steps(heads, mm, variant):
     """update_threads=2 (the policy's steps on one thread, the values' on another) against one thread,
     over three updates (the first runs in one thread, before Adam has its state): every parameter, the
@@ -257,7 +260,8 @@ def test_update_split_over_two_threads_takes_the_same_steps(heads, mm, variant):
     bound_coef = BOUND.mean_bound_coef if variant == "mean-bound" else 0.0
     cfg = PPOConfig(epochs=2, minibatch_size=100, lr_int=1e-4,  # 384 rows: 3 x 100 and one of 84
                     mean_bound=BOUND.mean_bound, mean_bound_coef=bound_coef)  # fmt: skip
-    models = [_model(heads, True, mm, state=variant == "state-log-std") for _ in range(2)]
+    state, state_range = variant.startswith("state"), 0.3 if variant.endswith("squashed") else 0.0
+    models = [_model(heads, True, mm, state=state, state_range=state_range) for _ in range(2)]
     ppos = [PPO(model, cfg, update_threads=n) for model, n in zip(models, (1, 2), strict=True)]
     assert [ppo.update_threads for ppo in ppos] == [1, 2]
     for update in range(3):

@@ -85,6 +85,18 @@ def test_a_state_log_std_starts_as_the_state_independent_policy_and_matches_torc
     assert state.action_mean(obs).shape == (6, 4) and state(obs).mean.shape == (6, 4)
 
 
+def test_a_squashed_state_log_std_stays_within_its_range_of_the_base():
+    ac = ActorCritic(learn_log_std=True, log_std_init=-1.0, generator=torch.Generator().manual_seed(0),
+                     state_log_std=True, state_log_std_range=0.5)  # fmt: skip
+    with torch.no_grad():
+        ac.policy.out.weight[4:].normal_(0.0, 0.1, generator=torch.Generator().manual_seed(1))
+    obs = torch.randn(200, 38, generator=torch.Generator().manual_seed(2))
+    offsets = ac.mean_and_log_std(obs)[1] + 1.0  # about the base log-std of -1
+    assert offsets.abs().max() <= 0.5 and (offsets.abs() > 0.3).any()  # squashed where it bends
+    raw = ac.policy(obs)[:, 4:]
+    assert torch.allclose(offsets, 0.5 * torch.tanh(raw / 0.5), atol=1e-6)
+
+
 def test_running_mean_std_matches_numpy_and_floors_and_clips():
     g = torch.Generator().manual_seed(0)
     a, b = torch.randn(100, 3, generator=g) * 3 + 1, torch.randn(50, 3, generator=g)
