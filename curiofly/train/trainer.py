@@ -266,9 +266,10 @@ class Trainer:
         # log-density does not depend on the state, so it is computed here for every step at once.
         noise = torch.randn((new, n, buf.actions.shape[2]), generator=self.generator, device=self.device)
         state_std = model.state_log_std
+        scaled: tuple[Tensor, ...] = ()  # T x (N, A) with a state-independent log-std
         if not state_std:
             block.logp.copy_(model.noise_log_prob(noise))  # (T, N)
-        scaled = (noise * model.log_std.exp()).unbind(0)  # T x (N, A)
+            scaled = (noise * model.log_std.exp()).unbind(0)
         steps: list[tuple[Tensor, Tensor, Tensor, Tensor, Tensor, dict[str, Any]]] = []
         for t in range(new):
             obs_n = self._policy_input(obs, mean_obs, inv_std)
