@@ -3,14 +3,17 @@
 One scheduled HCM training is ``train_steps`` (100) Adam steps, each on K = 5 minibatches of 512
 segments per kind (SPEC §7): a minibatch gather from the segment buffer, the losses of all ten networks,
 their backward pass, the per-network clip and Adam. This script times that step with this checkout's
-``curiofly/curiosity/hcm_nets.py`` and ``buffer.py`` and with the same two files at ``--baseline`` (a git
-revision), alternating every ``--steps`` steps so that a machine's drifting load hits both alike. Each
-version runs inside an `HCM` module, whose own ``train_now`` is what is timed; both start from the same
+``curiofly/curiosity/hcm.py``, ``hcm_nets.py`` and ``buffer.py`` and with the same three files at
+``--baseline`` (a git revision), alternating every ``--steps`` steps so that a machine's drifting load
+hits both alike. Each version's `HCM` module times its own ``train_now``; both start from the same
 weights, a fresh Adam and the same buffer (synthetic flight-like rows), so each does the same work.
-Reports medians of the per-step wall time (one torch thread), their ratio, and the achieved
+Reports medians of the per-step wall time (one torch thread each), their ratio, and the achieved
 GFLOP/s of the step's matmuls against the bfloat16 / float32 peaks measured in the same run.
+``--train-threads 2`` times this checkout's step on two threads (`HCM`'s ``train_threads``; the
+baseline keeps one).
 
     .venv/bin/python benchmarks/hcm_train_ab.py --baseline HEAD~3 --json
+    .venv/bin/python benchmarks/hcm_train_ab.py --baseline HEAD --train-threads 2 --json
 
 Without ``--baseline`` only this checkout is timed. The last line (with --json) is one JSON object.
 """
@@ -48,11 +51,16 @@ def train_step_flops(members: int, batch: int, n: int, state_dim: int, channels:
     return float(3 * members * batch * (2 * mlp + reward_b + convs))
 
 
-def _module_at(revision: str, relative: str, name: str, directory: Path) -> ModuleType:
-    """``relative`` as it was at git ``revision``, imported as a module called ``name``."""
+def _module_at(
+    revision: str, relative: str, name: str, directory: Path, renamed: dict[str, str] | None = None
+) -> ModuleType:
+    """``relative`` as it was at git ``revision``, imported as a module called ``name``; ``renamed``
+    maps the absolute module names it imports from to others (the baseline's own copies)."""
     source = subprocess.run(
         ["git", "-C", str(ROOT), "show", f"{revision}:{relative}"], check=True, capture_output=True, text=True
     ).stdout
+    for old, new in (renamed or {}).items():
+        source = source.replace(f"from {old} import", f"from {new} import")
     path = directory / f"{name}.py"
     path.write_text(source)
     spec = importlib.util.spec_from_file_location(name, path)
@@ -73,13 +81,13 @@ def _flight_rows(count: int, channels: int, generator: torch.Generator) -> torch
     return rows.mul(100.0).round().div(100.0)
 
 
-def _trainer(nets_module, buffer_module, config, buffer_state: dict):
-    """An `HCM` whose networks and buffer are those of ``nets_module`` / ``buffer_module`` (this
-    checkout's or an earlier revision's), with the same initial weights, a fresh Adam and the buffer
-    ``buffer_state``: its `HCM.train_now` is the step being timed, ``config.train_steps`` steps a call."""
-    from curiofly.curiosity.hcm import HCM
-
-    hcm = HCM(config, obs_dim=38, act_dim=4, num_envs=16, device="cpu", seed=0)
+def _trainer(hcm_module, nets_module, buffer_module, config, buffer_state: dict, threads: int = 1):
+    """An `HCM` of ``hcm_module`` whose networks and buffer are those of ``nets_module`` /
+    ``buffer_module`` (this checkout's or an earlier revision's), with the same initial weights, a fresh
+    Adam and the buffer ``buffer_state``: its `HCM.train_now` is the step being timed,
+    ``config.train_steps`` steps a call, on ``threads`` threads (a revision before the option: 1)."""
+    extra = {"train_threads": threads} if threads != 1 else {}
+    hcm = hcm_module.HCM(config, obs_dim=38, act_dim=4, num_envs=16, device="cpu", seed=0, **extra)
     cfg = config
     nets = nets_module.HCMNetworks(
         cfg.ensemble_size, cfg.segment_length, cfg.state_dim, cfg.feature_channels, cfg.hidden,
@@ -101,6 +109,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--batch-size", type=int, default=512, help="segments per member (SPEC: 512)")
     parser.add_argument("--segments", type=int, default=65536, help="segments in the buffer (SPEC: 65536)")
     parser.add_argument("--compute-dtype", choices=("auto", "float32", "bfloat16"), default="auto")
+    parser.add_argument("--train-threads", type=int, choices=(1, 2), default=1,
+                        help="threads of this checkout's training step (the baseline's: 1)")  # fmt: skip
     parser.add_argument("--no-peaks", action="store_true", help="skip measuring the matmul peaks")
     parser.add_argument("--json", action="store_true")
     args = parser.parse_args(argv)
@@ -108,7 +118,7 @@ def main(argv: list[str] | None = None) -> int:
         parser.error("--rounds and --steps must be >= 1")
 
     from curiofly.bench.train import matmul_peaks
-    from curiofly.curiosity import buffer, hcm_nets
+    from curiofly.curiosity import buffer, hcm, hcm_nets
     from curiofly.curiosity.config import HCMConfig
 
     torch.set_num_threads(1)
@@ -118,7 +128,7 @@ def main(argv: list[str] | None = None) -> int:
     filled.add(rows, torch.arange(args.segments))
     state = filled.state_dict()
 
-    variants = {"this": _trainer(hcm_nets, buffer, config, state)}
+    variants = {"this": _trainer(hcm, hcm_nets, buffer, config, state, args.train_threads)}
     dtype = variants["this"].compute_dtype
     with tempfile.TemporaryDirectory() as tmp:
         if args.baseline:
@@ -128,7 +138,12 @@ def main(argv: list[str] | None = None) -> int:
             old_buffer = _module_at(
                 args.baseline, "curiofly/curiosity/buffer.py", "buffer_baseline", Path(tmp)
             )
-            variants = {"baseline": _trainer(old_nets, old_buffer, config, state), **variants}
+            renamed = {"curiofly.curiosity.hcm_nets": old_nets.__name__}
+            renamed["curiofly.curiosity.buffer"] = old_buffer.__name__
+            old_hcm = _module_at(
+                args.baseline, "curiofly/curiosity/hcm.py", "hcm_baseline", Path(tmp), renamed
+            )
+            variants = {"baseline": _trainer(old_hcm, old_nets, old_buffer, config, state), **variants}
         for variant in variants.values():
             variant.train_now()  # warm-up: oneDNN builds its kernels
         times: dict[str, list[float]] = {name: [] for name in variants}
@@ -142,7 +157,10 @@ def main(argv: list[str] | None = None) -> int:
     scheduled = HCMConfig().train_steps  # the steps of one scheduled training (SPEC §7: 100)
     flops = train_step_flops(cfg.ensemble_size, cfg.batch_size, cfg.segment_length, cfg.state_dim,
                              cfg.feature_channels, cfg.hidden)  # fmt: skip
-    result: dict = {"compute_dtype": dtype, "step_gflop": flops / 1e9, "batch_size": cfg.batch_size}
+    result: dict = {
+        "compute_dtype": dtype, "step_gflop": flops / 1e9, "batch_size": cfg.batch_size,
+        "train_threads": args.train_threads,
+    }  # fmt: skip
     for name, ts in times.items():
         median = statistics.median(ts)
         result[name] = {

@@ -120,6 +120,7 @@ class TrainBench:
         heads: int = 1,
         threads: int = 1,
         update_threads: int = 0,
+        curiosity_threads: int = 0,
         env_compile: Literal["on", "off", "auto"] = "on",
         device: str = "cpu",
         seed: int = 0,
@@ -164,6 +165,7 @@ class TrainBench:
             num_envs=num_envs,
             threads=threads,
             update_threads=update_threads,
+            curiosity_threads=curiosity_threads,
             env_compile=env_compile,
             device=device,
             seed=seed,
@@ -237,6 +239,7 @@ class TrainBench:
             "env_compiled": bool(getattr(trainer.env, "compiled", False)),
             "threads": torch.get_num_threads(),
             "update_threads": trainer.ppo.update_threads,
+            "curiosity_threads": getattr(trainer.curiosity, "train_threads", None),
             "device": cfg.device,
             "matmul_dtype": str(mm_dtype).removeprefix("torch."),
             "compile_update": ppo_algo.ppo.compile_update,
@@ -269,6 +272,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--update-threads", type=int, choices=(0, 1, 2), default=0,
                         help="threads of the PPO update: 2 runs the policy's and the value heads' steps "
                         "side by side (0: TrainConfig's auto rule)")  # fmt: skip
+    parser.add_argument("--curiosity-threads", type=int, choices=(0, 1, 2), default=0,
+                        help="threads of HCM's training: 2 runs sub-modules A and B side by side "
+                        "(0: TrainConfig's auto rule)")  # fmt: skip
     parser.add_argument("--env-compile", choices=("on", "off", "auto"), default="on")
     parser.add_argument("--device", default="cpu")
     parser.add_argument("--matmul-dtype", choices=("auto", "float32", "bfloat16"), default="auto",
@@ -298,6 +304,7 @@ def main(argv: list[str] | None = None) -> int:
     r = bench_train(args.iterations, algo=args.algo, task=args.task, num_envs=args.num_envs,
                     steps_per_env=args.steps_per_env, warmup=args.warmup, heads=args.heads,
                     threads=args.threads, update_threads=args.update_threads,
+                    curiosity_threads=args.curiosity_threads,
                     env_compile=args.env_compile, device=args.device,
                     matmul_dtype=args.matmul_dtype, within_episodes=args.within_episodes,
                     background=background, compile_update=args.compile_update)  # fmt: skip
@@ -306,7 +313,7 @@ def main(argv: list[str] | None = None) -> int:
     )
     print(
         f"{head}, {r['epochs']} epochs x minibatch {r['minibatch_size']}, threads={r['threads']} "
-        f"(update: {r['update_threads']}), "
+        f"(update: {r['update_threads']}, curiosity training: {r['curiosity_threads']}), "
         f"matmuls {r['matmul_dtype']}\n"
         f"  machine      {r['cpu']}, {r['cpu_count']} cores, bfloat16 native: {r['bf16_native']}\n"
         f"  end to end   {r['env_steps_per_s']:>9,.0f} env-steps/s\n"

@@ -63,13 +63,15 @@ def make_curiosity(
     device: str | torch.device,
     seed: int,
     action_repeat: int = 1,
+    train_threads: int = 1,
 ) -> CuriosityModule:
     """Build the curiosity module of ``kind`` ('icm' or 'hcm'); ``config`` None takes its defaults.
 
     ``action_repeat`` R: environment steps per agent step, i.e. per observation the module sees. HCM's
     segment length and spread count environment steps (SPEC §1), so HCM is built on agent steps with
     `hcm_config_for_repeat`. HCM trains as ``config.background_training`` says: 'off' gives the `HCM`
-    itself, 'exact' and 'overlap' the HCM wrapped in `BackgroundTraining`.
+    itself, 'exact' and 'overlap' the HCM wrapped in `BackgroundTraining`. ``train_threads`` (1 or 2):
+    HCM's training on one thread or two (`HCM`); ICM trains on one whatever it says.
 
     >>> module = make_curiosity("hcm", None, obs_dim=38, act_dim=4, num_envs=16, device="cpu", seed=0)
     >>> type(module).__name__, module.mode, type(module.inner).__name__, module.config.segment_length
@@ -84,7 +86,8 @@ def make_curiosity(
         config = HCMConfig() if config is None else config
         if not isinstance(config, HCMConfig):
             raise TypeError(f"make_curiosity('hcm', ...) needs an HCMConfig, got {type(config).__name__}")
-        hcm = HCM(hcm_config_for_repeat(config, action_repeat), obs_dim, act_dim, num_envs, device, seed)
+        config = hcm_config_for_repeat(config, action_repeat)
+        hcm = HCM(config, obs_dim, act_dim, num_envs, device, seed, train_threads)
         mode = config.background_training
         return hcm if mode == "off" else BackgroundTraining(hcm, mode)
     raise ValueError(f"make_curiosity kind must be 'icm' or 'hcm', got {kind!r}")

@@ -81,6 +81,7 @@ class BackgroundTraining(CuriosityModule):
         self._keys = (*inner.train_keys, "background_train_s")
         self._finished = dict.fromkeys(self._keys, _NAN)  # the last joined training's metrics, unreleased
         self._clock = Stopwatch(inner.device)
+        inner.lend_caller_core(False)  # the run loop's thread computes, except while it waits in _join
         self._worker = TrainingThread(f"{type(inner).__name__.lower()}-training", inner.device)
 
     def __getattr__(self, name: str) -> Any:
@@ -98,9 +99,11 @@ class BackgroundTraining(CuriosityModule):
         if not self._worker.running:
             return
         self._clock.start("wait")
+        self.inner.lend_caller_core(True)  # the training may use this thread's core while it waits
         try:
             self._finished = self._worker.join()
         finally:  # also after a failed training: the buffer stays complete
+            self.inner.lend_caller_core(False)
             self._clock.stop("wait")
             held, self._held = self._held, []  # swapped first: an interrupt cannot store twice
             for entries in held:

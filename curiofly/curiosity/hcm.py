@@ -45,7 +45,9 @@ torch.Size([20, 2])
 
 from __future__ import annotations
 
+import threading
 from collections.abc import Sequence
+from concurrent.futures import ThreadPoolExecutor
 from typing import Any, NamedTuple
 
 import torch
@@ -109,6 +111,8 @@ class HCM(ScheduledModule):
         num_envs: N parallel copies of every block.
         device: where networks, buffer and computations live.
         seed: seeds the initial weights and the minibatch draws.
+        train_threads: 1, or 2 to compute A's losses, backward and clip on a worker thread while the
+            calling thread does B's (the same arithmetic: the kinds share no computation).
 
     It trains in `update`, whatever ``config.background_training`` says: that setting is
     `make_curiosity`'s, which wraps the module in `BackgroundTraining` for 'exact' and 'overlap'.
@@ -130,7 +134,10 @@ class HCM(ScheduledModule):
         num_envs: int,
         device: str | torch.device,
         seed: int,
+        train_threads: int = 1,
     ):
+        if train_threads not in (1, 2):
+            raise ValueError(f"HCM train_threads must be 1 or 2, got {train_threads!r}")
         if max(config.state_indices) >= obs_dim:
             raise ValueError(
                 f"HCMConfig.state_indices {config.state_indices} need obs_dim > {max(config.state_indices)}, "
@@ -174,6 +181,10 @@ class HCM(ScheduledModule):
         puts a frozen copy here while a training updates `nets`)."""
         self._clock = Stopwatch(self.device)
         self._block_metrics: dict[str, float] = {}
+        self.train_threads = train_threads
+        self._kind_worker = ThreadPoolExecutor(1, "hcm-kind-a") if train_threads == 2 else None
+        self._core_lent = threading.Event()  # a training may use the worker; cleared by lend_caller_core
+        self._core_lent.set()
 
     @property
     def lookahead(self) -> int:
@@ -350,25 +361,65 @@ class HCM(ScheduledModule):
 
     def _train_steps(self, params: dict[str, list[torch.nn.Parameter]]) -> dict[str, float]:
         cfg = self.config
-        k = cfg.ensemble_size
         sums = torch.zeros(4, device=self.device)
-        for _ in range(cfg.train_steps):
-            slots = self.buffer.sample_slots((k, cfg.batch_size), self.generator)  # (K, B)
-            n = cfg.segment_length
-            back, fwd = self.buffer.windows(slots, 0, n), self.buffer.windows(slots, n, n)  # (K, B, n, D + 2)
-            with autocast(self.device, self.compute_dtype):
-                la, lb = self.nets.losses(back, fwd, cfg.reward_offset)
-            loss_a = ((1.0 - cfg.beta) * la.inverse + cfg.beta * la.forward).mean(1).sum()
-            loss_b = ((1.0 - cfg.beta) * lb.inverse + cfg.beta * lb.forward).mean(1).sum()
+        batch = self._minibatch() if cfg.train_steps else None
+        for step in range(cfg.train_steps):
+            assert batch is not None
+            back, fwd = batch
+            more = step + 1 < cfg.train_steps
             self.optimiser.zero_grad(set_to_none=True)
-            (loss_a + loss_b).backward()
-            for name in ("a", "b"):
-                clip_grad_norm_per_member(params[name], cfg.grad_clip)
+            if self._kind_worker is None or not self._core_lent.is_set():
+                step_a = self._kind_step("a", back, fwd, params["a"])
+                step_b = self._kind_step("b", back, fwd, params["b"])
+                batch = self._minibatch() if more else None
+            else:  # A (the larger) on the worker; B and the next draw here: the same operations
+                future = self._kind_worker.submit(self._kind_step, "a", back, fwd, params["a"])
+                step_b = self._kind_step("b", back, fwd, params["b"])
+                batch = self._minibatch() if more else None  # the draws do not depend on the weights
+                step_a = future.result()
             self.optimiser.step()
-            step = [la.inverse.mean(), la.forward.mean(), lb.inverse.mean(), lb.forward.mean()]
-            sums += torch.stack(step).detach()
+            sums += torch.cat([step_a, step_b])
         means = (sums / cfg.train_steps).tolist()
         return dict(zip(self.train_keys, means, strict=True))
+
+    def lend_caller_core(self, lent: bool) -> None:
+        """With ``train_threads`` 2, a training in a background thread splits its steps only while the
+        run loop's thread waits for it (``lent``); otherwise the worker would take the core the run loop
+        computes on. Both ways give the same numbers, so this changes only the speed."""
+        if lent:
+            self._core_lent.set()
+        else:
+            self._core_lent.clear()
+
+    def _minibatch(self) -> tuple[Tensor, Tensor]:
+        """ζ_back's and ζ_fwd's rows of a fresh minibatch per member, (K, B, n, D + 2) each."""
+        cfg = self.config
+        n = cfg.segment_length
+        slots = self.buffer.sample_slots((cfg.ensemble_size, cfg.batch_size), self.generator)  # (K, B)
+        return self.buffer.windows(slots, 0, n), self.buffer.windows(slots, n, n)
+
+    def _kind_step(self, kind: str, back: Tensor, fwd: Tensor, params: list[torch.nn.Parameter]) -> Tensor:
+        """One kind's ('a' or 'b') losses on a minibatch, their backward and `_clip`. The kinds share no
+        computation, so the two may run on two threads (autocast and grad mode are per thread, so both
+        are set here)."""
+        with torch.enable_grad():
+            with autocast(self.device, self.compute_dtype):
+                if kind == "a":
+                    losses = self.nets.losses_a(back, fwd)
+                else:
+                    losses = self.nets.losses_b(back, fwd, self.config.reward_offset)
+            self._training_loss(losses).backward()
+        return self._clip(losses, params)
+
+    def _training_loss(self, losses: SubmoduleLosses) -> Tensor:
+        """Σ over the members of the minibatch mean of (1 - β) L_I + β L_F."""
+        beta = self.config.beta
+        return ((1.0 - beta) * losses.inverse + beta * losses.forward).mean(1).sum()
+
+    def _clip(self, losses: SubmoduleLosses, params: list[torch.nn.Parameter]) -> Tensor:
+        """Clip one kind's gradients per member; returns its mean (L_I, L_F), detached."""
+        clip_grad_norm_per_member(params, self.config.grad_clip)
+        return torch.stack([losses.inverse.mean(), losses.forward.mean()]).detach()
 
     # ---------------------------------------------------------------------------------- checkpoints
 

@@ -177,40 +177,74 @@ class HCMNetworks(nn.Module):
             reward_offset: first window row of Γ (window rows 0 ... n - 1 are back, n ... 2n - 1 fwd).
 
         Returns:
-            (losses of A, losses of B), each (K, B).
+            (losses of A, losses of B), each (K, B). ζ_back meets A's and B's encoders in one matmul
+            here; `losses_a` and `losses_b` compute the same numbers kind by kind, with nothing shared, so
+            that two threads may run them (HCM's ``train_threads``).
         """
-        k, n, f, d = self.members, self.n, self.features, self.state_dim
-        b, width = back.shape[1], back.shape[-1]
-        wp = waypoints(back[..., :d], fwd[..., :d]).float().expand(k, b, WAYPOINT_DIM)
-        reward = torch.cat([back[..., reward_offset:, d], fwd[..., :reward_offset, d]], -1).float()
         with torch.autocast(back.device.type, enabled=False):  # raw positions: float32
-            enc_a = self._pair_weight(self.encoder_a.linear.weight, self.encoder_a.linear.bias, width)
-            enc_b = self._pair_weight(self.encoder_b.linear.weight, self.encoder_b.linear.bias, width)
-            dec_t = self.decoder_a.weight.view(k, self.channels, 2, d).permute(0, 2, 3, 1)  # W_aᵀ by tap
-            dec_t = self._pair_weight(dec_t.reshape(k, 2 * d, self.channels), None, width)
-            # One matmul per half-window: ζ_back meets A's and B's encoders, ζ_fwd A's encoder and W_aᵀ.
-            c = self.channels
-            back_ab = self._conv(back, torch.cat([enc_a, enc_b], 2))  # (K, B, n/2, 2 C)
-            fwd_ax = self._conv(fwd, torch.cat([enc_a, dec_t], 2))
-            conv_back_a, conv_back_b = back_ab.split(c, -1)  # split, not slicing: no zero-filled gradients
-            conv_fwd_a, xw = fwd_ax.split(c, -1)  # xw: (K, B, n/2, C) x_p W_aᵀ
-        dtype = _mlp_dtype(back.device)  # cast the features once, not at every matmul that reads them
-        phi_back_a, phi_back_b, phi_fwd_a = (
-            torch.relu(x.to(dtype, memory_format=torch.contiguous_format)).view(k, b, f)
-            for x in (conv_back_a, conv_back_b, conv_fwd_a)
-        )
-        phi_reward_b = torch.relu(self.reward_encoder_b(reward.expand(k, b, n).contiguous()))
+            enc_a, enc_b = self._encoder_a(back.shape[-1]), self._encoder_b(back.shape[-1])
+            conv_a, conv_b = self._conv(back, torch.cat([enc_a, enc_b], 2)).split(self.channels, -1)
+        return self._losses_a(conv_a, enc_a, back, fwd), self._losses_b(conv_b, back, fwd, reward_offset)
 
-        wp_hat_a, phi_hat_a = self.mlp_a(phi_back_a, phi_fwd_a, wp)
+    def losses_a(self, back: Tensor, fwd: Tensor) -> SubmoduleLosses:
+        """A's (state-action-state) losses alone; arguments as `losses`."""
         with torch.autocast(back.device.type, enabled=False):
-            recon_a = self._reconstruction_a(phi_hat_a, xw, fwd[..., :d])
-        loss_a = SubmoduleLosses(_half_mse(wp_hat_a, wp), _half_mse(phi_hat_a, phi_fwd_a) + recon_a)
+            enc = self._encoder_a(back.shape[-1])
+            conv = self._conv(back, enc)
+        return self._losses_a(conv, enc, back, fwd)
 
-        wp_hat_b, phi_hat_b = self.mlp_b(phi_back_b, phi_reward_b, wp)
-        decoded_b = torch.relu(self.decoder_b(phi_hat_b))  # (K, B, n)
-        recon_b = _half_mse(decoded_b, reward)
-        loss_b = SubmoduleLosses(_half_mse(wp_hat_b, wp), _half_mse(phi_hat_b, phi_reward_b) + recon_b)
-        return loss_a, loss_b
+    def losses_b(self, back: Tensor, fwd: Tensor, reward_offset: int) -> SubmoduleLosses:
+        """B's (state-action-reward) losses alone; arguments as `losses`."""
+        with torch.autocast(back.device.type, enabled=False):
+            conv = self._conv(back, self._encoder_b(back.shape[-1]))
+        return self._losses_b(conv, back, fwd, reward_offset)
+
+    def _encoder_a(self, width: int) -> Tensor:
+        return self._pair_weight(self.encoder_a.linear.weight, self.encoder_a.linear.bias, width)
+
+    def _encoder_b(self, width: int) -> Tensor:
+        return self._pair_weight(self.encoder_b.linear.weight, self.encoder_b.linear.bias, width)
+
+    def _waypoints(self, back: Tensor, fwd: Tensor) -> Tensor:
+        """F_WP of the segments, (K, B, 9) float32."""
+        d = self.state_dim
+        wp = waypoints(back[..., :d], fwd[..., :d]).float()
+        return wp.expand(self.members, back.shape[1], WAYPOINT_DIM)
+
+    def _features(self, conv: Tensor) -> Tensor:
+        """ReLU of a (K, B, n/2, C) convolution output as (K, B, F) features, cast once to the MLPs' dtype
+        (not at every matmul that reads them)."""
+        dtype = _mlp_dtype(conv.device)
+        features = torch.relu(conv.to(dtype, memory_format=torch.contiguous_format))
+        return features.view(self.members, -1, self.features)
+
+    def _losses_a(self, conv_back: Tensor, enc: Tensor, back: Tensor, fwd: Tensor) -> SubmoduleLosses:
+        """A's losses from ζ_back's convolution (K, B, n/2, C) and A's encoder as pair weights."""
+        k, d = self.members, self.state_dim
+        wp = self._waypoints(back, fwd)
+        with torch.autocast(back.device.type, enabled=False):  # raw positions: float32
+            dec_t = self.decoder_a.weight.view(k, self.channels, 2, d).permute(0, 2, 3, 1)  # W_aᵀ by tap
+            dec_t = self._pair_weight(dec_t.reshape(k, 2 * d, self.channels), None, fwd.shape[-1])
+            # One matmul for ζ_fwd: A's encoder and W_aᵀ (the reconstruction's x_p W_aᵀ) side by side.
+            both = self._conv(fwd, torch.cat([enc, dec_t], 2))
+            conv_fwd, xw = both.split(self.channels, -1)  # split, not slicing: no zero-filled gradients
+        phi_back, phi_fwd = self._features(conv_back), self._features(conv_fwd)
+        wp_hat, phi_hat = self.mlp_a(phi_back, phi_fwd, wp)
+        with torch.autocast(back.device.type, enabled=False):
+            recon = self._reconstruction_a(phi_hat, xw, fwd[..., :d])
+        return SubmoduleLosses(_half_mse(wp_hat, wp), _half_mse(phi_hat, phi_fwd) + recon)
+
+    def _losses_b(self, conv_back: Tensor, back: Tensor, fwd: Tensor, reward_offset: int) -> SubmoduleLosses:
+        """B's losses from ζ_back's convolution (K, B, n/2, C)."""
+        k, n, d = self.members, self.n, self.state_dim
+        wp = self._waypoints(back, fwd)
+        reward = torch.cat([back[..., reward_offset:, d], fwd[..., :reward_offset, d]], -1).float()
+        phi_back = self._features(conv_back)
+        phi_reward = torch.relu(self.reward_encoder_b(reward.expand(k, back.shape[1], n).contiguous()))
+        wp_hat, phi_hat = self.mlp_b(phi_back, phi_reward, wp)
+        decoded = torch.relu(self.decoder_b(phi_hat))  # (K, B, n)
+        recon = _half_mse(decoded, reward)
+        return SubmoduleLosses(_half_mse(wp_hat, wp), _half_mse(phi_hat, phi_reward) + recon)
 
 
 class _RowPairMatmul(torch.autograd.Function):

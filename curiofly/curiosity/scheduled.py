@@ -58,6 +58,11 @@ class ScheduledModule(CuriosityModule):
         """One scheduled training; returns its mean losses under `train_keys`. It touches only `nets`,
         its optimiser and its generator, and reads the buffer."""
 
+    def lend_caller_core(self, lent: bool) -> None:
+        """Told by a wrapper that trains this module on a thread of its own (`BackgroundTraining`): the
+        run loop's thread now waits for the training (``lent``), or computes again. A module whose
+        training can use a second thread takes it only while lent; by default this does nothing."""
+
     @abstractmethod
     def buffer_metrics(self, held: Sequence[tuple[Tensor, ...]] = ()) -> dict[str, float]:
         """The buffer's fill, with ``held`` entries (not stored yet) counted as if stored."""

@@ -51,7 +51,9 @@ __all__ = [
 CELL_RECORD = "grid_cell.json"
 """The grid's record in each run folder: arm, seed, and what config.json cannot say (the two-head
 control, the spec's evaluation seed)."""
-RUNTIME_FIELDS = ("out", "name", "resume", "threads", "update_threads", "device", "output.progress")
+RUNTIME_FIELDS = (
+    "out", "name", "resume", "threads", "update_threads", "curiosity_threads", "device", "output.progress",
+)  # fmt: skip
 """config.json fields that say where and how a cell runs, not what it trains: a grid moved to another
 path, or resumed with more threads or on another device, is the same experiment."""
 

@@ -70,6 +70,7 @@ GRID_OWNED = {
     "total_steps": "the arm's 'budget'",
     "threads": "the arm's 'threads'",
     "update_threads": "the grid (1: each cell keeps to its arm's threads)",
+    "curiosity_threads": "the grid (1: each cell keeps to its arm's threads)",
     "output.eval_episodes": "the arm's 'eval_episodes'",
 }
 """TrainConfig fields the grid sets itself; an override of one is an error that says where it goes."""
@@ -287,6 +288,7 @@ def cell_config(arm: ArmSpec, seed: int, grid_dir: Path, spec_path: Path) -> Tra
         "resume": "",
         "threads": arm.threads,
         "update_threads": 1,  # cores / threads cells run at once: each keeps to its own threads
+        "curiosity_threads": 1,
         "output": dataclasses.replace(cfg.output, eval_episodes=arm.eval_episodes),
     }
     if arm.steps is not None:

@@ -110,7 +110,8 @@ def _sections(cfg: TrainConfig) -> list[tuple[str, Any, Any, str]]:
             nested.append((f.name, type(value), value, algo_docs[f.name]))
         else:
             rows.append((f.name, algo_hints[f.name], value, algo_docs[f.name]))
-    runtime = ("out", "name", "resume", "device", "threads", "update_threads", "env_compile",
+    runtime = ("out", "name", "resume", "device", "threads", "update_threads", "curiosity_threads",
+               "env_compile",
                "flush_denormal")  # fmt: skip
     for name in runtime:
         rows.append((name, hints[name], getattr(cfg, name), docs[name]))

@@ -156,6 +156,10 @@ class TrainConfig:
     other, each with ``threads`` torch threads; the same arithmetic, `curiofly.algos.ppo.PPO`), or 0
     (default): 2 where the process may use at least 2 x threads cores, the update is the hand-written
     one on the CPU and nothing else trains on a thread of its own (HCM's background training), else 1."""
+    curiosity_threads: int = ranged(0, "[0, 2]")
+    """Threads of HCM's scheduled training: 1, 2 (sub-modules A on a worker thread, B and the next
+    minibatch draw on the training's own; the same operations, so the same numbers), or 0 (default): 2
+    where the process may use at least 2 x ``threads`` cores, else 1. ICM trains on one."""
     env_compile: Literal["on", "off", "auto"] = "on"
     """torch.compile the env's step core: 'on' (several times faster steps at small N, after a one-off
     compile at the start; docs/performance.md), 'off', or 'auto' (the env's rule: on from 256 copies)."""

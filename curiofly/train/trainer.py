@@ -134,9 +134,22 @@ def curiosity_factory(cfg: TrainConfig) -> CuriosityFactory | None:
         return make_curiosity(
             kind,  # type: ignore[arg-type]  # 'icm' | 'hcm'
             config, env.obs_dim, env.act_dim, env.num_envs, env.device, cfg.seed, cfg.task.action_repeat,
+            train_threads=curiosity_threads(cfg),
         )  # fmt: skip
 
     return factory
+
+
+def _cores() -> int:
+    """Cores this process may run on."""
+    return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1
+
+
+def curiosity_threads(cfg: TrainConfig) -> int:
+    """``cfg.curiosity_threads``, with 0 ('auto') resolved as its doc says."""
+    if cfg.curiosity_threads:
+        return cfg.curiosity_threads
+    return 2 if cfg.threads and _cores() >= 2 * cfg.threads else 1
 
 
 def update_threads(
@@ -147,8 +160,7 @@ def update_threads(
         return cfg.update_threads
     if split_update_blocker(ppo, device) or (curiosity is not None and curiosity.trains_on_a_thread):
         return 1
-    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1
-    return 2 if cfg.threads and cores >= 2 * cfg.threads else 1
+    return 2 if cfg.threads and _cores() >= 2 * cfg.threads else 1
 
 
 class Trainer:

@@ -284,3 +284,19 @@ def test_factory_wraps_hcm_for_the_background_modes_only() -> None:
         assert isinstance(module.inner, HCM) and module.lookahead == module.inner.lookahead
     with pytest.raises(ValueError, match="mode"):
         BackgroundTraining(hcm(), "off")  # type: ignore[arg-type]
+
+
+@pytest.mark.parametrize("mode", ["exact", "overlap"])
+def test_the_loop_core_is_lent_to_the_training_only_while_the_loop_waits(mode: str, monkeypatch) -> None:
+    inner = hcm()
+    calls: list[bool] = []
+    monkeypatch.setattr(inner, "lend_caller_core", calls.append)
+    wrapped = BackgroundTraining(inner, mode)  # type: ignore[arg-type]
+    assert calls == [False]
+    block = make_block(30, 2, seed=7)
+    wrapped.intrinsic_reward(block)
+    wrapped.observe(block)
+    wrapped.update(0)  # starts a training: the loop computes on
+    assert calls == [False]
+    wrapped.wait()  # the loop waits: lent for the wait only
+    assert calls == [False, True, False]

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import io
 import math
+import threading
 
 import pytest
 import torch
@@ -246,3 +247,52 @@ def test_alpha_zero_is_the_two_head_control() -> None:
     hcm.observe(block)
     assert hcm.update(0)["trained"] == 1.0
     assert torch.count_nonzero(r_int) == 0
+
+
+def _trained_twice(train_threads: int, lent: bool = True) -> tuple[HCM, list[dict[str, float]]]:
+    """An HCM trained twice on the same blocks, with a clip that bites (each kind clipped on its own)."""
+    cfg = HCMConfig(**{**SMALL, "train_every": 1, "compute_dtype": "bfloat16"}, grad_clip=1e-2)
+    hcm = HCM(cfg, obs_dim=38, act_dim=4, num_envs=2, device="cpu", seed=4, train_threads=train_threads)
+    hcm.lend_caller_core(lent)
+    logs = []
+    for k in range(2):
+        hcm.observe(make_block(30, 2, seed=50 + k))
+        logs.append({key: v for key, v in hcm.update(k).items() if key.startswith("train_")})
+    return hcm, logs
+
+
+@pytest.mark.parametrize("lent", [True, False])
+def test_training_on_two_threads_gives_the_numbers_of_one(lent: bool) -> None:
+    """A on a worker thread and B on the caller's (``lent``), or both on the caller's (not lent): the
+    same operations, so the same weights, Adam state and losses, bit for bit."""
+    one, logs_one = _trained_twice(1)
+    two, logs_two = _trained_twice(2, lent)
+    assert logs_one == logs_two and all(math.isfinite(v) for log in logs_one for v in log.values())
+    for name, p in one.nets.state_dict().items():
+        assert torch.equal(p, two.nets.state_dict()[name]), name
+    state_one, state_two = one.optimiser.state_dict()["state"], two.optimiser.state_dict()["state"]
+    for i, s in state_one.items():
+        assert torch.equal(s["exp_avg_sq"], state_two[i]["exp_avg_sq"]), i
+    assert torch.equal(one.generator.get_state(), two.generator.get_state())  # the same draws, in order
+
+
+def test_two_threads_split_the_steps_only_while_the_caller_core_is_lent(monkeypatch) -> None:
+    hcm = HCM(HCMConfig(**SMALL), obs_dim=38, act_dim=4, num_envs=2, device="cpu", seed=0, train_threads=2)
+    hcm.observe(make_block(30, 2))
+    threads: list[str] = []
+    step = hcm._kind_step
+
+    def recording(kind, *args):
+        threads.append(f"{kind}:{threading.current_thread().name}")
+        return step(kind, *args)
+
+    monkeypatch.setattr(hcm, "_kind_step", recording)
+    hcm.update(0)  # lent by default: a module trained on the caller's thread ('off')
+    here = threading.current_thread().name
+    assert sorted(set(threads)) == sorted({f"a:{hcm._kind_worker._thread_name_prefix}_0", f"b:{here}"})
+    threads.clear()
+    hcm.lend_caller_core(False)
+    hcm.update(2)
+    assert set(threads) == {f"a:{here}", f"b:{here}"}
+    with pytest.raises(ValueError, match="train_threads"):
+        HCM(HCMConfig(**SMALL), obs_dim=38, act_dim=4, num_envs=2, device="cpu", seed=0, train_threads=3)

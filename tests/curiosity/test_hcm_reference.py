@@ -145,33 +145,34 @@ def test_training_loss_weights_inverse_by_one_minus_beta_and_forward_by_beta(mon
     b = block(seed=2)
     hcm.observe(b)
     params = [p for p in hcm.nets.parameters() if p.requires_grad]
-    original = hcm.nets.losses
+    original = {"a": hcm.nets.losses_a, "b": hcm.nets.losses_b}  # what the module trains on, kind by kind
     reference: list[torch.Tensor] = []
 
-    def losses(back, fwd, offset):
-        la, lb = original(back, fwd, offset)  # what the module trains on
-        ra, rb = original(back, fwd, offset)  # the same, on a graph of its own
-        per_member = ((1 - beta) * ra.inverse + beta * ra.forward).mean(-1) + (
-            (1 - beta) * rb.inverse + beta * rb.forward
-        ).mean(-1)  # (K,): member k of A and of B
-        reference.append(per_member.sum())
-        return la, lb
+    def losses_of(kind):
+        def losses(*args):
+            trained = original[kind](*args)
+            again = original[kind](*args)  # the same, on a graph of its own
+            reference.append(((1 - beta) * again.inverse + beta * again.forward).mean(-1).sum())
+            return trained
+
+        return losses
 
     checked: list[int] = []
     step = hcm.optimiser.step
 
     def check_then_step(*args, **kwargs):  # before the step changes the parameters
-        expected = torch.autograd.grad(reference[-1], params, allow_unused=True)
+        expected = torch.autograd.grad(sum(reference[-2:]), params, allow_unused=True)  # A's + B's
         for p, want in zip(params, expected, strict=True):
             got = torch.zeros_like(p) if p.grad is None else p.grad
             torch.testing.assert_close(got, torch.zeros_like(p) if want is None else want)
         checked.append(len(params))
         return step(*args, **kwargs)
 
-    monkeypatch.setattr(hcm.nets, "losses", losses)
+    monkeypatch.setattr(hcm.nets, "losses_a", losses_of("a"))
+    monkeypatch.setattr(hcm.nets, "losses_b", losses_of("b"))
     monkeypatch.setattr(hcm.optimiser, "step", check_then_step)
     assert hcm.update(0)["trained"] == 1.0
-    assert len(reference) == 1 and checked == [len(params)] and len(params) > 0
+    assert len(reference) == 2 and checked == [len(params)] and len(params) > 0
 
 
 def test_training_uses_the_configured_batch_size_learning_rate_and_per_network_clip(monkeypatch) -> None:
@@ -181,11 +182,11 @@ def test_training_uses_the_configured_batch_size_learning_rate_and_per_network_c
     hcm = HCM(cfg, 38, 4, N, "cpu", seed=0)
     hcm.observe(block(seed=3))
     shapes: list[tuple[int, ...]] = []
-    original = hcm.nets.losses
+    original = hcm.nets.losses_a
 
-    def losses(back, fwd, offset):
+    def losses_a(back, fwd):
         shapes.append(tuple(back.shape))
-        return original(back, fwd, offset)
+        return original(back, fwd)
 
     norms: list[torch.Tensor] = []
     step = hcm.optimiser.step
@@ -196,7 +197,7 @@ def test_training_uses_the_configured_batch_size_learning_rate_and_per_network_c
             norms.append(squares.sqrt())  # (K,) one norm per network of the kind
         return step(*args, **kwargs)
 
-    monkeypatch.setattr(hcm.nets, "losses", losses)
+    monkeypatch.setattr(hcm.nets, "losses_a", losses_a)
     monkeypatch.setattr(hcm.optimiser, "step", check_then_step)
     hcm.update(0)
     assert shapes == [(2, 12, n, 14)] * 2  # (K, batch_size, n, D + 2), train_steps times

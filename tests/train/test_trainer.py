@@ -7,7 +7,7 @@ import torch
 
 from curiofly.curiosity.base import CuriosityBlock, CuriosityModule
 from curiofly.train.config import OutputConfig, PPOConfig, TrainConfig
-from curiofly.train.trainer import Trainer
+from curiofly.train.trainer import Trainer, build_env
 from tests.train.configs import make_config
 
 
@@ -195,6 +195,31 @@ def test_training_envs_take_the_larger_pool_and_evaluation_the_envs_default():
     cfg = tiny_config(task="l2fc", num_envs=2, steps_per_env=8)
     assert Trainer(cfg).env.pool_size == TRAINING_POOL_SIZE > DEFAULT_POOL_SIZE
     assert build_eval_env(cfg, 2, seed=5).pool_size == DEFAULT_POOL_SIZE
+
+
+def test_curiosity_threads_auto_takes_two_where_two_x_threads_cores_are_free(monkeypatch):
+    """curiosity_threads 0 ('auto'): 2 where 2 x threads cores are the process's, else 1; an explicit
+    value as given; the HCM the run builds trains on that many; out of range is refused by name."""
+    import os
+
+    from curiofly.curiosity import HCMConfig
+    from curiofly.train.trainer import curiosity_factory, curiosity_threads
+
+    monkeypatch.setattr(os, "sched_getaffinity", lambda pid: {0, 1}, raising=False)
+    assert curiosity_threads(tiny_config()) == 2
+    assert curiosity_threads(tiny_config(threads=2)) == 1
+    assert curiosity_threads(tiny_config(threads=0)) == 1
+    assert curiosity_threads(tiny_config(curiosity_threads=1)) == 1
+    monkeypatch.setattr(os, "sched_getaffinity", lambda pid: {0}, raising=False)
+    assert curiosity_threads(tiny_config()) == 1
+    assert curiosity_threads(tiny_config(curiosity_threads=2)) == 2
+    cfg = tiny_config(curiosity=HCMConfig(segment_length=4, background_training="off"), curiosity_threads=2)
+    factory = curiosity_factory(cfg)
+    assert factory is not None
+    env = build_env(cfg)
+    assert factory(env).train_threads == 2
+    with pytest.raises(ValueError, match="curiosity_threads"):
+        tiny_config(curiosity_threads=3)
 
 
 def test_update_threads_auto_takes_the_second_core_only_where_it_is_free(fake_env_cls, monkeypatch):
