@@ -329,6 +329,14 @@ MUTATIONS: tuple[Mutation, ...] = (
         (T_HCM_REF,),
     ),
     Mutation(
+        "hcm-kind-b-encodes-with-a",
+        "curiofly/curiosity/hcm_nets.py",
+        "conv = self._conv(back, self._encoder_b(back.shape[-1]))",
+        "conv = self._conv(back, self._encoder_a(back.shape[-1]))",
+        "B's losses on their own (the training's) encode ζ_back with A's encoder",
+        ("tests/curiosity/test_hcm_networks.py",),
+    ),
+    Mutation(
         "hcm-split-clips-by-the-other-kind",
         HCM,
         'future = self._kind_worker.submit(self._kind_step, "a", back, fwd, params["a"])',

@@ -178,8 +178,8 @@ class HCMNetworks(nn.Module):
 
         Returns:
             (losses of A, losses of B), each (K, B). ζ_back meets A's and B's encoders in one matmul
-            here; `losses_a` and `losses_b` compute the same numbers kind by kind, with nothing shared, so
-            that two threads may run them (HCM's ``train_threads``).
+            here; `losses_a` and `losses_b` compute the same losses (up to float32 rounding) kind by kind,
+            with nothing shared, so that two threads may run them (HCM's ``train_threads``).
         """
         with torch.autocast(back.device.type, enabled=False):  # raw positions: float32
             enc_a, enc_b = self._encoder_a(back.shape[-1]), self._encoder_b(back.shape[-1])

@@ -85,6 +85,32 @@ def test_ensemble_equals_independent_networks(members: int, offset_kind: str) ->
             torch.testing.assert_close(got[k].double(), ref, rtol=1e-4, atol=1e-5)
 
 
+@pytest.mark.parametrize("offset_kind", ["paper", "code"])
+def test_kind_by_kind_losses_equal_the_joint_ones_and_their_gradients(offset_kind: str) -> None:
+    """losses_a / losses_b (what the training computes, one kind per thread) against losses (ζ_back's
+    two encoders in one matmul): the same losses, and the same gradients for every parameter."""
+    n, members = 8, 3
+    offset = n if offset_kind == "paper" else n // 2
+    nets = HCMNetworks(members, n, D, C, H, generator=torch.Generator().manual_seed(11))
+    windows = _windows((members, N_SEG), n, seed=12)
+    back, fwd = windows[..., :n, :], windows[..., n:, :].contiguous()
+    params = list(nets.parameters())
+
+    def gradients(losses) -> list[torch.Tensor]:
+        total = sum(x.inverse.sum() + 0.5 * x.forward.sum() for x in losses)
+        return torch.autograd.grad(total, params, allow_unused=True)
+
+    joint = nets.losses(back, fwd, offset)
+    split = (nets.losses_a(back, fwd), nets.losses_b(back, fwd, offset))
+    for got, want in zip(split, joint, strict=True):
+        torch.testing.assert_close(got.inverse, want.inverse)
+        torch.testing.assert_close(got.forward, want.forward)
+    for got, want in zip(gradients(split), gradients(joint), strict=True):
+        assert (got is None) == (want is None)
+        if got is not None:
+            torch.testing.assert_close(got, want, rtol=1e-4, atol=1e-6)
+
+
 def test_single_member_equals_its_slot_in_a_larger_ensemble() -> None:
     """K = 1 with member 2's weights gives member 2's losses: members do not interact."""
     n = 6
