@@ -275,9 +275,9 @@ MUTATIONS: tuple[Mutation, ...] = (
     Mutation(
         "hcm-beta-swapped-in-training",
         HCM,
-        "loss_a = ((1.0 - cfg.beta) * la.inverse + cfg.beta * la.forward).mean(1).sum()",
-        "loss_a = (cfg.beta * la.inverse + (1.0 - cfg.beta) * la.forward).mean(1).sum()",
-        "sub-module A trains on beta L_I + (1 - beta) L_F",
+        "return ((1.0 - beta) * losses.inverse + beta * losses.forward).mean(1).sum()",
+        "return (beta * losses.inverse + (1.0 - beta) * losses.forward).mean(1).sum()",
+        "the sub-modules train on beta L_I + (1 - beta) L_F",
         (T_HCM_REF,),
     ),
     Mutation(
