@@ -368,14 +368,15 @@ class HCM(ScheduledModule):
             back, fwd = batch
             more = step + 1 < cfg.train_steps
             self.optimiser.zero_grad(set_to_none=True)
-            if self._kind_worker is None or not self._core_lent.is_set():
+            # Split: A (the larger) on the worker while B and the next draw run here; the same operations.
+            worker = self._kind_worker if self._core_lent.is_set() else None
+            if worker is not None:
+                future = worker.submit(self._kind_step, "a", back, fwd, params["a"])
+            else:
                 step_a = self._kind_step("a", back, fwd, params["a"])
-                step_b = self._kind_step("b", back, fwd, params["b"])
-                batch = self._minibatch() if more else None
-            else:  # A (the larger) on the worker; B and the next draw here: the same operations
-                future = self._kind_worker.submit(self._kind_step, "a", back, fwd, params["a"])
-                step_b = self._kind_step("b", back, fwd, params["b"])
-                batch = self._minibatch() if more else None  # the draws do not depend on the weights
+            step_b = self._kind_step("b", back, fwd, params["b"])
+            batch = self._minibatch() if more else None  # the draws do not depend on the weights
+            if worker is not None:
                 step_a = future.result()
             self.optimiser.step()
             sums += torch.cat([step_a, step_b])

@@ -184,20 +184,22 @@ class HCMNetworks(nn.Module):
         with torch.autocast(back.device.type, enabled=False):  # raw positions: float32
             enc_a, enc_b = self._encoder_a(back.shape[-1]), self._encoder_b(back.shape[-1])
             conv_a, conv_b = self._conv(back, torch.cat([enc_a, enc_b], 2)).split(self.channels, -1)
-        return self._losses_a(conv_a, enc_a, back, fwd), self._losses_b(conv_b, back, fwd, reward_offset)
+        wp = self._waypoints(back, fwd)
+        loss_a = self._losses_a(conv_a, enc_a, back, fwd, wp)
+        return loss_a, self._losses_b(conv_b, back, fwd, reward_offset, wp)
 
     def losses_a(self, back: Tensor, fwd: Tensor) -> SubmoduleLosses:
         """A's (state-action-state) losses alone; arguments as `losses`."""
         with torch.autocast(back.device.type, enabled=False):
             enc = self._encoder_a(back.shape[-1])
             conv = self._conv(back, enc)
-        return self._losses_a(conv, enc, back, fwd)
+        return self._losses_a(conv, enc, back, fwd, self._waypoints(back, fwd))
 
     def losses_b(self, back: Tensor, fwd: Tensor, reward_offset: int) -> SubmoduleLosses:
         """B's (state-action-reward) losses alone; arguments as `losses`."""
         with torch.autocast(back.device.type, enabled=False):
             conv = self._conv(back, self._encoder_b(back.shape[-1]))
-        return self._losses_b(conv, back, fwd, reward_offset)
+        return self._losses_b(conv, back, fwd, reward_offset, self._waypoints(back, fwd))
 
     def _encoder_a(self, width: int) -> Tensor:
         return self._pair_weight(self.encoder_a.linear.weight, self.encoder_a.linear.bias, width)
@@ -218,10 +220,11 @@ class HCMNetworks(nn.Module):
         features = torch.relu(conv.to(dtype, memory_format=torch.contiguous_format))
         return features.view(self.members, -1, self.features)
 
-    def _losses_a(self, conv_back: Tensor, enc: Tensor, back: Tensor, fwd: Tensor) -> SubmoduleLosses:
-        """A's losses from ζ_back's convolution (K, B, n/2, C) and A's encoder as pair weights."""
+    def _losses_a(
+        self, conv_back: Tensor, enc: Tensor, back: Tensor, fwd: Tensor, wp: Tensor
+    ) -> SubmoduleLosses:
+        """A's losses from ζ_back's convolution (K, B, n/2, C), A's encoder as pair weights and F_WP."""
         k, d = self.members, self.state_dim
-        wp = self._waypoints(back, fwd)
         with torch.autocast(back.device.type, enabled=False):  # raw positions: float32
             dec_t = self.decoder_a.weight.view(k, self.channels, 2, d).permute(0, 2, 3, 1)  # W_aᵀ by tap
             dec_t = self._pair_weight(dec_t.reshape(k, 2 * d, self.channels), None, fwd.shape[-1])
@@ -234,10 +237,11 @@ class HCMNetworks(nn.Module):
             recon = self._reconstruction_a(phi_hat, xw, fwd[..., :d])
         return SubmoduleLosses(_half_mse(wp_hat, wp), _half_mse(phi_hat, phi_fwd) + recon)
 
-    def _losses_b(self, conv_back: Tensor, back: Tensor, fwd: Tensor, reward_offset: int) -> SubmoduleLosses:
-        """B's losses from ζ_back's convolution (K, B, n/2, C)."""
+    def _losses_b(
+        self, conv_back: Tensor, back: Tensor, fwd: Tensor, reward_offset: int, wp: Tensor
+    ) -> SubmoduleLosses:
+        """B's losses from ζ_back's convolution (K, B, n/2, C) and F_WP."""
         k, n, d = self.members, self.n, self.state_dim
-        wp = self._waypoints(back, fwd)
         reward = torch.cat([back[..., reward_offset:, d], fwd[..., :reward_offset, d]], -1).float()
         phi_back = self._features(conv_back)
         phi_reward = torch.relu(self.reward_encoder_b(reward.expand(k, back.shape[1], n).contiguous()))

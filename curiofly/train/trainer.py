@@ -140,16 +140,17 @@ def curiosity_factory(cfg: TrainConfig) -> CuriosityFactory | None:
     return factory
 
 
-def _cores() -> int:
-    """Cores this process may run on."""
-    return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1
+def _second_thread_fits(cfg: TrainConfig) -> bool:
+    """The process may use at least 2 x ``cfg.threads`` cores (the auto rule of the thread settings)."""
+    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1
+    return bool(cfg.threads) and cores >= 2 * cfg.threads
 
 
 def curiosity_threads(cfg: TrainConfig) -> int:
     """``cfg.curiosity_threads``, with 0 ('auto') resolved as its doc says."""
     if cfg.curiosity_threads:
         return cfg.curiosity_threads
-    return 2 if cfg.threads and _cores() >= 2 * cfg.threads else 1
+    return 2 if _second_thread_fits(cfg) else 1
 
 
 def update_threads(
@@ -160,7 +161,7 @@ def update_threads(
         return cfg.update_threads
     if split_update_blocker(ppo, device) or (curiosity is not None and curiosity.trains_on_a_thread):
         return 1
-    return 2 if cfg.threads and _cores() >= 2 * cfg.threads else 1
+    return 2 if _second_thread_fits(cfg) else 1
 
 
 class Trainer:

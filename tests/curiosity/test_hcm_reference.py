@@ -182,10 +182,12 @@ def test_training_uses_the_configured_batch_size_learning_rate_and_per_network_c
     hcm = HCM(cfg, 38, 4, N, "cpu", seed=0)
     hcm.observe(block(seed=3))
     shapes: list[tuple[int, ...]] = []
+    batches: list[torch.Tensor] = []
     original = hcm.nets.losses_a
 
     def losses_a(back, fwd):
         shapes.append(tuple(back.shape))
+        batches.append(back.clone())
         return original(back, fwd)
 
     norms: list[torch.Tensor] = []
@@ -201,5 +203,6 @@ def test_training_uses_the_configured_batch_size_learning_rate_and_per_network_c
     monkeypatch.setattr(hcm.optimiser, "step", check_then_step)
     hcm.update(0)
     assert shapes == [(2, 12, n, 14)] * 2  # (K, batch_size, n, D + 2), train_steps times
+    assert not torch.equal(batches[0], batches[1])  # a fresh minibatch at every step
     assert all(g["lr"] == 3e-3 for g in hcm.optimiser.param_groups)
     assert len(norms) == 4 and all(((x > 0) & (x <= 1e-3 * (1 + 1e-4))).all() for x in norms)
