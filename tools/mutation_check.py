@@ -345,7 +345,7 @@ MUTATIONS: tuple[Mutation, ...] = (
         (T_HCM,),
     ),
     Mutation(
-        "hcm-split-reuses-the-minibatch",
+        "hcm-training-reuses-the-minibatch",
         HCM,
         "batch = self._minibatch() if more else None  # the draws do not depend on the weights",
         "batch = batch if more else None",
