@@ -91,6 +91,10 @@ def c_sources(policy: DeployablePolicy, source: PolicySource, stem: str = DEFAUL
         raise ValueError(
             "the C export does not implement --net.collision-path turning; export it as ONNX or TorchScript"
         )
+    if policy.features.range_rays:
+        raise ValueError(
+            "the C export does not implement --net.range-features; export it as ONNX or TorchScript"
+        )
     libm = "tanhf and sqrtf" if goal_frame or collision else "tanhf"
     appended = [name for on, name in ((goal_frame, "goal-frame"), (collision, "collision-course")) if on]
     input_is = "the observation" + (f", then its {' and '.join(appended)} features" if appended else "")

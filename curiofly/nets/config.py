@@ -60,6 +60,13 @@ class NetConfig:
     of closest approach if the vehicle held its present XY velocity (`curiofly.nets.obs_features`) -- after
     the goal-frame features when both are on. No new information (False, default: the paper's input)."""
 
+    range_features: int = ranged(0, "[0, 360]")
+    """Append this many range features computed from the observation -- the proximity of the nearest
+    obstacle along each of as many rays from the vehicle, evenly spaced in the goal frame
+    (`curiofly.nets.obs_features`) -- after the other features. They do not depend on the order the
+    obstacles are listed in. No new information; not in the C export. 0 (default): none, the paper's
+    input."""
+
     collision_path: Literal["straight", "turning"] = "straight"
     """The path the collision-course features predict. 'straight' (default): the present XY velocity held.
     'turning': the present speed held while the velocity turns at its present rate (the XY acceleration

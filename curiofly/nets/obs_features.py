@@ -1,5 +1,5 @@
-"""The networks' input features: the obstacles nearest first, the goal-frame features and the
-collision-course features.
+"""The networks' input features: the obstacles nearest first, the goal-frame features, the
+collision-course features and the range features.
 
 Both are learner choices computed from the task's observation (off by default), so they add no
 information; the trainer, evaluation, the model folder and the exports all apply them to the raw
@@ -43,6 +43,16 @@ speed held while the velocity turns at its present rate Omega = (v x a)_z / |v|^
 acceleration in the goal frame, R (dv_body / dt + omega x v_body) from the observation's velocity change
 (6-8, over one 0.01 s control step), angular velocity (18-20) and rotation block. The path is sampled
 every `TURNING_STEP` s up to the horizon and the closest sample gives (miss, time).
+
+**Range features** (`NetConfig.range_features`, the number of rays R). The three obstacle slots are
+listed per slot, so what a network learns about one slot does not serve the others (the shuffle and the
+nearest-first order only permute them). A range finder's view is the same whatever order the obstacles
+come in: R rays from the vehicle's XY position, evenly spaced in the goal frame (ray 0 towards the goal,
+counter-clockwise), each giving the distance d to the first collision circle it meets (the task's hit
+distance `RANGE_HIT_RADIUS` around an obstacle's centre, SPEC §3), capped at `RANGE_MAX`, as the
+proximity 1 - d / `RANGE_MAX` in [0, 1] (0: nothing within reach on that ray, 1: touching). The frame's
+direction swings at the goal, so within `RANGE_FADE_RADIUS` of it the proximities fade linearly to 0,
+continuous there (no obstacle stands within 1 m of the goal). Again no new information.
 """
 
 from __future__ import annotations
@@ -61,9 +71,13 @@ __all__ = [
     "GOAL_FRAME_DIM",
     "GOAL_FRAME_MIN_RADIUS",
     "ObservationFeatures",
+    "RANGE_FADE_RADIUS",
+    "RANGE_HIT_RADIUS",
+    "RANGE_MAX",
     "collision_features",
     "goal_frame_features",
     "obstacles_nearest_first",
+    "range_features",
     "turn_rate",
 ]
 
@@ -87,6 +101,12 @@ TURNING_MIN_SPEED_SQ = 0.04
 GOAL_FRAME_MIN_RADIUS = 0.5
 """m: inside this XY distance from the goal the goal frame's axes shrink instead of swinging (the
 observation's heading is frozen within 0.5 m of the goal for the same reason, SPEC §3)."""
+RANGE_MAX = 4.0
+"""m: the range features' reach; a ray that meets no collision circle within it reads proximity 0."""
+RANGE_HIT_RADIUS = 0.65
+"""m: the collision circle the rays meet, SPEC §3's obstacle hit distance (0.25 m cylinder + 0.40 m)."""
+RANGE_FADE_RADIUS = 1.0
+"""m: within this XY distance from the goal the range features fade linearly to 0 (module docstring)."""
 
 
 def _check_width(obs: Tensor, what: str) -> None:
@@ -212,11 +232,48 @@ def _turning_collision_features(obs: Tensor, offsets: Tensor, vel: Tensor) -> Te
     return torch.stack((closest.sqrt(), t[at]), dim=-1).flatten(-2)
 
 
+def range_features(obs: Tensor, rays: int) -> Tensor:
+    """Raw observations (..., 38) -> the proximities (..., ``rays``) of the range features (module
+    docstring).
+
+    >>> obs = torch.zeros(38)
+    >>> obs[0] = 5.0                            # at x = 5 m: the goal lies along -x
+    >>> obs[28:31] = torch.tensor([-2.0, 0.0, 2.0])  # obstacle 0 2 m ahead: its circle 1.35 m away
+    >>> obs[31:34] = torch.tensor([0.0, -3.0, 3.0])  # obstacle 1 3 m to the left (ray 1 of 4)
+    >>> obs[34:37] = torch.tensor([9.0, 0.0, 9.0])   # obstacle 2 out of reach
+    >>> [round(v, 4) for v in range_features(obs, 4).tolist()]
+    [0.6625, 0.4125, 0.0, 0.0]
+    """
+    _check_width(obs, "range_features")
+    if rays < 1:
+        raise ValueError(f"range_features needs at least 1 ray, got {rays}")
+    p = obs[..., 0:2]  # (..., 2) world XY
+    radius = p.norm(dim=-1, keepdim=True)  # (..., 1)
+    ux, uy = (-p / radius.clamp_min(1e-6)).unbind(-1)  # (...,) the unit vector to the goal
+    obstacles = obs[..., OBS_INDEX["obstacles"]].unflatten(-1, (MAX_OBSTACLES, 3))  # (..., M, 3)
+    dx, dy = obstacles[..., 0], obstacles[..., 1]  # (..., M) world-frame offsets
+    along = (dx * ux.unsqueeze(-1) + dy * uy.unsqueeze(-1)).unsqueeze(-1)  # (..., M, 1)
+    across = (dy * ux.unsqueeze(-1) - dx * uy.unsqueeze(-1)).unsqueeze(-1)
+    angle = torch.arange(rays, dtype=obs.dtype, device=obs.device) * (2.0 * torch.pi / rays)  # (R,)
+    t = along * torch.cos(angle) + across * torch.sin(angle)  # (..., M, R): the centre's projection
+    centre_sq = along.square() + across.square()  # (..., M, 1)
+    miss_sq = centre_sq - t.square()  # the ray's squared miss distance from the centre
+    reach_sq = RANGE_HIT_RADIUS**2
+    inside = centre_sq < reach_sq  # (a crash: every ray touches)
+    hit = (miss_sq < reach_sq) & (t > 0.0)
+    entry = t - (reach_sq - miss_sq).clamp_min(0.0).sqrt()  # where the ray enters the circle
+    dist = torch.where(hit, entry, torch.full_like(entry, RANGE_MAX))
+    dist = torch.where(inside, torch.zeros_like(entry), dist).clamp(0.0, RANGE_MAX).amin(-2)  # (..., R)
+    fade = (radius / RANGE_FADE_RADIUS).clamp_max(1.0)  # (..., 1)
+    return (1.0 - dist / RANGE_MAX) * fade
+
+
 class ObservationFeatures(nn.Module):
     """The networks' input before normalisation: the raw observation, its obstacles sorted nearest
     first when ``nearest_first`` is set (`NetConfig.obstacle_order`), with its goal-frame features
-    appended when ``goal_frame`` is set (`NetConfig.goal_frame_features`) and then its collision-course
-    features when ``collision`` is set (`NetConfig.collision_features`); no parameters.
+    appended when ``goal_frame`` is set (`NetConfig.goal_frame_features`), then its collision-course
+    features when ``collision`` is set (`NetConfig.collision_features`) and then ``range_rays`` range
+    features (`NetConfig.range_features`); no parameters.
 
     >>> ObservationFeatures(goal_frame=True)(torch.zeros(4, 38)).shape
     torch.Size([4, 47])
@@ -225,9 +282,17 @@ class ObservationFeatures(nn.Module):
     """
 
     def __init__(
-        self, goal_frame: bool, nearest_first: bool = False, collision: bool = False, turning: bool = False
+        self,
+        goal_frame: bool,
+        nearest_first: bool = False,
+        collision: bool = False,
+        turning: bool = False,
+        range_rays: int = 0,
     ) -> None:
         super().__init__()
+        if range_rays < 0:
+            raise ValueError(f"ObservationFeatures.range_rays must be >= 0, got {range_rays}")
+        self.range_rays = int(range_rays)
         self.goal_frame = bool(goal_frame)
         self.nearest_first = bool(nearest_first)
         self.collision = bool(collision)
@@ -237,12 +302,14 @@ class ObservationFeatures(nn.Module):
     def of(cls, net: NetConfig) -> ObservationFeatures:
         """The features a network config asks for."""
         turning = net.collision_path == "turning"
-        return cls(net.goal_frame_features, net.obstacle_order == "nearest", net.collision_features, turning)
+        nearest = net.obstacle_order == "nearest"
+        return cls(net.goal_frame_features, nearest, net.collision_features, turning, net.range_features)
 
     @property
     def extra_dim(self) -> int:
         """Entries appended to the observation (0 without features)."""
-        return (GOAL_FRAME_DIM if self.goal_frame else 0) + (COLLISION_DIM if self.collision else 0)
+        frame = GOAL_FRAME_DIM if self.goal_frame else 0
+        return frame + (COLLISION_DIM if self.collision else 0) + self.range_rays
 
     def input_dim(self, obs_dim: int) -> int:
         """Length of the networks' input for an observation of ``obs_dim`` entries."""
@@ -250,6 +317,7 @@ class ObservationFeatures(nn.Module):
             (self.goal_frame, "goal_frame_features"),
             (self.nearest_first, "obstacle_order"),
             (self.collision, "collision_features"),
+            (self.range_rays > 0, "range_features"),
         ):
             if on and obs_dim != OBS_DIM:
                 raise ValueError(
@@ -262,9 +330,13 @@ class ObservationFeatures(nn.Module):
         """Raw obs (..., O) -> the networks' raw input (..., `input_dim(O)`)."""
         if self.nearest_first:
             obs = obstacles_nearest_first(obs)
-        if not (self.goal_frame or self.collision):
+        if not (self.goal_frame or self.collision or self.range_rays):
             return obs
-        frame = goal_frame_features(obs)
-        parts = [obs] + [frame] * self.goal_frame
-        parts += [collision_features(obs, frame, self.turning)] * self.collision
+        parts = [obs]
+        if self.goal_frame or self.collision:
+            frame = goal_frame_features(obs)
+            parts += [frame] * self.goal_frame
+            parts += [collision_features(obs, frame, self.turning)] * self.collision
+        if self.range_rays:
+            parts.append(range_features(obs, self.range_rays))
         return torch.cat(parts, dim=-1)

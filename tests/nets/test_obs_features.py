@@ -2,7 +2,9 @@
 env's true state, invariant under a rotation of the whole scene about the goal, continuous at the goal,
 and wired into training. Obstacles nearest first: a stable sort of the slots, and an input that no longer
 depends on the order the task lists its obstacles in. Collision-course features: the closest approach
-of a straight flight, against a brute-force search from the env's true state."""
+of a straight flight, against a brute-force search from the env's true state. Range features: rays
+marched in the world against the obstacles' circles, blind to the obstacles' order, invariant under a
+rotation about the goal, fading to zero at it."""
 
 from __future__ import annotations
 
@@ -18,10 +20,14 @@ from curiofly.nets.obs_features import (
     COLLISION_HORIZON,
     GOAL_FRAME_DIM,
     GOAL_FRAME_MIN_RADIUS,
+    RANGE_FADE_RADIUS,
+    RANGE_HIT_RADIUS,
+    RANGE_MAX,
     ObservationFeatures,
     collision_features,
     goal_frame_features,
     obstacles_nearest_first,
+    range_features,
 )
 
 
@@ -117,6 +123,7 @@ def test_module_appends_or_passes_through() -> None:
         (["--net.goal-frame-features"], OBS_DIM + GOAL_FRAME_DIM),
         (["--net.obstacle-order", "nearest"], OBS_DIM),
         (["--net.collision-features", "--net.goal-frame-features"], OBS_DIM + GOAL_FRAME_DIM + COLLISION_DIM),
+        (["--net.collision-features", "--net.range-features", "8"], OBS_DIM + COLLISION_DIM + 8),
     ],
 )
 def test_training_and_evaluation_see_the_features(tmp_path, flags: list[str], width: int) -> None:
@@ -267,3 +274,78 @@ def test_the_turning_path_is_a_setting_of_the_collision_features() -> None:
         NetConfig(collision_path="turning")
     with pytest.raises(ValueError, match="collision_path must be"):
         NetConfig(collision_features=True, collision_path="curved")  # type: ignore[arg-type]
+
+
+def _rays_marched(obs: torch.Tensor, rays: int, step: float = 1e-3) -> torch.Tensor:
+    """The first distance (m, capped at the reach) at which each ray's point comes within the hit
+    radius of an obstacle centre, marched in ``step`` along world-frame directions at the bearing to
+    the goal plus k 2 pi / rays: (N, rays)."""
+    pos = obs[:, 0:2]
+    bearing = torch.atan2(-pos[:, 1], -pos[:, 0])  # (N,)
+    centres = pos.unsqueeze(1) + obs[:, 28:37].unflatten(1, (3, 3))[..., :2]  # (N, 3, 2) world
+    s = torch.arange(0.0, RANGE_MAX + step / 2, step, dtype=obs.dtype)  # (S,)
+    out = torch.full((obs.shape[0], rays), RANGE_MAX, dtype=obs.dtype)
+    for k in range(rays):
+        a = bearing + 2 * math.pi * k / rays
+        d = torch.stack((torch.cos(a), torch.sin(a)), dim=-1)  # (N, 2)
+        points = pos[:, None, :] + s[None, :, None] * d[:, None, :]  # (N, S, 2)
+        near = (points[:, :, None, :] - centres[:, None]).norm(dim=-1).amin(-1) < RANGE_HIT_RADIUS
+        first = torch.where(near.any(1), near.float().argmax(1), s.numel() - 1)
+        out[:, k] = torch.where(near.any(1), s[first], torch.full_like(out[:, k], RANGE_MAX))
+    return out
+
+
+def test_range_features_are_the_distances_the_rays_reach() -> None:
+    """On flown L2FC observations: each proximity is 1 - d / reach, with d where a ray marched in
+    1 mm steps from the vehicle first enters an obstacle's hit circle (the task's 0.65 m)."""
+    obs, _ = _flown_l2fc(steps=60, n=64)
+    obs = obs[obs[:, 0:2].norm(dim=-1) > RANGE_FADE_RADIUS]  # outside the fade
+    rays = 12
+    got = range_features(obs, rays)
+    expected = 1.0 - _rays_marched(obs, rays) / RANGE_MAX
+    torch.testing.assert_close(got, expected, atol=1.5e-3 / RANGE_MAX, rtol=0)
+    assert (got > 0.05).sum() > 10 and (got == 0).sum() > 10  # both near obstacles and clear rays are checked
+
+
+def test_range_features_ignore_the_obstacle_order_and_turn_with_the_scene() -> None:
+    obs, _ = _flown_l2fc(steps=20, n=32)
+    features = ObservationFeatures(False, range_rays=16)
+    base = features(obs)
+    assert (base[:, OBS_DIM:] > 0).any()
+    for perm in ([1, 0, 2], [2, 1, 0], [1, 2, 0]):
+        swapped = obs.clone()
+        swapped[:, 28:37] = obs[:, torch.tensor([28 + 3 * j + k for j in perm for k in range(3)])]
+        torch.testing.assert_close(features(swapped)[:, OBS_DIM:], base[:, OBS_DIM:], atol=0, rtol=0)
+    a = 0.7
+    rz = torch.tensor([[math.cos(a), -math.sin(a)], [math.sin(a), math.cos(a)]], dtype=obs.dtype)
+    turned = obs.clone()
+    turned[:, 0:2] = obs[:, 0:2] @ rz.T
+    for j in range(3):
+        turned[:, 28 + 3 * j : 30 + 3 * j] = obs[:, 28 + 3 * j : 30 + 3 * j] @ rz.T
+    torch.testing.assert_close(range_features(turned, 16), base[:, OBS_DIM:], atol=1e-9, rtol=0)
+
+
+def test_range_features_fade_to_zero_at_the_goal_and_read_one_inside_a_circle() -> None:
+    obs = torch.zeros(4, OBS_DIM, dtype=torch.float64)
+    obs[:, 28:31] = torch.tensor([1.2, 0.0, 1.2], dtype=torch.float64)  # an obstacle 1.2 m along +x
+    obs[:, 31:37] = torch.tensor([9.0, 9.0, 12.7, 9.0, -9.0, 12.7], dtype=torch.float64)  # out of reach
+    obs[:, 0] = torch.tensor([0.0, -1e-4, -0.5, -RANGE_FADE_RADIUS], dtype=torch.float64)
+    got = range_features(obs, 4)  # ray 0 points at the goal, +x here (x < 0)
+    assert got.isfinite().all()
+    full = 1.0 - (1.2 - RANGE_HIT_RADIUS) / RANGE_MAX
+    assert got[:, 0].tolist() == pytest.approx([0.0, 1e-4 * full, 0.5 * full, full], abs=1e-9)
+    assert got[:, 1:].abs().max() == 0.0
+    inside = obs[3:].clone()
+    inside[0, 28:31] = torch.tensor([0.1, -0.3, 0.316], dtype=torch.float64)  # within 0.65 m: a crash
+    assert range_features(inside, 4).tolist() == [[1.0, 1.0, 1.0, 1.0]]
+
+
+def test_range_features_come_from_the_net_config() -> None:
+    features = ObservationFeatures.of(NetConfig(collision_features=True, range_features=24))
+    assert features.range_rays == 24 and features.input_dim(OBS_DIM) == OBS_DIM + COLLISION_DIM + 24
+    obs = torch.randn(3, OBS_DIM)
+    torch.testing.assert_close(features(obs)[:, OBS_DIM + COLLISION_DIM :], range_features(obs, 24))
+    with pytest.raises(ValueError, match="range_features must be"):
+        NetConfig(range_features=-1)
+    with pytest.raises(ValueError, match="range_features needs the task's 38-entry"):
+        ObservationFeatures(False, range_rays=4).input_dim(20)
