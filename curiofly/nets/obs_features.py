@@ -1,7 +1,7 @@
 """The networks' input features: the obstacles nearest first, the goal-frame features, the
 collision-course features and the range features.
 
-Both are learner choices computed from the task's observation (off by default), so they add no
+All are learner choices computed from the task's observation (off by default), so they add no
 information; the trainer, evaluation, the model folder and the exports all apply them to the raw
 observation before normalisation.
 

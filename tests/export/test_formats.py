@@ -189,3 +189,24 @@ def test_the_turning_collision_path_travels_in_onnx_and_torchscript_and_not_in_c
     assert write_torchscript(policy, source, tmp_path / "p.pt", obs) <= TOLERANCE
     with pytest.raises(ValueError, match="collision-path turning"):
         c_format.c_sources(policy, source)
+
+
+def test_the_range_features_travel_in_onnx_and_torchscript_and_not_in_c(l2fc_observations, tmp_path):
+    """`--net.range-features`: ONNX and TorchScript match PyTorch on real flights, near obstacles too;
+    the C export refuses it with a clear error rather than drop the rays."""
+    from curiofly.nets.obs_features import COLLISION_DIM, ObservationFeatures, range_features
+
+    rays = 12
+    width = 38 + COLLISION_DIM + rays
+    net = SplitInputMLP(width, 28, 16, 4, out_std=1.0, generator=torch.Generator().manual_seed(2))
+    gen = torch.Generator().manual_seed(3)
+    mean, inv_std = torch.randn(width, generator=gen), torch.rand(width, generator=gen) + 0.5
+    features = ObservationFeatures(False, False, collision=True, range_rays=rays)
+    policy = DeployablePolicy(net, mean, inv_std, 5.0, features).eval()
+    obs = l2fc_observations[:300]
+    assert (range_features(torch.as_tensor(obs), rays) > 0).any(-1).float().mean() > 0.2  # rays that see
+    source = PolicySource("test", "ppo", "l2fc", 1, 1)
+    assert onnx_format.write_onnx(policy, source, tmp_path / "p.onnx", obs) <= TOLERANCE
+    assert write_torchscript(policy, source, tmp_path / "p.pt", obs) <= TOLERANCE
+    with pytest.raises(ValueError, match="--net.range-features"):
+        c_format.c_sources(policy, source)
