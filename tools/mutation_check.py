@@ -600,6 +600,14 @@ MUTATIONS: tuple[Mutation, ...] = (
         ("tests/nets/test_obs_features.py",),
     ),
     Mutation(
+        "c-range-features-exit-not-entry",
+        "curiofly/export/c_format.py",
+        "            else if (miss_sq < {hit_sq} && t > 0.0f) d = t - sqrtf({hit_sq} - miss_sq);",
+        "            else if (miss_sq < {hit_sq} && t > 0.0f) d = t + sqrtf({hit_sq} - miss_sq);",
+        "the C export's range features read where a ray leaves an obstacle's circle",
+        ("tests/export/test_formats.py",),
+    ),
+    Mutation(
         "range-features-no-fade",
         "curiofly/nets/obs_features.py",
         "    fade = (radius / RANGE_FADE_RADIUS).clamp_max(1.0)  # (..., 1)",

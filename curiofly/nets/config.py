@@ -64,8 +64,7 @@ class NetConfig:
     """Append this many range features computed from the observation -- the proximity of the nearest
     obstacle along each of as many rays from the vehicle, evenly spaced in the goal frame
     (`curiofly.nets.obs_features`) -- after the other features. They do not depend on the order the
-    obstacles are listed in. No new information; not in the C export. 0 (default): none, the paper's
-    input."""
+    obstacles are listed in. No new information. 0 (default): none, the paper's input."""
 
     collision_path: Literal["straight", "turning"] = "straight"
     """The path the collision-course features predict. 'straight' (default): the present XY velocity held.

@@ -191,9 +191,9 @@ def test_the_turning_collision_path_travels_in_onnx_and_torchscript_and_not_in_c
         c_format.c_sources(policy, source)
 
 
-def test_the_range_features_travel_in_onnx_and_torchscript_and_not_in_c(l2fc_observations, tmp_path):
-    """`--net.range-features`: ONNX and TorchScript match PyTorch on real flights, near obstacles too;
-    the C export refuses it with a clear error rather than drop the rays."""
+def test_the_range_features_travel_in_every_format(l2fc_observations, tmp_path):
+    """`--net.range-features` (after the collision-course features): ONNX, TorchScript and C match
+    PyTorch on real flights, near obstacles too."""
     from curiofly.nets.obs_features import COLLISION_DIM, ObservationFeatures, range_features
 
     rays = 12
@@ -208,5 +208,8 @@ def test_the_range_features_travel_in_onnx_and_torchscript_and_not_in_c(l2fc_obs
     source = PolicySource("test", "ppo", "l2fc", 1, 1)
     assert onnx_format.write_onnx(policy, source, tmp_path / "p.onnx", obs) <= TOLERANCE
     assert write_torchscript(policy, source, tmp_path / "p.pt", obs) <= TOLERANCE
-    with pytest.raises(ValueError, match="--net.range-features"):
-        c_format.c_sources(policy, source)
+    _, source_text = c_format.c_sources(policy, source)
+    assert f"append_range_features(z, {38 + COLLISION_DIM})" in source_text
+    if c_format.c_compiler() is not None:
+        _, _, worst = c_format.write_c(policy, source, tmp_path / "fw/", obs)
+        assert worst is not None and worst <= TOLERANCE
