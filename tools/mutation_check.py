@@ -594,7 +594,7 @@ MUTATIONS: tuple[Mutation, ...] = (
     Mutation(
         "range-features-rays-clockwise",
         "curiofly/nets/obs_features.py",
-        "    t = along * torch.cos(angle) + across * torch.sin(angle)  # (..., M, R): the centre's projection",
+        "    t = along * torch.cos(angle) + across * torch.sin(angle)  # (..., M, R): centre on ray",
         "    t = along * torch.cos(angle) - across * torch.sin(angle)  # (..., M, R)",
         "range features: the rays run clockwise, so ray 1 looks right where it should look left",
         ("tests/nets/test_obs_features.py",),
@@ -605,6 +605,22 @@ MUTATIONS: tuple[Mutation, ...] = (
         "            else if (miss_sq < {hit_sq} && t > 0.0f) d = t - sqrtf({hit_sq} - miss_sq);",
         "            else if (miss_sq < {hit_sq} && t > 0.0f) d = t + sqrtf({hit_sq} - miss_sq);",
         "the C export's range features read where a ray leaves an obstacle's circle",
+        ("tests/export/test_formats.py",),
+    ),
+    Mutation(
+        "range-features-empty-slots-block",
+        "curiofly/nets/obs_features.py",
+        "    inside = (centre_sq < reach_sq) & present  # (a crash: every ray touches)",
+        "    inside = centre_sq < reach_sq",
+        "range features: Hover's empty obstacle slots read as an obstacle touching the vehicle",
+        ("tests/train/test_fast_preset.py",),
+    ),
+    Mutation(
+        "c-range-features-empty-slots-block",
+        "curiofly/export/c_format.py",
+        "            if (!(in[{_OB} + 3 * i + 2] > 0.0f)) continue; /* an empty slot (Hover's) */",
+        "",
+        "the C export's range features read Hover's empty obstacle slots as obstacles",
         ("tests/export/test_formats.py",),
     ),
     Mutation(
@@ -714,19 +730,25 @@ MUTATIONS: tuple[Mutation, ...] = (
     Mutation(
         "fast-preset-without-collision-features",
         "curiofly/train/presets.py",
-        "    net=NetConfig(learn_log_std=True, log_std_init=-1.0, collision_features=True, "
-        'obstacle_order="shuffle"),',
-        '    net=NetConfig(learn_log_std=True, log_std_init=-1.0, obstacle_order="shuffle"),',
+        "        collision_features=True,\n",
+        "",
         "--preset fast loses its collision-course features",
         ("tests/train/test_fast_preset.py", "tests/grid/test_spec.py"),
     ),
     Mutation(
         "fast-preset-without-obstacle-shuffle",
         "curiofly/train/presets.py",
-        "    net=NetConfig(learn_log_std=True, log_std_init=-1.0, collision_features=True, "
-        'obstacle_order="shuffle"),',
-        "    net=NetConfig(learn_log_std=True, log_std_init=-1.0, collision_features=True),",
+'        obstacle_order="shuffle",\n',
+        "",
         "--preset fast trains on the obstacles in the task's order",
+        ("tests/train/test_fast_preset.py", "tests/grid/test_spec.py"),
+    ),
+    Mutation(
+        "fast-preset-without-range-features",
+        "curiofly/train/presets.py",
+        "        range_features=24,\n",
+        "",
+        "--preset fast loses its range features",
         ("tests/train/test_fast_preset.py", "tests/grid/test_spec.py"),
     ),
     Mutation(

@@ -297,6 +297,7 @@ static void append_range_features(float in[IN_DIM], int at) {{
     for (k = 0; k < {rays}; ++k) {{
         float best = {reach};
         for (i = 0; i < {MAX_OBSTACLES}; ++i) {{
+            if (!(in[{_OB} + 3 * i + 2] > 0.0f)) continue; /* an empty slot (Hover's) */
             float t = along[i] * ray_cos[k] + across[i] * ray_sin[k];
             float centre_sq = along[i] * along[i] + across[i] * across[i];
             float miss_sq = centre_sq - t * t, d = {reach};

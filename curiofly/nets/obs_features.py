@@ -52,7 +52,8 @@ counter-clockwise), each giving the distance d to the first collision circle it 
 distance `RANGE_HIT_RADIUS` around an obstacle's centre, SPEC §3), capped at `RANGE_MAX`, as the
 proximity 1 - d / `RANGE_MAX` in [0, 1] (0: nothing within reach on that ray, 1: touching). The frame's
 direction swings at the goal, so within `RANGE_FADE_RADIUS` of it the proximities fade linearly to 0,
-continuous there (no obstacle stands within 1 m of the goal). Again no new information.
+continuous there (no obstacle stands within 1 m of the goal). A slot whose distance reads 0 holds no
+obstacle (Hover's three), so on Hover every ray reads 0. Again no new information.
 """
 
 from __future__ import annotations
@@ -255,12 +256,13 @@ def range_features(obs: Tensor, rays: int) -> Tensor:
     along = (dx * ux.unsqueeze(-1) + dy * uy.unsqueeze(-1)).unsqueeze(-1)  # (..., M, 1)
     across = (dy * ux.unsqueeze(-1) - dx * uy.unsqueeze(-1)).unsqueeze(-1)
     angle = torch.arange(rays, dtype=obs.dtype, device=obs.device) * (2.0 * torch.pi / rays)  # (R,)
-    t = along * torch.cos(angle) + across * torch.sin(angle)  # (..., M, R): the centre's projection
+    t = along * torch.cos(angle) + across * torch.sin(angle)  # (..., M, R): centre on ray
     centre_sq = along.square() + across.square()  # (..., M, 1)
     miss_sq = centre_sq - t.square()  # the ray's squared miss distance from the centre
     reach_sq = RANGE_HIT_RADIUS**2
-    inside = centre_sq < reach_sq  # (a crash: every ray touches)
-    hit = (miss_sq < reach_sq) & (t > 0.0)
+    present = obstacles[..., 2:3] > 0.0  # (..., M, 1): Hover's empty slots read (0, 0, 0)
+    inside = (centre_sq < reach_sq) & present  # (a crash: every ray touches)
+    hit = (miss_sq < reach_sq) & (t > 0.0) & present
     entry = t - (reach_sq - miss_sq).clamp_min(0.0).sqrt()  # where the ray enters the circle
     dist = torch.where(hit, entry, torch.full_like(entry, RANGE_MAX))
     dist = torch.where(inside, torch.zeros_like(entry), dist).clamp(0.0, RANGE_MAX).amin(-2)  # (..., R)

@@ -193,7 +193,7 @@ def test_the_turning_collision_path_travels_in_onnx_and_torchscript_and_not_in_c
 
 def test_the_range_features_travel_in_every_format(l2fc_observations, tmp_path):
     """`--net.range-features` (after the collision-course features): ONNX, TorchScript and C match
-    PyTorch on real flights, near obstacles too."""
+    PyTorch on real flights, near obstacles too, and on observations without obstacles (Hover's)."""
     from curiofly.nets.obs_features import COLLISION_DIM, ObservationFeatures, range_features
 
     rays = 12
@@ -205,6 +205,9 @@ def test_the_range_features_travel_in_every_format(l2fc_observations, tmp_path):
     policy = DeployablePolicy(net, mean, inv_std, 5.0, features).eval()
     obs = l2fc_observations[:300]
     assert (range_features(torch.as_tensor(obs), rays) > 0).any(-1).float().mean() > 0.2  # rays that see
+    empty = obs[:40].copy()
+    empty[:, 28:37] = 0.0  # Hover's empty obstacle slots: every ray reads 0
+    obs = np.concatenate([obs, empty])
     source = PolicySource("test", "ppo", "l2fc", 1, 1)
     assert onnx_format.write_onnx(policy, source, tmp_path / "p.onnx", obs) <= TOLERANCE
     assert write_torchscript(policy, source, tmp_path / "p.pt", obs) <= TOLERANCE
