@@ -21,6 +21,15 @@ NEEDS_CC = pytest.mark.skipif(
 )
 
 
+def _random_policy(features) -> DeployablePolicy:
+    """A small split network with random weights and normaliser behind ``features`` (raw 38 entries in)."""
+    width = features.input_dim(38)
+    net = SplitInputMLP(width, 28, 16, 4, out_std=1.0, generator=torch.Generator().manual_seed(2))
+    gen = torch.Generator().manual_seed(3)
+    mean, inv_std = torch.randn(width, generator=gen), torch.rand(width, generator=gen) + 0.5
+    return DeployablePolicy(net, mean, inv_std, 5.0, features).eval()
+
+
 def reference(policy, obs: np.ndarray) -> np.ndarray:
     with torch.no_grad():
         return policy(torch.from_numpy(obs)).numpy()
@@ -149,11 +158,7 @@ def test_input_features_travel_in_every_format(
     from curiofly.nets.obs_features import COLLISION_DIM, GOAL_FRAME_DIM, ObservationFeatures
 
     width = 38 + (GOAL_FRAME_DIM if goal_frame else 0) + (COLLISION_DIM if collision else 0)
-    net = SplitInputMLP(width, 28, 16, 4, out_std=1.0, generator=torch.Generator().manual_seed(2))
-    gen = torch.Generator().manual_seed(3)
-    mean, inv_std = torch.randn(width, generator=gen), torch.rand(width, generator=gen) + 0.5
-    features = ObservationFeatures(goal_frame, nearest_first, collision)
-    policy = DeployablePolicy(net, mean, inv_std, 5.0, features).eval()
+    policy = _random_policy(ObservationFeatures(goal_frame, nearest_first, collision))
     assert policy.obs_dim == 38
     obs = l2fc_observations[:300]
     if nearest_first:  # the flights' obstacles come in every order, so the sort is exercised
@@ -174,14 +179,9 @@ def test_input_features_travel_in_every_format(
 def test_the_turning_collision_path_travels_in_onnx_and_torchscript_and_not_in_c(l2fc_observations, tmp_path):
     """`--net.collision-path turning`: ONNX and TorchScript match PyTorch on real flights (which turn);
     the C export refuses it with a clear error rather than compute the straight-line features."""
-    from curiofly.nets.obs_features import COLLISION_DIM, ObservationFeatures, turn_rate
+    from curiofly.nets.obs_features import ObservationFeatures, turn_rate
 
-    width = 38 + COLLISION_DIM
-    net = SplitInputMLP(width, 28, 16, 4, out_std=1.0, generator=torch.Generator().manual_seed(2))
-    gen = torch.Generator().manual_seed(3)
-    mean, inv_std = torch.randn(width, generator=gen), torch.rand(width, generator=gen) + 0.5
-    features = ObservationFeatures(False, False, collision=True, turning=True)
-    policy = DeployablePolicy(net, mean, inv_std, 5.0, features).eval()
+    policy = _random_policy(ObservationFeatures(False, False, collision=True, turning=True))
     obs = l2fc_observations[:300]
     assert (turn_rate(torch.as_tensor(obs)).abs() > 0.1).float().mean() > 0.2  # the arcs are exercised
     source = PolicySource("test", "ppo", "l2fc", 1, 1)
@@ -197,12 +197,7 @@ def test_the_range_features_travel_in_every_format(l2fc_observations, tmp_path):
     from curiofly.nets.obs_features import COLLISION_DIM, ObservationFeatures, range_features
 
     rays = 12
-    width = 38 + COLLISION_DIM + rays
-    net = SplitInputMLP(width, 28, 16, 4, out_std=1.0, generator=torch.Generator().manual_seed(2))
-    gen = torch.Generator().manual_seed(3)
-    mean, inv_std = torch.randn(width, generator=gen), torch.rand(width, generator=gen) + 0.5
-    features = ObservationFeatures(False, False, collision=True, range_rays=rays)
-    policy = DeployablePolicy(net, mean, inv_std, 5.0, features).eval()
+    policy = _random_policy(ObservationFeatures(False, False, collision=True, range_rays=rays))
     obs = l2fc_observations[:300]
     assert (range_features(torch.as_tensor(obs), rays) > 0).any(-1).float().mean() > 0.2  # rays that see
     empty = obs[:40].copy()
