@@ -613,7 +613,7 @@ MUTATIONS: tuple[Mutation, ...] = (
         "    inside = (centre_sq < reach_sq) & present  # (a crash: every ray touches)",
         "    inside = centre_sq < reach_sq",
         "range features: Hover's empty obstacle slots read as an obstacle touching the vehicle",
-        ("tests/train/test_fast_preset.py",),
+        ("tests/nets/test_obs_features.py",),
     ),
     Mutation(
         "c-range-features-empty-slots-block",
@@ -730,25 +730,19 @@ MUTATIONS: tuple[Mutation, ...] = (
     Mutation(
         "fast-preset-without-collision-features",
         "curiofly/train/presets.py",
-        "        collision_features=True,\n",
-        "",
+        "    net=NetConfig(learn_log_std=True, log_std_init=-1.0, collision_features=True, "
+        'obstacle_order="shuffle"),',
+        '    net=NetConfig(learn_log_std=True, log_std_init=-1.0, obstacle_order="shuffle"),',
         "--preset fast loses its collision-course features",
         ("tests/train/test_fast_preset.py", "tests/grid/test_spec.py"),
     ),
     Mutation(
         "fast-preset-without-obstacle-shuffle",
         "curiofly/train/presets.py",
-'        obstacle_order="shuffle",\n',
-        "",
+        "    net=NetConfig(learn_log_std=True, log_std_init=-1.0, collision_features=True, "
+        'obstacle_order="shuffle"),',
+        "    net=NetConfig(learn_log_std=True, log_std_init=-1.0, collision_features=True),",
         "--preset fast trains on the obstacles in the task's order",
-        ("tests/train/test_fast_preset.py", "tests/grid/test_spec.py"),
-    ),
-    Mutation(
-        "fast-preset-without-range-features",
-        "curiofly/train/presets.py",
-        "        range_features=24,\n",
-        "",
-        "--preset fast loses its range features",
         ("tests/train/test_fast_preset.py", "tests/grid/test_spec.py"),
     ),
     Mutation(

@@ -148,9 +148,6 @@ AUTHORS = Preset(
 # - the collision-course features (per obstacle, the miss distance and the time of closest approach at
 #   the present XY velocity) appended to the networks' input: computed from the observation, so no new
 #   information, but "on course to hit it" one number away (constant, so inert, on Hover);
-# - the range features (24 rays in the goal frame, each the proximity of the first obstacle it meets
-#   within 4 m) appended after them: the same for whichever slot an obstacle comes in, where the
-#   per-slot inputs make the network learn each slot apart (zeros, so inert, on Hover);
 # - in training, each episode's obstacle slots in a random order, so that no slot has a role of its own
 #   (slot 0 always holds the obstacle on the spawn-goal line); evaluation and exports keep the task's
 #   order (inert on Hover, which has no obstacles);
@@ -172,13 +169,7 @@ FAST = Preset(
     num_envs=64,
     steps_per_env=256,
     ppo=PPOConfig(epochs=5, gamma=0.998),
-    net=NetConfig(
-        learn_log_std=True,
-        log_std_init=-1.0,
-        collision_features=True,
-        obstacle_order="shuffle",
-        range_features=24,
-    ),
+    net=NetConfig(learn_log_std=True, log_std_init=-1.0, collision_features=True, obstacle_order="shuffle"),
     hcm=HCMConfig(train_every=8, reward_segment_scale=500.0 / 20000.0),
     l2fc=L2FCConfig(
         **_FAST_SHAPING, reward_near_weight=2.0, reward_takeoff_weight=50.0, reward_wall_weight=1.0

@@ -349,3 +349,14 @@ def test_range_features_come_from_the_net_config() -> None:
         NetConfig(range_features=-1)
     with pytest.raises(ValueError, match="range_features needs the task's 38-entry"):
         ObservationFeatures(False, range_rays=4).input_dim(20)
+
+
+def test_range_features_read_zero_without_obstacles() -> None:
+    """Hover's observation has three empty obstacle slots (zeros): no ray sees anything, so the features
+    are constant zeros there (the normaliser maps them to 0) and change nothing Hover learns."""
+    env = make_env("hover", num_envs=8, compile=False)
+    obs, _ = env.reset(seed=0)
+    gen = torch.Generator().manual_seed(0)
+    for _ in range(30):
+        obs = env.step(torch.rand((8, 4), generator=gen) * 2 - 1)[0]
+        assert torch.equal(range_features(obs, 24), torch.zeros(8, 24))

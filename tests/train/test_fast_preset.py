@@ -72,24 +72,22 @@ def test_short_sac_run_with_the_fast_preset(tmp_path):
     assert saved["task"]["reward_takeoff_weight"] == 50.0 and saved["task"]["reward_wall_weight"] == 1.0
 
 
-def test_the_fast_presets_obstacle_features_are_on_and_inert_on_hover():
+def test_the_fast_presets_collision_features_are_on_and_inert_on_hover():
     # Hover has no obstacles: its observation's obstacle slots are zeros, so the features the preset
     # appends are constant zeros there (the normaliser maps them to 0) and change nothing Hover learns.
     import torch
 
     from curiofly.envs import make_env
-    from curiofly.nets.obs_features import ObservationFeatures
+    from curiofly.nets.obs_features import collision_features
 
-    for task in ("l2fc", "hover"):
-        net = preset_config("fast", "ppo", task).algo.net  # type: ignore[union-attr]
-        assert net.collision_features and net.range_features == 24
-    features = ObservationFeatures.of(preset_config("fast", "ppo", "hover").algo.net)  # type: ignore[union-attr]
+    assert preset_config("fast", "ppo", "l2fc").algo.net.collision_features  # type: ignore[union-attr]
+    assert preset_config("fast", "ppo", "hover").algo.net.collision_features  # type: ignore[union-attr]
     env = make_env("hover", 8, compile=False, seed=0)
     obs, _ = env.reset(seed=0)
     gen = torch.Generator().manual_seed(0)
     for _ in range(30):
         obs = env.step(torch.rand(8, 4, generator=gen) * 2 - 1)[0]
-        assert torch.equal(features(obs)[:, obs.shape[1] :], torch.zeros(8, 6 + 24))
+        assert torch.equal(collision_features(obs), torch.zeros(8, 6))
 
 
 @pytest.mark.parametrize("algo", ["ppo", "ppo-icm", "ppo-hcm"])
