@@ -578,8 +578,8 @@ MUTATIONS: tuple[Mutation, ...] = (
     Mutation(
         "range-features-behind-counts",
         "curiofly/nets/obs_features.py",
-        "    hit = (miss_sq < reach_sq) & (t > 0.0)",
-        "    hit = miss_sq < reach_sq",
+        "    hit = (miss_sq < reach_sq) & (t > 0.0) & present",
+        "    hit = (miss_sq < reach_sq) & present",
         "range features: an obstacle behind the vehicle blocks the ray pointing away from it",
         ("tests/nets/test_obs_features.py",),
     ),

@@ -138,6 +138,20 @@ def obstacles_nearest_first(obs: Tensor) -> Tensor:
     return torch.cat((obs[..., : index.start], slots.flatten(-2), obs[..., index.stop :]), dim=-1)
 
 
+def _obstacle_offsets(obs: Tensor, min_radius: float) -> tuple[Tensor, Tensor, Tensor]:
+    """(along, across, radius) of raw observations (..., 38): each obstacle slot's XY offset (..., M) in
+    the frame whose x axis is -p / max(|p|, ``min_radius``) (p the XY position; its y axis is the x axis
+    turned left), and |p| (..., 1)."""
+    p = obs[..., 0:2]  # (..., 2) world XY
+    radius = p.norm(dim=-1, keepdim=True)  # (..., 1)
+    ux, uy = (-p / radius.clamp_min(min_radius)).unbind(-1)  # (...,) x axis of the goal frame
+    obstacles = obs[..., OBS_INDEX["obstacles"]].unflatten(-1, (MAX_OBSTACLES, 3))  # (..., M, 3)
+    dx, dy = obstacles[..., 0], obstacles[..., 1]  # (..., M) world-frame offsets
+    along = dx * ux.unsqueeze(-1) + dy * uy.unsqueeze(-1)  # (..., M)
+    across = dy * ux.unsqueeze(-1) - dx * uy.unsqueeze(-1)  # (..., M)
+    return along, across, radius
+
+
 def goal_frame_features(obs: Tensor) -> Tensor:
     """Raw observations (..., 38) -> their goal-frame features (..., `GOAL_FRAME_DIM`) (module docstring).
 
@@ -150,13 +164,7 @@ def goal_frame_features(obs: Tensor) -> Tensor:
     [2.0, -1.0, 1.5, 0.0, 0.0]
     """
     _check_width(obs, "goal_frame_features")
-    p = obs[..., 0:2]  # (..., 2) world XY
-    radius = p.norm(dim=-1, keepdim=True).clamp_min(GOAL_FRAME_MIN_RADIUS)  # (..., 1)
-    ux, uy = (-p / radius).unbind(-1)  # (...,) x axis of the goal frame; its y axis is (-uy, ux)
-    obstacles = obs[..., OBS_INDEX["obstacles"]].unflatten(-1, (MAX_OBSTACLES, 3))  # (..., M, 3)
-    dx, dy = obstacles[..., 0], obstacles[..., 1]  # (..., M) world-frame offsets
-    along = dx * ux.unsqueeze(-1) + dy * uy.unsqueeze(-1)  # (..., M)
-    across = dy * ux.unsqueeze(-1) - dx * uy.unsqueeze(-1)  # (..., M)
+    along, across, _ = _obstacle_offsets(obs, GOAL_FRAME_MIN_RADIUS)
     rot = obs[..., OBS_INDEX["rotation"]].unflatten(-1, (3, 3))  # (..., 3, 3) body -> goal frame
     vel = (rot @ obs[..., OBS_INDEX["lin_vel_body"]].unsqueeze(-1)).squeeze(-1)  # (..., 3)
     return torch.cat((torch.stack((along, across), dim=-1).flatten(-2), vel), dim=-1)
@@ -248,19 +256,15 @@ def range_features(obs: Tensor, rays: int) -> Tensor:
     _check_width(obs, "range_features")
     if rays < 1:
         raise ValueError(f"range_features needs at least 1 ray, got {rays}")
-    p = obs[..., 0:2]  # (..., 2) world XY
-    radius = p.norm(dim=-1, keepdim=True)  # (..., 1)
-    ux, uy = (-p / radius.clamp_min(1e-6)).unbind(-1)  # (...,) the unit vector to the goal
-    obstacles = obs[..., OBS_INDEX["obstacles"]].unflatten(-1, (MAX_OBSTACLES, 3))  # (..., M, 3)
-    dx, dy = obstacles[..., 0], obstacles[..., 1]  # (..., M) world-frame offsets
-    along = (dx * ux.unsqueeze(-1) + dy * uy.unsqueeze(-1)).unsqueeze(-1)  # (..., M, 1)
-    across = (dy * ux.unsqueeze(-1) - dx * uy.unsqueeze(-1)).unsqueeze(-1)
+    along, across, radius = _obstacle_offsets(obs, 1e-6)  # a unit x axis, swinging at the goal
+    along, across = along.unsqueeze(-1), across.unsqueeze(-1)  # (..., M, 1)
     angle = torch.arange(rays, dtype=obs.dtype, device=obs.device) * (2.0 * torch.pi / rays)  # (R,)
     t = along * torch.cos(angle) + across * torch.sin(angle)  # (..., M, R): centre on ray
     centre_sq = along.square() + across.square()  # (..., M, 1)
     miss_sq = centre_sq - t.square()  # the ray's squared miss distance from the centre
     reach_sq = RANGE_HIT_RADIUS**2
-    present = obstacles[..., 2:3] > 0.0  # (..., M, 1): Hover's empty slots read (0, 0, 0)
+    dist_obs = obs[..., OBS_INDEX["obstacles"]].unflatten(-1, (MAX_OBSTACLES, 3))[..., 2:3]  # (..., M, 1)
+    present = dist_obs > 0.0  # Hover's empty slots read (0, 0, 0)
     inside = (centre_sq < reach_sq) & present  # (a crash: every ray touches)
     hit = (miss_sq < reach_sq) & (t > 0.0) & present
     entry = t - (reach_sq - miss_sq).clamp_min(0.0).sqrt()  # where the ray enters the circle
