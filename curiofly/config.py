@@ -277,6 +277,7 @@ class ObstacleSpec(NamedTuple):
     near_margin: float = 1.0  # m
     course_weight: float = 0.0  # r_near also -weight sum_j closeness of the closest approach ahead
     course_horizon: float = 1.5  # s
+    near_goal_radius: float | None = None  # m: r_near's obstacle parts scaled by min(1, goal distance / it)
 
 
 def _check_choice(obj: object, name: str, allowed: tuple[str, ...]) -> None:
@@ -546,6 +547,12 @@ class L2FCConfig(TaskConfig):
     paper (this project's shaping, docs/paper-vs-code.md)."""
     reward_course_horizon: float = ranged(1.5, "(0, inf)")
     """Time to the closest approach beyond which the course part of r_near is 0, s."""
+    reward_near_goal_radius: float | None = ranged(None, "(0, inf)")
+    """r_near's obstacle parts (proximity and course, not the walls) fade out towards the goal: scaled by
+    min(1, d / radius), d the XY distance to the goal. An obstacle may stand 1 m from the goal (SPEC §3),
+    closer than the hit distance plus reward_near_margin, so without the fade holding at the goal itself
+    costs every step, and a policy can settle beside the goal region instead of holding in it
+    (docs/results.md). None (default): no fade."""
     obstacle_accumulator: Literal["episode", "leaky"] = "episode"
     """r_obs's accumulator. 'episode' (default): D is this step's sum of the three XY distances, its running
     mean restarts with every episode. 'leaky': the authors' accumulator, never cleared: D_t = d_1 + ... +
@@ -573,6 +580,7 @@ class L2FCConfig(TaskConfig):
             self.reward_near_margin,
             self.reward_course_weight,
             self.reward_course_horizon,
+            self.reward_near_goal_radius,
         )
 
     def __post_init__(self) -> None:

@@ -146,13 +146,16 @@ def reward_terms(
     if obstacles is not None and obstacles.near_weight != 0.0 and obstacle_dist is not None:
         closeness = (1.0 - (obstacle_dist - hit_distance) / obstacles.near_margin).clamp(min=0.0)
         r_near = -obstacles.near_weight * closeness.sum(-1)
-    if cfg.reward_wall_weight != 0.0:
-        clearance = cfg.arena_half_width - pos[:, :2].abs()  # (N, 2) m to the wall on x and y
-        closeness = (1.0 - clearance / cfg.reward_wall_margin).clamp(min=0.0)
-        r_near = r_near - cfg.reward_wall_weight * closeness.sum(-1)
     if obstacles is not None and obstacles.course_weight != 0.0 and obstacle_xy is not None:
         r_near = r_near - obstacles.course_weight * course_closeness(
             obstacle_xy - pos[:, None, :2], vel[:, None, :2], hit_distance, obstacles.near_margin,
             obstacles.course_horizon,
         ).sum(-1)  # fmt: skip
+    if obstacles is not None and obstacles.near_goal_radius is not None:  # obstacle parts fade at the goal
+        goal_dist = (pos[:, :2] - pos.new_tensor(goal[:2])).norm(dim=-1)
+        r_near = r_near * (goal_dist / obstacles.near_goal_radius).clamp(max=1.0)
+    if cfg.reward_wall_weight != 0.0:
+        clearance = cfg.arena_half_width - pos[:, :2].abs()  # (N, 2) m to the wall on x and y
+        closeness = (1.0 - clearance / cfg.reward_wall_margin).clamp(min=0.0)
+        r_near = r_near - cfg.reward_wall_weight * closeness.sum(-1)
     return RewardTerms(r_pos, r_att, r_yaw, r_vel, r_obs, r_prog, r_near)

@@ -246,6 +246,30 @@ def test_near_term_grows_linearly_inside_the_margin_and_sums_over_obstacles() ->
     )
 
 
+def test_near_goal_radius_fades_the_obstacle_parts_towards_the_goal_not_the_walls() -> None:
+    # An obstacle 1.27 m from the goal (SPEC allows 1 m): clearance 0.62 m at the goal itself, so without
+    # the fade holding there costs 2 (1 - 0.62) per step. Rows: at the goal, 0.75 m out, 3 m out, and
+    # 9.5 m out beside the +x wall (no obstacle near), where the wall part is not faded.
+    hit, c = 0.65, 1.27 - 0.65
+    pos = torch.tensor([[0.0, 0.0, 1.5], [0.75, 0.0, 1.5], [3.0, 0.0, 1.5], [9.5, 0.0, 1.5]])
+    dist = torch.tensor([[1.27, 9.0, 9.0]] * 3 + [[9.0, 9.0, 9.0]])
+    z4 = torch.zeros(4)
+    args = (pos, z4, z4, z4, torch.zeros(4, 3), torch.zeros(4, 3), z4 + 3, z4 + 3)
+    base = {
+        "reward_near_weight": 2.0,
+        "reward_near_margin": 1.0,
+        "reward_wall_weight": 1.0,
+        "reward_wall_margin": 2.0,
+    }
+    plain = reward_terms(*args, L2FCConfig(**base), dist, hit).r_near
+    faded = reward_terms(*args, L2FCConfig(**base, reward_near_goal_radius=1.5), dist, hit).r_near
+    near = -2.0 * (1.0 - c)
+    assert plain.tolist() == pytest.approx([near, near, near, -0.75], abs=1e-6)
+    assert faded.tolist() == pytest.approx([0.0, near * 0.75 / 1.5, near, -0.75], abs=1e-6)
+    with pytest.raises(ValueError, match="reward_near_goal_radius"):
+        L2FCConfig(reward_near_goal_radius=0.0)
+
+
 def test_wall_term_grows_linearly_inside_the_margin_on_each_axis_and_adds_to_r_near() -> None:
     cfg = L2FCConfig(reward_wall_weight=2.0, reward_wall_margin=2.0, reward_near_weight=3.0)
     # 0.5 m from the +x wall; 1.5 m from -x and 1 m from +y (a corner: both axes); mid-arena; at a wall.
