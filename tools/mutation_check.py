@@ -762,6 +762,22 @@ MUTATIONS: tuple[Mutation, ...] = (
         ("tests/envs/test_reward.py",),
     ),
     Mutation(
+        "near-goal-fade-unclamped",
+        "curiofly/envs/reward.py",
+        "        r_near = r_near * (goal_dist / obstacles.near_goal_radius).clamp(max=1.0)",
+        "        r_near = r_near * (goal_dist / obstacles.near_goal_radius)",
+        "the goal fade keeps growing past its radius: far obstacles cost more, not the same",
+        ("tests/envs/test_reward.py",),
+    ),
+    Mutation(
+        "near-goal-fade-never-applied",
+        "curiofly/envs/reward.py",
+        "    if obstacles is not None and obstacles.near_goal_radius is not None:  # obstacle parts fade at the goal",
+        "    if False:",
+        "the goal fade is never applied (the flag does nothing)",
+        ("tests/envs/test_reward.py",),
+    ),
+    Mutation(
         "course-cost-when-receding",
         "curiofly/envs/reward.py",
         "    soon = (1.0 - t / horizon).clamp(max=1.0) * (t > 0)",
