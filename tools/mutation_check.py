@@ -772,8 +772,8 @@ MUTATIONS: tuple[Mutation, ...] = (
     Mutation(
         "near-goal-fade-never-applied",
         "curiofly/envs/reward.py",
-        "    if obstacles is not None and obstacles.near_goal_radius is not None:  # obstacle parts fade at the goal",
-        "    if False:",
+        "and obstacles.near_goal_radius is not None:",
+        "and False:",
         "the goal fade is never applied (the flag does nothing)",
         ("tests/envs/test_reward.py",),
     ),
