@@ -48,6 +48,11 @@ def position_score(error: Tensor, scale: float, norm: float, limit: float, outsi
     return torch.where(error > limit, torch.full_like(error, outside), scale * (1.0 - error / norm))
 
 
+def _goal_distance_xy(pos: Tensor, goal: tuple[float, float, float]) -> Tensor:
+    """(N,) XY distance of positions (N, 3) to the goal, m (the yaw cost's and r_near's goal fades)."""
+    return (pos[:, :2] - pos.new_tensor(goal[:2])).norm(dim=-1)
+
+
 def course_closeness(
     offset: Tensor, vel_xy: Tensor, hit_distance: float, margin: float, horizon: float
 ) -> Tensor:
@@ -112,7 +117,7 @@ def reward_terms(
 
     abs_yaw = yaw_err.abs()
     if cfg.reward_yaw_radius is not None:  # the yaw cost fades from R to 2 R away from the goal
-        goal_dist = (pos[:, :2] - pos.new_tensor(goal[:2])).norm(dim=-1)
+        goal_dist = _goal_distance_xy(pos, goal)
         abs_yaw = abs_yaw * (2.0 - goal_dist / cfg.reward_yaw_radius).clamp(0.0, 1.0)
     to_deg = 180.0 / math.pi
     r_att = -(roll.abs() + pitch.abs() + abs_yaw) * to_deg / cfg.reward_att_deg_divisor
@@ -152,7 +157,7 @@ def reward_terms(
             obstacles.course_horizon,
         ).sum(-1)  # fmt: skip
     if obstacles is not None and obstacles.near_goal_radius is not None:  # obstacle parts fade at the goal
-        goal_dist = (pos[:, :2] - pos.new_tensor(goal[:2])).norm(dim=-1)
+        goal_dist = _goal_distance_xy(pos, goal)
         r_near = r_near * (goal_dist / obstacles.near_goal_radius).clamp(max=1.0)
     if cfg.reward_wall_weight != 0.0:
         clearance = cfg.arena_half_width - pos[:, :2].abs()  # (N, 2) m to the wall on x and y

@@ -125,7 +125,7 @@ def obstacles_nearest_first(obs: Tensor) -> Tensor:
     """
     _check_width(obs, "obstacles_nearest_first")
     index = OBS_INDEX["obstacles"]
-    slots = obs[..., index].unflatten(-1, (MAX_OBSTACLES, 3))  # (..., M, 3) (dx, dy, dist)
+    slots = _obstacle_slots(obs)  # (..., M, 3) (dx, dy, dist)
     # Ranks by comparisons rather than a sort (ONNX has no stable sort): slot j's rank is the number of
     # slots nearer than it, or as near and before it; the one-hot of the ranks then permutes the slots.
     dist = slots[..., 2]  # (..., M)
@@ -138,6 +138,11 @@ def obstacles_nearest_first(obs: Tensor) -> Tensor:
     return torch.cat((obs[..., : index.start], slots.flatten(-2), obs[..., index.stop :]), dim=-1)
 
 
+def _obstacle_slots(obs: Tensor) -> Tensor:
+    """Raw observations (..., 38) -> their obstacle slots (..., M, 3): (dx, dy, dist) each."""
+    return obs[..., OBS_INDEX["obstacles"]].unflatten(-1, (MAX_OBSTACLES, 3))
+
+
 def _obstacle_offsets(obs: Tensor, min_radius: float) -> tuple[Tensor, Tensor, Tensor]:
     """(along, across, radius) of raw observations (..., 38): each obstacle slot's XY offset (..., M) in
     the frame whose x axis is -p / max(|p|, ``min_radius``) (p the XY position; its y axis is the x axis
@@ -145,7 +150,7 @@ def _obstacle_offsets(obs: Tensor, min_radius: float) -> tuple[Tensor, Tensor, T
     p = obs[..., 0:2]  # (..., 2) world XY
     radius = p.norm(dim=-1, keepdim=True)  # (..., 1)
     ux, uy = (-p / radius.clamp_min(min_radius)).unbind(-1)  # (...,) x axis of the goal frame
-    obstacles = obs[..., OBS_INDEX["obstacles"]].unflatten(-1, (MAX_OBSTACLES, 3))  # (..., M, 3)
+    obstacles = _obstacle_slots(obs)  # (..., M, 3)
     dx, dy = obstacles[..., 0], obstacles[..., 1]  # (..., M) world-frame offsets
     along = dx * ux.unsqueeze(-1) + dy * uy.unsqueeze(-1)  # (..., M)
     across = dy * ux.unsqueeze(-1) - dx * uy.unsqueeze(-1)  # (..., M)
@@ -263,8 +268,7 @@ def range_features(obs: Tensor, rays: int) -> Tensor:
     centre_sq = along.square() + across.square()  # (..., M, 1)
     miss_sq = centre_sq - t.square()  # the ray's squared miss distance from the centre
     reach_sq = RANGE_HIT_RADIUS**2
-    dist_obs = obs[..., OBS_INDEX["obstacles"]].unflatten(-1, (MAX_OBSTACLES, 3))[..., 2:3]  # (..., M, 1)
-    present = dist_obs > 0.0  # Hover's empty slots read (0, 0, 0)
+    present = _obstacle_slots(obs)[..., 2:3] > 0.0  # (..., M, 1): Hover's empty slots read (0, 0, 0)
     inside = (centre_sq < reach_sq) & present  # (a crash: every ray touches)
     hit = (miss_sq < reach_sq) & (t > 0.0) & present
     entry = t - (reach_sq - miss_sq).clamp_min(0.0).sqrt()  # where the ray enters the circle
