@@ -380,6 +380,13 @@ class TaskConfig:
     above has no gradient to give (a ground spawn needs u >= 0.9 on every motor from its first step).
     Below ``ground_altitude`` the ground rule ends the episode after ``grace_steps``, so the term pays only
     during a take-off. 0 (default): not in the paper."""
+    reward_takeoff_form: Literal["mean", "min"] = "mean"
+    """What the take-off part of r_prog pays for: 'mean' (default), the mean of the four motor commands;
+    'min', the lowest of them. A ground spawn clears the ground rule only with every motor at >= 90 %,
+    and with 'mean' a policy can trade throttle on one opposite pair of rotors for a yaw torque at a
+    quarter of the pay per motor: the fast preset's PPO+HCM policies that failed to take off did so,
+    turning towards the goal on the ground (docs/results.md). 'min' pays only for what lifts the
+    vehicle."""
     reward_wall_weight: float = ranged(0.0, "[0, inf)")
     """r_near includes -weight sum_(x, y) max(0, 1 - c / reward_wall_margin), c the clearance to the
     arena's wall on that axis (``arena_half_width`` - |x|): a cost that grows as the vehicle nears the

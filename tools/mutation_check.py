@@ -754,6 +754,14 @@ MUTATIONS: tuple[Mutation, ...] = (
         ("tests/train/test_fast_preset.py", "tests/grid/test_spec.py"),
     ),
     Mutation(
+        "takeoff-min-form-pays-the-mean",
+        "curiofly/envs/reward.py",
+        'throttle = command.amin(-1) if cfg.reward_takeoff_form == "min" else command.mean(-1)',
+        "throttle = command.mean(-1)",
+        "--l2fc.reward-takeoff-form min pays the mean motor command (the flag does nothing)",
+        ("tests/envs/test_reward.py",),
+    ),
+    Mutation(
         "overspeed-costs-below-the-limit",
         "curiofly/envs/reward.py",
         "overspeed = (vel[:, :2].norm(dim=-1) - cfg.reward_speed_limit).clamp(min=0.0)",

@@ -146,7 +146,8 @@ def reward_terms(
     w_takeoff = cfg.reward_takeoff_weight
     if w_takeoff != 0.0 and command is not None:
         on_ground = (pos[:, 2] <= cfg.ground_altitude).to(r_prog.dtype)
-        r_prog = r_prog + w_takeoff * command.mean(-1) * on_ground
+        throttle = command.amin(-1) if cfg.reward_takeoff_form == "min" else command.mean(-1)
+        r_prog = r_prog + w_takeoff * throttle * on_ground
     r_near = torch.zeros_like(r_pos)
     if obstacles is not None and obstacles.near_weight != 0.0 and obstacle_dist is not None:
         closeness = (1.0 - (obstacle_dist - hit_distance) / obstacles.near_margin).clamp(min=0.0)

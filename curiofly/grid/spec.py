@@ -12,13 +12,15 @@ a second with the file and the key named, not hours into a grid. The format (doc
     budget = { steps = 2048 }            # env steps, or { wall_s = 3600 } (wall-clock)
     eval_episodes = 8
     overrides = { num_envs = 8 }         # dotted TrainConfig paths -> values
+    unset = ["task.reward_yaw_radius"]   # dotted paths set to None (TOML has no null)
     [arms.ppo]
     algo = "ppo"
     [arms.ppo-hcm]
     algo = "ppo-hcm"
     overrides = { "algo.curiosity.segment_length" = 10 }
 
-Overrides of an arm are applied after those of ``[defaults]``, on the preset's config.
+Overrides of an arm are applied after those of ``[defaults]``, on the preset's config; ``unset``
+paths of both are set to None, the value of an optional field that is off (a fade radius, a cap).
 """
 
 from __future__ import annotations
@@ -52,6 +54,7 @@ ARM_KEYS = (
     "preset",
     "task",
     "overrides",
+    "unset",
     "seeds",
     "budget",
     "eval_episodes",
@@ -153,6 +156,22 @@ def _int(path: Path, where: str, value: Any, low: int) -> int:
     return value
 
 
+def _overrides(path: Path, where: str, table: dict[str, Any]) -> dict[str, Any]:
+    """A table's ``overrides`` as dotted paths -> values, with its ``unset`` paths -> None."""
+    overrides = table.get("overrides", {})
+    if not isinstance(overrides, dict):
+        raise _fail(path, f"{where}.overrides", "must be a table of dotted TrainConfig paths -> values")
+    overrides = dotted(overrides)
+    unset = table.get("unset", [])
+    if not isinstance(unset, list) or not all(isinstance(k, str) for k in unset):
+        raise _fail(path, f"{where}.unset", f"must be a list of dotted TrainConfig paths, got {unset!r}")
+    for key in unset:
+        if key in overrides:
+            raise _fail(path, f"{where}.unset", f"{key!r} is also in the overrides: set it in one place")
+        overrides[key] = None
+    return overrides
+
+
 def _arm(path: Path, name: str, raw: dict[str, Any]) -> ArmSpec:
     where = f"arms.{name}"
     if not _ARM_NAME.match(name):
@@ -189,10 +208,7 @@ def _arm(path: Path, name: str, raw: dict[str, Any]) -> ArmSpec:
     gpus = raw.get("gpus", 0)
     if not isinstance(gpus, (int, float)) or isinstance(gpus, bool) or gpus < 0:
         raise _fail(path, f"{where}.gpus", f"must be a GPU fraction >= 0 (e.g. 0.25), got {gpus!r}")
-    overrides = raw.get("overrides", {})
-    if not isinstance(overrides, dict):
-        raise _fail(path, f"{where}.overrides", "must be a table of dotted TrainConfig paths -> values")
-    overrides = dotted(overrides)
+    overrides = _overrides(path, where, raw)
     description = raw.get("description", "")
     if not isinstance(description, str):
         raise _fail(path, f"{where}.description", "must be a string")
@@ -332,15 +348,11 @@ def load_spec(path: str | Path) -> GridSpec:
     for arm_name, table in arms_raw.items():
         table = _check_keys(path, f"arms.{arm_name}", table, ARM_KEYS)
         merged = {**defaults, **table}
-        for where, source in (("defaults", defaults), (f"arms.{arm_name}", table)):
-            if not isinstance(source.get("overrides", {}), dict):
-                raise _fail(
-                    path, f"{where}.overrides", "must be a table of dotted TrainConfig paths -> values"
-                )
-        merged["overrides"] = {
-            **dotted(defaults.get("overrides", {})),
-            **dotted(table.get("overrides", {})),
+        merged["overrides"] = {  # the arm's own over the defaults', each with its unset paths
+            **_overrides(path, "defaults", defaults),
+            **_overrides(path, f"arms.{arm_name}", table),
         }
+        merged.pop("unset", None)
         if "budget" in table and "budget" in defaults:
             merged["budget"] = table["budget"]  # a budget is one choice (steps or wall-clock), not merged
         arms.append(_arm(path, arm_name, merged))

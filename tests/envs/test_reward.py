@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import pytest
@@ -207,6 +208,29 @@ def test_takeoff_term_pays_the_mean_command_only_at_or_below_the_ground_altitude
     assert r.r_prog.tolist() == pytest.approx([4.0, 4.0 * 0.6, 0.0, 0.0], abs=1e-6)
     off = reward_terms(pos, z4, z4, z4, z43, z43, z4 + 3, z4 + 3, CFG, command=command)
     assert off.r_prog.tolist() == [0.0] * 4  # off by default
+
+
+def test_takeoff_term_of_the_min_form_pays_the_lowest_motor_command() -> None:
+    cfg = L2FCConfig(reward_takeoff_weight=4.0, reward_takeoff_form="min")
+    pos = torch.tensor([[0.0, 0.0, 0.1], [0.0, 0.0, 0.2], [0.0, 0.0, 0.1], [0.0, 0.0, 0.25]])
+    # full throttle; two motors of an opposite pair low (a yaw torque); all equal; in the air
+    command = torch.tensor([[1.0] * 4, [0.2, 1.0, 0.3, 1.0], [0.7] * 4, [0.2, 1.0, 0.3, 1.0]])
+    z4, z43 = torch.zeros(4), torch.zeros(4, 3)
+    r = reward_terms(pos, z4, z4, z4, z43, z43, z4 + 3, z4 + 3, cfg, command=command)
+    assert r.r_prog.tolist() == pytest.approx([4.0, 4.0 * 0.2, 4.0 * 0.7, 0.0], abs=1e-6)
+    mean = reward_terms(
+        pos,
+        z4,
+        z4,
+        z4,
+        z43,
+        z43,
+        z4 + 3,
+        z4 + 3,
+        dataclasses.replace(cfg, reward_takeoff_form="mean"),
+        command=command,
+    )
+    assert mean.r_prog.tolist() == pytest.approx([4.0, 4.0 * 0.625, 4.0 * 0.7, 0.0], abs=1e-6)
 
 
 def test_overspeed_term_costs_horizontal_speed_above_the_limit_in_any_direction() -> None:

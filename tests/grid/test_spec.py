@@ -69,6 +69,13 @@ def test_cells_take_the_preset_the_overrides_and_the_grids_own_fields(tmp_path: 
         (BASE.replace("eval_episodes = 5", "eval_episodes = 0"), ["eval_episodes", ">= 1"]),
         ("[defaults]\nseeds = [0]\n", ["arms", "at least one"]),
         ("arms = 3 = 4", ["not valid TOML"]),
+        (BASE + 'unset = "task.reward_yaw_radius"\n', ["arms.ppo.unset", "list"]),
+        (BASE + 'unset = ["algo.ppo.epochs"]\n', ["arms.ppo.overrides", "epochs"]),
+        (BASE + 'unset = ["num_envs"]\n', ["arms.ppo.overrides", "num_envs", "got None"]),
+        (
+            BASE + 'unset = ["num_envs"]\n[arms.ppo.overrides]\nnum_envs = 2\n',
+            ["arms.ppo.unset", "'num_envs'", "also in the overrides"],
+        ),
     ],
 )
 def test_bad_specs_name_the_key(tmp_path: Path, text: str, names: list[str]) -> None:
@@ -81,6 +88,15 @@ def test_a_wall_clock_budget_sets_the_run_loops_stop(tmp_path: Path) -> None:
     text = BASE.replace("budget = { steps = 4096 }", "budget = { wall_s = 600 }")
     cfg = load_spec(_spec(tmp_path, text)).cells(tmp_path)[0].config
     assert cfg.max_wall_s == 600.0
+
+
+def test_unset_paths_are_none_and_an_arms_own_overrides_win_over_the_defaults(tmp_path: Path) -> None:
+    text = BASE.replace("num_envs = 4", 'num_envs = 4\n"task.reward_yaw_radius" = 2.0')
+    text += '[arms.off]\nalgo = "ppo"\nunset = ["task.reward_yaw_radius"]\n'
+    text += '[arms.wide]\nalgo = "ppo"\n[arms.wide.overrides]\n"task.reward_yaw_radius" = 3.0\n'
+    cells = {c.arm.name: c.config for c in load_spec(_spec(tmp_path, text)).cells(tmp_path) if c.seed == 0}
+    assert {n: c.task.reward_yaw_radius for n, c in cells.items()} == {"ppo": 2.0, "off": None, "wide": 3.0}
+    assert cells["off"].num_envs == 4  # the defaults' other overrides still apply
 
 
 def test_overrides_reach_nested_sections_and_keep_tuples() -> None:
