@@ -754,6 +754,14 @@ MUTATIONS: tuple[Mutation, ...] = (
         ("tests/train/test_fast_preset.py", "tests/grid/test_spec.py"),
     ),
     Mutation(
+        "grid-unset-ignored",
+        "curiofly/grid/spec.py",
+        "        overrides[key] = None",
+        "        pass",
+        "a grid spec's unset paths keep the preset's value instead of None",
+        ("tests/grid/test_spec.py",),
+    ),
+    Mutation(
         "takeoff-min-form-pays-the-mean",
         "curiofly/envs/reward.py",
         'throttle = command.amin(-1) if cfg.reward_takeoff_form == "min" else command.mean(-1)',

@@ -218,18 +218,8 @@ def test_takeoff_term_of_the_min_form_pays_the_lowest_motor_command() -> None:
     z4, z43 = torch.zeros(4), torch.zeros(4, 3)
     r = reward_terms(pos, z4, z4, z4, z43, z43, z4 + 3, z4 + 3, cfg, command=command)
     assert r.r_prog.tolist() == pytest.approx([4.0, 4.0 * 0.2, 4.0 * 0.7, 0.0], abs=1e-6)
-    mean = reward_terms(
-        pos,
-        z4,
-        z4,
-        z4,
-        z43,
-        z43,
-        z4 + 3,
-        z4 + 3,
-        dataclasses.replace(cfg, reward_takeoff_form="mean"),
-        command=command,
-    )
+    by_mean = dataclasses.replace(cfg, reward_takeoff_form="mean")
+    mean = reward_terms(pos, z4, z4, z4, z43, z43, z4 + 3, z4 + 3, by_mean, command=command)
     assert mean.r_prog.tolist() == pytest.approx([4.0, 4.0 * 0.625, 4.0 * 0.7, 0.0], abs=1e-6)
 
 
