@@ -208,7 +208,7 @@ def _arm(path: Path, name: str, raw: dict[str, Any]) -> ArmSpec:
     gpus = raw.get("gpus", 0)
     if not isinstance(gpus, (int, float)) or isinstance(gpus, bool) or gpus < 0:
         raise _fail(path, f"{where}.gpus", f"must be a GPU fraction >= 0 (e.g. 0.25), got {gpus!r}")
-    overrides = _overrides(path, where, raw)
+    overrides = raw["overrides"]  # dotted, the defaults' merged under the arm's own (`load_spec`)
     description = raw.get("description", "")
     if not isinstance(description, str):
         raise _fail(path, f"{where}.description", "must be a string")
@@ -344,14 +344,13 @@ def load_spec(path: str | Path) -> GridSpec:
     arms_raw = raw.get("arms")
     if not isinstance(arms_raw, dict) or not arms_raw:
         raise _fail(path, "arms", "the spec needs at least one [arms.<name>] table")
+    default_overrides = _overrides(path, "defaults", defaults)
     arms = []
     for arm_name, table in arms_raw.items():
         table = _check_keys(path, f"arms.{arm_name}", table, ARM_KEYS)
         merged = {**defaults, **table}
-        merged["overrides"] = {  # the arm's own over the defaults', each with its unset paths
-            **_overrides(path, "defaults", defaults),
-            **_overrides(path, f"arms.{arm_name}", table),
-        }
+        # the arm's own over the defaults', each with its unset paths as None
+        merged["overrides"] = {**default_overrides, **_overrides(path, f"arms.{arm_name}", table)}
         merged.pop("unset", None)
         if "budget" in table and "budget" in defaults:
             merged["budget"] = table["budget"]  # a budget is one choice (steps or wall-clock), not merged
