@@ -130,6 +130,7 @@ class TrainBench:
         epochs: int | None = None,
         minibatch_size: int | None = None,
         compile_update: bool = False,
+        keep_heap: bool = True,
     ) -> None:
         from curiofly.curiosity.config import HCMConfig
         from curiofly.runtime import configure_process
@@ -169,12 +170,13 @@ class TrainBench:
             env_compile=env_compile,
             device=device,
             seed=seed,
+            keep_heap=keep_heap,
         )
         self.cfg, self.algo, self.ppo_algo = cfg, algo, ppo_algo
         self.background = (
             curiosity_config.background_training if isinstance(curiosity_config, HCMConfig) else None
         )
-        configure_process(cfg.threads, cfg.flush_denormal, cfg.device)
+        configure_process(cfg.threads, cfg.flush_denormal, cfg.device, heap=cfg.keep_heap)
         curiosity = (lambda env: ZeroCuriosity()) if curiosity_config is None and heads == 2 else None  # noqa: E731
         self.heads = 1 if curiosity is None and curiosity_config is None else 2
         self.period = 1 if curiosity_config is None else curiosity_config.train_every
@@ -195,6 +197,7 @@ class TrainBench:
         iterations = -(-iterations // self.period) * self.period
         rollout = update = curious = 0.0
         trainings, centres = 0.0, []
+        faults = _page_faults()
         t0 = time.perf_counter()
         for _ in range(iterations):
             m = trainer.iterate()
@@ -205,6 +208,7 @@ class TrainBench:
             if "curiosity/centre_fraction" in m:
                 centres.append(m["curiosity/centre_fraction"])
         total = time.perf_counter() - t0
+        faults = _page_faults() - faults
         if trainer.curiosity is not None:
             trainer.curiosity.wait()
         rollout_size = cfg.num_envs * ppo_algo.steps_per_env
@@ -236,6 +240,8 @@ class TrainBench:
             "update_gflop_per_iter": flops / 1e9,
             "update_gflop_per_s": flops * iterations / update / 1e9,
             "warmup_s": self.warmup_s,
+            "page_faults_per_iter": faults / iterations,
+            "keep_heap": cfg.keep_heap,
             "env_compiled": bool(getattr(trainer.env, "compiled", False)),
             "threads": torch.get_num_threads(),
             "update_threads": trainer.ppo.update_threads,
@@ -249,6 +255,16 @@ class TrainBench:
             "peak_bfloat16_gflop_per_s": peaks.get("bfloat16"),
             **machine_info(),
         }
+
+
+def _page_faults() -> int:
+    """Minor and major page faults of this process so far (all threads); 0 where unknown."""
+    try:
+        import resource
+    except ImportError:  # Windows
+        return 0
+    usage = resource.getrusage(resource.RUSAGE_SELF)
+    return usage.ru_minflt + usage.ru_majflt
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -294,6 +310,9 @@ def main(argv: list[str] | None = None) -> int:
         default="config",
         help="HCM's background training (config: the HCMConfig default, 'overlap')",
     )
+    parser.add_argument("--no-keep-heap", dest="keep_heap", action="store_false",
+                        help="let glibc hand freed memory back to the kernel (its default; TrainConfig."
+                        "keep_heap), so that large tensors fault fresh pages in")  # fmt: skip
     parser.add_argument("--json", action="store_true", help="print one JSON object on the last line")
     args = parser.parse_or_status(argv)
     if isinstance(args, int):
@@ -307,7 +326,8 @@ def main(argv: list[str] | None = None) -> int:
                     curiosity_threads=args.curiosity_threads,
                     env_compile=args.env_compile, device=args.device,
                     matmul_dtype=args.matmul_dtype, within_episodes=args.within_episodes,
-                    background=background, compile_update=args.compile_update)  # fmt: skip
+                    background=background, compile_update=args.compile_update,
+                    keep_heap=args.keep_heap)  # fmt: skip
     head = (
         f"{args.algo} on {r['task']}, {r['heads']} value head(s), N={r['num_envs']} x T={r['steps_per_env']}"
     )
@@ -323,7 +343,8 @@ def main(argv: list[str] | None = None) -> int:
         f"{r['update_gflop_per_s']:.0f} GFLOP/s; peak here: "
         f"float32 {r['peak_float32_gflop_per_s'] or 0:.0f}, "
         f"bfloat16 {r['peak_bfloat16_gflop_per_s'] or 0:.0f})\n"
-        f"  warm-up      {r['warmup_s']:>9.1f} s  (env compiled: {r['env_compiled']})"
+        f"  warm-up      {r['warmup_s']:>9.1f} s  (env compiled: {r['env_compiled']})\n"
+        f"  page faults  {r['page_faults_per_iter']:>9,.0f} per iter  (heap kept: {r['keep_heap']})"
     )
     if r["heads"] == 2 and args.algo != "ppo":
         fraction = r["centre_fraction"]

@@ -112,7 +112,7 @@ def _sections(cfg: TrainConfig) -> list[tuple[str, Any, Any, str]]:
             rows.append((f.name, algo_hints[f.name], value, algo_docs[f.name]))
     runtime = ("out", "name", "resume", "device", "threads", "update_threads", "curiosity_threads",
                "env_compile",
-               "flush_denormal")  # fmt: skip
+               "flush_denormal", "keep_heap")  # fmt: skip
     for name in runtime:
         rows.append((name, hints[name], getattr(cfg, name), docs[name]))
     rows += nested

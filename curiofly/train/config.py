@@ -165,6 +165,10 @@ class TrainConfig:
     compile at the start; docs/performance.md), 'off', or 'auto' (the env's rule: on from 256 copies)."""
     flush_denormal: bool = True
     """Flush denormal floats to zero on CPU (saturated tanh units otherwise slow backward passes 10x+)."""
+    keep_heap: bool = True
+    """Keep freed memory in the process for the next tensors (glibc's malloc: blocks under 32 MiB from the
+    heap, no trimming) instead of faulting fresh pages in for every large tensor; resident memory stays at
+    its peak. No effect where the C library is not glibc (`curiofly.runtime.keep_heap`)."""
     output: OutputConfig = field(default_factory=OutputConfig)
     """Run-folder outputs (checkpoint_every and visitation_every count iterations)."""
     sim: SimConfig = field(default_factory=SimConfig)

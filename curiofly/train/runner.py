@@ -186,7 +186,7 @@ def train(
             f"{run_dir} already holds a run: continue it with --resume {run_dir}, or pick --name"
         )
     check_device(cfg.device)
-    configure_process(cfg.threads, cfg.flush_denormal, cfg.device)
+    configure_process(cfg.threads, cfg.flush_denormal, cfg.device, heap=cfg.keep_heap)
     env = env if env is not None else build_env(cfg)
     if env.num_envs != cfg.num_envs:
         raise ValueError(f"TrainConfig.num_envs is {cfg.num_envs} but the env has {env.num_envs} copies")

@@ -64,6 +64,10 @@ are redrawn every ``pool_size`` steps at a mostly fixed cost, which 64 instead o
 spreads over four times as many steps (docs/performance.md). Evaluation keeps the default
 (`build_eval_env`), so a seed's evaluation episodes stay those of every earlier evaluation."""
 
+VALUE_CHUNK_ROWS = 4096
+"""Rows per pass of the value networks over a rollout's states: small enough that a hidden layer's
+activations (4 MiB at 256 units) come from memory the process already holds and fit the caches."""
+
 
 def build_env(
     cfg: TrainConfig,
@@ -321,7 +325,9 @@ class Trainer:
         both = torch.cat((buf.obs.reshape(t * n, o), buf.next_obs.reshape(t * n, o)))  # (2B, O)
         both = self.obs_features(both)  # (2B, I)
         both_n = self.obs_rms.normalize(both)
-        values_all = self.model.values(both_n)  # (2B, H)
+        # In chunks: whole, each hidden layer of 2B = 32,768 rows is a 32 MiB tensor that the C library
+        # maps in afresh at every update, page by page (docs/performance.md, "Page faults").
+        values_all = torch.cat([self.model.values(x) for x in both_n.split(VALUE_CHUNK_ROWS)])  # (2B, H)
         heads = values_all.shape[1]
         values = values_all[: t * n].reshape(t, n, heads)  # (T, N, H) V(s_t)
         next_values = values_all[t * n :].reshape(t, n, heads)  # (T, N, H) V(s_{t+1})

@@ -7,6 +7,7 @@ plain loop over SPEC §5: per-head GAE with the bootstrap from V(final obs) at a
 bootstrap at a termination, r_int in head 1, and the policy advantage from the combined TD error.
 
 Private names used: ``Trainer._advantages`` (the batch of a collected rollout, before the update).
+``VALUE_CHUNK_ROWS`` is patched to make the value pass split where it would not at this size.
 """
 
 from __future__ import annotations
@@ -18,6 +19,7 @@ import torch
 
 from curiofly.bench.train import ZeroCuriosity
 from curiofly.curiosity.base import CuriosityBlock
+from curiofly.train import trainer as trainer_module
 from curiofly.train.config import OutputConfig, PPOConfig, TrainConfig
 from curiofly.train.trainer import Trainer
 from tests.train.configs import make_config
@@ -139,7 +141,12 @@ def reference(trainer: Trainer, env: ScriptedEnv, r_int: torch.Tensor | None, fi
     return returns, policy, v
 
 
-def test_batch_bootstraps_truncations_cuts_terminations_and_carries_r_int() -> None:
+@pytest.mark.parametrize("chunk", [None, 5])
+def test_batch_bootstraps_truncations_cuts_terminations_and_carries_r_int(chunk, monkeypatch) -> None:
+    """Also with the value pass in chunks of 5 rows, which cross the seam between the T x N states
+    s_t and the T x N states s_{t+1} evaluated after them (`VALUE_CHUNK_ROWS`)."""
+    if chunk is not None:
+        monkeypatch.setattr(trainer_module, "VALUE_CHUNK_ROWS", chunk)
     env, curiosity = ScriptedEnv(), KnownCuriosity()
     trainer = Trainer(config(), env=env, curiosity=curiosity)
     trainer.collect()
