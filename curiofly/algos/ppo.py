@@ -279,6 +279,8 @@ class PPO:
         adv = batch.advantages
         if cfg.norm_adv:
             adv = (adv - adv.mean()) / (adv.std() + 1e-8)  # standardised per update (Baselines ppo1)
+        if batch.weights is not None:  # after standardising: w min(r A, clip(r) A) = min(r wA, clip(r) wA)
+            adv = adv * batch.weights
         batch = batch._replace(advantages=adv)
         totals = torch.zeros(5 + heads + 1, device=adv.device)
         count = 0

@@ -72,6 +72,13 @@ class PPOConfig:
     paper."""
     norm_adv: bool = True
     """Standardise the policy advantages over each update's batch."""
+    proximal_clip: bool = False
+    """Steps held over from the previous rollout (each copy's last L steps, where the curiosity module
+    has a lookahead L: HCM's complete bonus) enter the update with the ratio and its clip taken against
+    the policy at the update's start, π_prox, and their advantage weighted by π_prox / π_behaviour
+    (decoupled PPO, Hilton et al. 2021). Off (the paper's PPO): their ratio runs from the policy that
+    sampled them, one update older, so much of the held-over data starts the update outside the clip.
+    Steps this rollout sampled are the same either way (π_prox is their behaviour policy)."""
     success_delta: Literal["standard", "authors"] = "standard"
     """TD error of a success step in GAE (every head and the combined advantage). 'standard' (default):
     delta = r - V(s_t), like any termination. 'authors': delta = r alone, dropping -V(s_t), as the

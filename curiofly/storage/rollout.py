@@ -40,6 +40,7 @@ class TrainBatch(NamedTuple):
     advantages: Tensor  # (B,) policy advantage (standardised by the update, not here)
     returns: Tensor  # (B, H) value target per head
     values_old: Tensor  # (B, H) V(s_t) per head before the update (for explained variance)
+    weights: Tensor | None = None  # (B,) importance weights of the advantages after standardising; None: 1
 
 
 class Minibatch(NamedTuple):

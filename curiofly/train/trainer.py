@@ -317,9 +317,12 @@ class Trainer:
 
     # -------------------------------------------------------------------------------------- learning
     @torch.no_grad()
-    def _advantages(self, rewards_int: Tensor | None, buf: RolloutBuffer | None = None) -> TrainBatch:
+    def _advantages(
+        self, rewards_int: Tensor | None, buf: RolloutBuffer | None = None, held: int = 0
+    ) -> TrainBatch:
         """The PPO batch of the steps in ``buf`` (T, N; default: the buffer's first T, those PPO trains
-        on), with r_int (T, N) for the curiosity head."""
+        on), with r_int (T, N) for the curiosity head; its first ``held`` steps per copy were sampled
+        before the last update (`PPOConfig.proximal_clip`)."""
         buf = self.buffer.rows(0, self.algo.steps_per_env) if buf is None else buf
         t, n, o = buf.obs.shape
         both = torch.cat((buf.obs.reshape(t * n, o), buf.next_obs.reshape(t * n, o)))  # (2B, O)
@@ -343,14 +346,32 @@ class Trainer:
             reward_only=buf.success if self._authors_gae else None,
         )  # fmt: skip
         b = t * n
+        logp, weights = buf.logp.reshape(b), None
+        held = min(held, t)
+        if held and p.proximal_clip:
+            logp, weights = self._proximal(both_n[: held * n], buf.actions[:held].reshape(held * n, -1), logp)
         return TrainBatch(
             obs=both_n[:b],
             actions=buf.actions.reshape(b, -1),
-            logp_old=buf.logp.reshape(b),
+            logp_old=logp,
             advantages=adv.policy.reshape(b),
             returns=adv.returns.reshape(b, heads),
             values_old=values.reshape(b, heads),
+            weights=weights,
         )
+
+    def _proximal(self, obs: Tensor, actions: Tensor, logp: Tensor) -> tuple[Tensor, Tensor]:
+        """`PPOConfig.proximal_clip` for the held-over rows (the first of the batch, time-major): their
+        log-probability under the present policy in place of the behaviour policy's, and the weights
+        π_prox / π_behaviour (1 for the rows this rollout sampled)."""
+        rows = obs.shape[0]
+        mean, log_std = self.model.mean_and_log_std(obs)
+        proximal = self.model.log_prob(mean, actions, log_std).to(logp.dtype)
+        weights = torch.ones_like(logp)
+        weights[:rows] = torch.exp(proximal - logp[:rows])
+        logp = logp.clone()
+        logp[:rows] = proximal
+        return logp, weights
 
     def learn(self) -> dict[str, float]:
         """Curiosity, advantages, PPO update and normaliser update on the filled buffer; then the last
@@ -373,7 +394,7 @@ class Trainer:
         if self.algo.ppo.anneal_lr:
             left = 1.0 - self.iteration / self.cfg.num_iterations  # share of the run still to come
             self.ppo.set_learning_rate(min(1.0, left / (1.0 - self.algo.ppo.anneal_lr_from)))
-        batch = self._advantages(r_int, trained)
+        batch = self._advantages(r_int, trained, held=self._held)
         out.update(self.ppo.update(batch, self.generator, self._minibatch_size()))
         cap = self.algo.net.log_std_max
         if cap is not None and self.algo.net.learn_log_std:

@@ -291,3 +291,34 @@ def test_desired_kl_floors_the_rate_and_excludes_annealing() -> None:
         PPOConfig(desired_kl=0.01, anneal_lr=True)
     with pytest.raises(ValueError, match="PPOConfig.desired_kl"):
         PPOConfig(desired_kl=-1.0)
+
+
+@pytest.mark.parametrize("fused", [True, False])
+def test_advantage_weights_scale_the_standardised_advantage(fused: bool) -> None:
+    """`TrainBatch.weights` multiply the advantages after standardising (`PPOConfig.proximal_clip`):
+    one step on the whole batch reports the surrogate at the starting weights, so weights of 2
+    double it, weights of 1 change nothing, and a weight of 0 on a row takes it out of the
+    surrogate. Applied before standardising, a constant weight would cancel."""
+    batch = _batch(b=64)
+    # Ratios away from 1, so that some rows are clipped and the test sees the clip's side too.
+    batch = batch._replace(logp_old=batch.logp_old + torch.linspace(-0.5, 0.5, 64))
+
+    def model():
+        return ActorCritic(num_value_heads=2, generator=torch.Generator().manual_seed(0))
+
+    def policy_loss(weights):
+        ppo = PPO(model(), PPOConfig(epochs=1, minibatch_size=64, fused_update=fused, ent_coef=0.0))
+        return ppo.update(batch._replace(weights=weights), torch.Generator().manual_seed(1))["loss/policy"]
+
+    plain = policy_loss(None)
+    assert policy_loss(torch.ones(64)) == pytest.approx(plain, rel=1e-6)
+    assert policy_loss(torch.full((64,), 2.0)) == pytest.approx(2 * plain, rel=1e-5)
+    half = torch.ones(64)
+    half[32:] = 0.0
+    with torch.no_grad():  # by hand: the clipped surrogate of the standardised advantages times w
+        net = model()
+        logp = net.log_prob(net.mean_and_log_std(batch.obs)[0], batch.actions)
+        adv = (batch.advantages - batch.advantages.mean()) / (batch.advantages.std() + 1e-8)
+        expected = clipped_surrogate(logp, batch.logp_old, adv * half, 0.2).item()
+    assert policy_loss(half) == pytest.approx(expected, rel=1e-4)
+    assert expected != pytest.approx(plain, rel=1e-2)

@@ -48,11 +48,13 @@ def test_held_over_steps_train_with_their_late_r_int(fake_env_cls, monkeypatch) 
     cur = LateCuriosity()
     trainer = Trainer(config(), env=fake_env_cls(N, time_limit=7), curiosity=cur)
     seen: list[tuple[torch.Tensor, torch.Tensor]] = []
+    held_seen: list[int] = []
     original = trainer._advantages
 
-    def spy(r_int, buf):
+    def spy(r_int, buf, held=0):
         seen.append((buf.obs.clone(), r_int.clone()))
-        return original(r_int, buf)
+        held_seen.append(held)
+        return original(r_int, buf, held)
 
     monkeypatch.setattr(trainer, "_advantages", spy)
     assert trainer.new_steps == T + L
@@ -63,6 +65,7 @@ def test_held_over_steps_train_with_their_late_r_int(fake_env_cls, monkeypatch) 
     assert trainer.env_steps == (T + L + 2 * T) * N
     # the module sees consecutive, non-overlapping blocks: T + L new steps, then T
     assert [b.obs.shape[0] for b in cur.blocks] == [T + L, T, T]
+    assert held_seen == [0, L, L]  # the first L steps of the later batches were sampled one update earlier
     stream = torch.cat([b.obs for b in cur.blocks])  # every step taken, in order
     for k, (obs, r_int) in enumerate(seen):
         # update k trains on steps kT ... kT + T - 1 of the stream: the windows follow one another

@@ -260,3 +260,36 @@ def _learning_rates(ppo: PPOConfig, heads: int, iterations: int) -> list[list[fl
         trainer.iterate()
         seen.append([opt.param_groups[0]["lr"] for opt in trainer.ppo.optimizers])
     return seen
+
+
+@pytest.mark.parametrize("held", [0, 5, T + 3])
+def test_proximal_clip_takes_the_held_over_steps_ratio_from_the_present_policy(held: int) -> None:
+    """`PPOConfig.proximal_clip`: the first ``held`` steps per copy (sampled before the last update)
+    get the present policy's log-probability as logp_old and the weight π_prox / π_behaviour; the
+    other steps keep the behaviour policy's log-probability and weight 1. ``held`` beyond T covers
+    the whole batch. Without the flag the batch carries no weights."""
+    env, curiosity = ScriptedEnv(), KnownCuriosity()
+    trainer = Trainer(config(ppo=PPOConfig(epochs=1, minibatch_size=8, proximal_clip=True)), env=env,
+                      curiosity=curiosity)  # fmt: skip
+    trainer.collect()
+    with torch.no_grad():  # an update in between: the policy that sampled the steps is no longer current
+        for p in trainer.model.policy.parameters():
+            p.add_(0.05 * torch.randn(p.shape, generator=torch.Generator().manual_seed(3)))
+    behaviour = trainer.buffer.rows(0, T).logp.reshape(T * N)
+    batch = trainer._advantages(curiosity.r_int, held=held)
+    rows = min(held, T) * N
+    with torch.no_grad():
+        mean, log_std = trainer.model.mean_and_log_std(batch.obs)
+        present = trainer.model.log_prob(mean, batch.actions, log_std)
+    assert not torch.allclose(present, behaviour, atol=1e-3)  # the perturbation moved the policy
+    if held == 0:
+        assert batch.weights is None and torch.equal(batch.logp_old, behaviour)
+        return
+    assert batch.weights is not None
+    torch.testing.assert_close(batch.logp_old[:rows], present[:rows])
+    torch.testing.assert_close(batch.weights[:rows], torch.exp(present[:rows] - behaviour[:rows]))
+    assert torch.equal(batch.logp_old[rows:], behaviour[rows:])
+    assert torch.equal(batch.weights[rows:], torch.ones(T * N - rows))
+    off = Trainer(config(), env=ScriptedEnv(), curiosity=KnownCuriosity())
+    off.collect()
+    assert off._advantages(curiosity.r_int, held=held).weights is None
