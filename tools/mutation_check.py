@@ -105,8 +105,8 @@ MUTATIONS: tuple[Mutation, ...] = (
     Mutation(
         "learn-ignores-r-int",
         TRAINER,
-        "batch = self._advantages(r_int, trained)",
-        "batch = self._advantages(None, trained)",
+        "batch = self._advantages(r_int, trained, held=self._held)",
+        "batch = self._advantages(None, trained, held=self._held)",
         "learn() computes r_int but does not pass it on",
         (T_ADV,),
     ),
@@ -137,8 +137,9 @@ MUTATIONS: tuple[Mutation, ...] = (
     Mutation(
         "normaliser-updated-before-the-batch",
         TRAINER,
-        "batch = self._advantages(r_int, trained)",
-        "self.obs_rms.update(self.obs_features(new.obs)); batch = self._advantages(r_int, trained)",
+        "batch = self._advantages(r_int, trained, held=self._held)",
+        "self.obs_rms.update(self.obs_features(new.obs)); "
+        "batch = self._advantages(r_int, trained, held=self._held)",
         "the batch is normalised with statistics that already include the rollout",
         (T_ADV,),
     ),
@@ -788,8 +789,8 @@ MUTATIONS: tuple[Mutation, ...] = (
     Mutation(
         "keep-heap-does-nothing",
         "curiofly/runtime.py",
-        "    blocks = mallopt(_M_MMAP_THRESHOLD, _HEAP_BLOCK_LIMIT) == 1\n    return blocks and mallopt(_M_TRIM_THRESHOLD, _HEAP_TRIM_LIMIT) == 1",
-        "    return True",
+        "return blocks and mallopt(_M_TRIM_THRESHOLD, _HEAP_TRIM_LIMIT) == 1",
+        "return True",
         "keep_heap reports success but leaves glibc's trimming on",
         ("tests/test_runtime.py",),
     ),
