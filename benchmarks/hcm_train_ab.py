@@ -112,6 +112,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--train-threads", type=int, choices=(1, 2), default=1,
                         help="threads of this checkout's training step (the baseline's: 1)")  # fmt: skip
     parser.add_argument("--no-peaks", action="store_true", help="skip measuring the matmul peaks")
+    parser.add_argument("--no-keep-heap", dest="keep_heap", action="store_false",
+                        help="leave glibc's malloc as it is (a training keeps its heap: "
+                        "TrainConfig.keep_heap)")  # fmt: skip
     parser.add_argument("--json", action="store_true")
     args = parser.parse_args(argv)
     if args.rounds < 1 or args.steps < 1:
@@ -120,8 +123,11 @@ def main(argv: list[str] | None = None) -> int:
     from curiofly.bench.train import matmul_peaks
     from curiofly.curiosity import buffer, hcm, hcm_nets
     from curiofly.curiosity.config import HCMConfig
+    from curiofly.runtime import keep_heap
 
     torch.set_num_threads(1)
+    if args.keep_heap:  # both variants in this one process alike, as in a training
+        keep_heap()
     config = HCMConfig(batch_size=args.batch_size, compute_dtype=args.compute_dtype, train_steps=args.steps)
     rows = _flight_rows(args.segments + config.window, config.state_dim + 2, torch.Generator().manual_seed(2))
     filled = buffer.SegmentBuffer(config.buffer_size, config.window, config.state_dim + 2, "cpu")
@@ -159,7 +165,7 @@ def main(argv: list[str] | None = None) -> int:
                              cfg.feature_channels, cfg.hidden)  # fmt: skip
     result: dict = {
         "compute_dtype": dtype, "step_gflop": flops / 1e9, "batch_size": cfg.batch_size,
-        "train_threads": args.train_threads,
+        "train_threads": args.train_threads, "keep_heap": args.keep_heap,
     }  # fmt: skip
     for name, ts in times.items():
         median = statistics.median(ts)
