@@ -135,5 +135,8 @@ def gather_windows(sequence: Tensor, copy: Tensor, start: Tensor, length: int) -
         start: (M,) int64 first step of each window.
         length: window length.
     """
-    windows = sequence.unfold(1, length, 1)  # (N, S - length + 1, C, length), a view
-    return windows[copy, start].transpose(1, 2).contiguous()  # (M, length, C)
+    n, s, c = sequence.shape
+    # Window i of the flat rows = rows i ... i + length - 1, one flat row of a 2-D overlapping view:
+    # one block copy per window (no window asked for crosses into the next copy: start <= S - length).
+    rows = sequence.reshape(n * s, c).as_strided((n * s - length + 1, length * c), (c, 1))
+    return rows.index_select(0, copy * s + start).view(-1, length, c)  # (M, length, C)
