@@ -104,8 +104,7 @@ class SegmentBuffer:
         start = self.starts[slots] - self.row_base + first  # (...,)
         # Gather whole windows from an overlapping view of the row store (window i = rows i ... i +
         # length - 1): one block copy per window, several times faster than gathering row by row. The
-        # view is 2-D, a window one flat row: index_select copies those as blocks, while through a 3-D
-        # view it steps element by element (~8x slower; docs/performance.md).
+        # view is 2-D, each window one flat row of it (as `gather_windows` reads a block's windows).
         c = self.channels
         windows = self.rows.as_strided((self.rows.shape[0] - length + 1, length * c), (c, 1))
         return windows.index_select(0, start.reshape(-1)).view(*slots.shape, length, c)
