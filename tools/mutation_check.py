@@ -867,6 +867,14 @@ MUTATIONS: tuple[Mutation, ...] = (
         ("tests/curiosity/test_hcm_networks.py",),
     ),
     Mutation(
+        "hcm-bonus-windows-of-the-wrong-copy",
+        "curiofly/curiosity/segments.py",
+        "rows.index_select(0, copy * s + start)",
+        "rows.index_select(0, (copy * s + start).roll(1))",
+        "HCM scores each centre with another centre's window",
+        ("tests/curiosity",),
+    ),
+    Mutation(
         "hcm-buffer-window-one-row-late",
         "curiofly/curiosity/buffer.py",
         "        return windows.index_select(0, start.reshape(-1)).view(*slots.shape, length, c)",
