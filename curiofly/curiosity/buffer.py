@@ -17,6 +17,8 @@ from typing import Any
 import torch
 from torch import Tensor
 
+from curiofly.curiosity.segments import gather_row_windows
+
 __all__ = ["SegmentBuffer", "TransitionBuffer"]
 
 
@@ -102,12 +104,8 @@ class SegmentBuffer:
         if not 0 <= first and first + length <= self.window:
             raise ValueError(f"rows {first} ... {first + length - 1} are outside a window of {self.window}")
         start = self.starts[slots] - self.row_base + first  # (...,)
-        # Gather whole windows from an overlapping view of the row store (window i = rows i ... i +
-        # length - 1): one block copy per window, several times faster than gathering row by row. The
-        # view is 2-D, each window one flat row of it (as `gather_windows` reads a block's windows).
-        c = self.channels
-        windows = self.rows.as_strided((self.rows.shape[0] - length + 1, length * c), (c, 1))
-        return windows.index_select(0, start.reshape(-1)).view(*slots.shape, length, c)
+        windows = gather_row_windows(self.rows, start.reshape(-1), length)
+        return windows.view(*slots.shape, length, self.channels)
 
     @property
     def stored_rows(self) -> int:

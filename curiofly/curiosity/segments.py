@@ -21,6 +21,7 @@ from torch import Tensor
 __all__ = [
     "covered_steps",
     "curiosity_states",
+    "gather_row_windows",
     "gather_windows",
     "spread",
     "spread_kernel",
@@ -136,7 +137,17 @@ def gather_windows(sequence: Tensor, copy: Tensor, start: Tensor, length: int) -
         length: window length.
     """
     n, s, c = sequence.shape
-    # Window i of the flat rows = rows i ... i + length - 1, one flat row of a 2-D overlapping view:
-    # one block copy per window (no window asked for crosses into the next copy: start <= S - length).
-    rows = sequence.reshape(n * s, c).as_strided((n * s - length + 1, length * c), (c, 1))
-    return rows.index_select(0, copy * s + start).view(-1, length, c)  # (M, length, C)
+    # No window asked for crosses into the next copy (start <= S - length), so the flat rows serve.
+    return gather_row_windows(sequence.reshape(n * s, c), copy * s + start, length)
+
+
+def gather_row_windows(rows: Tensor, start: Tensor, length: int) -> Tensor:
+    """Windows of ``length`` consecutive rows of contiguous (R, C) ``rows`` that start at ``start``
+    (M,) int64 -> (M, length, C), contiguous.
+
+    Window i is rows i ... i + length - 1, one flat row of a 2-D overlapping view of the rows: one
+    block copy per window, several times faster than gathering row by row.
+    """
+    r, c = rows.shape
+    windows = rows.as_strided((r - length + 1, length * c), (c, 1))
+    return windows.index_select(0, start).view(-1, length, c)
