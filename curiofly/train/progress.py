@@ -9,6 +9,8 @@ from typing import Any
 
 from tqdm import tqdm
 
+from curiofly.train.evaluate import format_eval
+
 __all__ = ["Progress", "bar_interval", "format_summary", "window_means"]
 
 LOG_INTERVAL_S = 30.0
@@ -132,8 +134,6 @@ def format_summary(
             + (f"  r_int/step {_fmt(w['reward/int'], '.4f')}" if curious else "")
         )
     if eval_summary is not None:
-        from curiofly.train.evaluate import format_eval
-
         out.append("evaluation (deterministic policy, fresh episodes):")
         out.extend("  " + s for s in format_eval(eval_summary).splitlines())
     out += [

@@ -47,6 +47,10 @@ from curiofly.train.checkpoint import (
     save_checkpoint,
 )
 from curiofly.train.config import OutputConfig, TrainConfig, config_from_dict, config_to_dict
+
+# At import, not at the run's end: a run started from a checkout that is edited while it trains must
+# evaluate with the code it trained with.
+from curiofly.train.evaluate import evaluate_run
 from curiofly.train.logger import MetricsLogger
 from curiofly.train.progress import Progress, format_summary
 from curiofly.train.trainer import CuriosityFactory, Trainer, build_env
@@ -300,8 +304,6 @@ def finish_run(
     except (OSError, ValueError, RuntimeError) as err:  # a figure must not cost the finished run
         print(f"curiofly train: warning: overview figure not written: {err}", file=sys.stderr)
     if output.eval_episodes > 0:
-        from curiofly.train.evaluate import evaluate_run
-
         t0 = time.perf_counter()
         result, eval_path = evaluate_run(
             run_dir, output.eval_episodes, trajectories=output.eval_trajectories, env=eval_env

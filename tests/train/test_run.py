@@ -247,3 +247,14 @@ def test_wall_clock_budget_stops_the_run_early_and_still_evaluates(tmp_path, pat
     assert result.eval_summary is not None
     with pytest.raises(ValueError, match="max_wall_s"):
         tiny(tmp_path, max_wall_s=-1.0)
+
+
+def test_the_run_loop_holds_its_evaluation_code_from_the_start() -> None:
+    """A run evaluates at its end; importing that code then would pick up a checkout edited meanwhile
+    (a run crashed so in its final evaluation, session 35). The run loop imports it with itself."""
+    import subprocess
+    import sys
+
+    code = "import sys, curiofly.train.runner; print('curiofly.train.evaluate' in sys.modules)"
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "True"
