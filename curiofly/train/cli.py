@@ -162,7 +162,8 @@ def _description() -> str:
         "--hcm.*). --preset authors runs the paper's comparison as the authors' code ran it (every switch "
         "of docs/paper-vs-code.md at once; success hold 100 steps for ppo-hcm, 200 otherwise); --preset fast "
         "keeps the task and changes the learner and the reward shaping so that the task is learned on a "
-        "CPU (docs/paper-vs-code.md, docs/results.md)."
+        "CPU (docs/paper-vs-code.md, docs/results.md); --preset fast-long is fast with the range features "
+        "and a PPO clip of 0.1, for runs of 24 M steps (it learns later than fast, and higher)."
     )
 
 

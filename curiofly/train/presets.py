@@ -180,11 +180,25 @@ FAST = Preset(
 )
 """The 'fast' preset: a learner and reward shaping that fly L2FC on a CPU, for every algorithm."""
 
+# "fast-long": 'fast' for runs of 24 M steps, the budget behind models/l2fc. Two learner changes that
+# learn later but higher (docs/results.md; declared in docs/paper-vs-code.md): the range features (24 rays
+# in the goal frame, each the proximity of the first obstacle along it, computed from the observation;
+# inert on Hover, whose obstacle slots are empty) and a PPO clip of 0.1. With both, PPO's ground spawns
+# learn the take-off after 6 M steps, so `make demo`'s 6 M budget keeps 'fast'.
+FAST_LONG = dataclasses.replace(
+    FAST,
+    total_steps=24_000_000,
+    ppo=dataclasses.replace(FAST.ppo, clip_eps=0.1),
+    net=dataclasses.replace(FAST.net, range_features=24),
+)
+"""The 'fast-long' preset: 'fast' with the range features and a smaller clip, for runs of 24 M steps."""
+
 PRESETS: dict[str, Preset] = {
     "paper": Preset(),
     "authors": AUTHORS,
     "hover-demo": HOVER_DEMO,
     "fast": FAST,
+    "fast-long": FAST_LONG,
 }
 """--preset NAME -> its `Preset`."""
 

@@ -152,6 +152,22 @@ def test_the_fast_ablation_puts_back_each_change_of_the_preset_to_the_papers_val
     assert ablated == changes
 
 
+def test_the_fast_long_spec_runs_the_three_ppo_algorithms_and_puts_back_each_change_to_fasts_value() -> None:
+    spec = load_spec(EXPERIMENTS / "fast-long.toml")
+    long, fast = (_leaves(preset_config(p, "ppo", "l2fc")) for p in ("fast-long", "fast"))
+    changes = {k for k in long if long[k] != fast[k] and k not in ("preset", "total_steps")}
+    arms = {a.name: a for a in spec.arms}
+    assert {(a.preset, a.seeds, a.steps) for a in spec.arms} == {("fast-long", (0,), 24_000_000)}
+    assert {n: arms.pop(n).algo for n in ("ppo", "ppo-icm", "ppo-hcm")} == {
+        "ppo": "ppo", "ppo-icm": "ppo-icm", "ppo-hcm": "ppo-hcm"
+    }  # fmt: skip
+    ablated: set[str] = set()
+    for arm in arms.values():
+        assert arm.algo == "ppo" and arm.overrides and {k: fast[k] for k in arm.overrides} == arm.overrides
+        ablated |= set(arm.overrides)
+    assert ablated == changes
+
+
 def test_the_collision_spec_pairs_the_preset_with_and_without_the_features_seed_by_seed() -> None:
     """experiments/fast-collision.toml: the same seeds, budget and evaluation in every arm; the features
     (part of --preset fast) off in the one arm that ablates them, nothing else changed from the preset."""

@@ -1,5 +1,5 @@
-"""``--preset fast``: the task stays SPEC's, only the learner and the declared reward shaping change, and
-every algorithm runs with it."""
+"""``--preset fast`` and ``--preset fast-long``: the task stays SPEC's, only the learner and the declared
+reward shaping change, and every algorithm runs with them."""
 
 from __future__ import annotations
 
@@ -12,7 +12,7 @@ import pytest
 
 from curiofly.config import HoverConfig, L2FCConfig, SimConfig, VehicleConfig
 from curiofly.train.cli import main as train_cli
-from curiofly.train.presets import FAST, PRESETS, preset_config
+from curiofly.train.presets import FAST, FAST_LONG, PRESETS, preset_config
 
 from .test_authors_preset import SAC_TINY, TINY, TINY_CURIOSITY
 
@@ -32,15 +32,33 @@ def _changed(a: object, b: object) -> set[str]:
     return {f.name for f in dataclasses.fields(a) if getattr(a, f.name) != getattr(b, f.name)}  # type: ignore[arg-type]
 
 
+@pytest.mark.parametrize("name", ["fast", "fast-long"])
 @pytest.mark.parametrize(("task", "default"), [("l2fc", L2FCConfig()), ("hover", HoverConfig())])
-def test_the_fast_preset_changes_only_the_reward_of_the_task(task, default):
-    changed = _changed(preset_config("fast", "ppo", task).task, default)
+def test_the_fast_presets_change_only_the_reward_of_the_task(task, default, name):
+    changed = _changed(preset_config(name, "ppo", task).task, default)
     assert changed and changed <= SHAPING_FIELDS, changed - SHAPING_FIELDS
-    assert FAST.sim == SimConfig() and FAST.vehicle == VehicleConfig()
+    assert PRESETS[name].sim == SimConfig() and PRESETS[name].vehicle == VehicleConfig()
 
 
-def test_every_change_of_the_fast_preset_is_declared_in_the_paper_vs_code_doc():
-    paper, fast = PRESETS["paper"], FAST
+def test_fast_long_is_fast_with_the_range_features_a_smaller_clip_and_24_m_steps():
+    """The runs behind fast-long's figures (docs/results.md) were fast with exactly these flags."""
+    assert FAST_LONG.total_steps == 24_000_000 and FAST_LONG.ppo.clip_eps == 0.1 and FAST.ppo.clip_eps == 0.2
+    assert FAST_LONG.net.range_features == 24 and FAST.net.range_features == 0
+    same = dataclasses.replace(
+        FAST_LONG,
+        total_steps=FAST.total_steps,
+        ppo=FAST.ppo,
+        net=dataclasses.replace(FAST_LONG.net, range_features=0),
+    )
+    assert same == FAST
+    for algo in ("ppo", "ppo-icm", "ppo-hcm"):
+        cfg = preset_config("fast-long", algo, "l2fc")
+        assert cfg.algo.ppo.clip_eps == 0.1 and cfg.algo.net.range_features == 24  # type: ignore[union-attr]
+
+
+@pytest.mark.parametrize("name", ["fast", "fast-long"])
+def test_every_change_of_the_fast_presets_is_declared_in_the_paper_vs_code_doc(name):
+    paper, fast = PRESETS["paper"], PRESETS[name]
     names = _changed(fast.l2fc, paper.l2fc) | _changed(fast.hover, paper.hover)
     names |= {f"ppo.{n}" for n in _changed(fast.ppo, paper.ppo)}
     names |= {f"net.{n}" for n in _changed(fast.net, paper.net)}
@@ -54,12 +72,13 @@ def test_every_change_of_the_fast_preset_is_declared_in_the_paper_vs_code_doc():
     assert not missing, f"not in docs/paper-vs-code.md: {missing} ({flags})"
 
 
-@pytest.mark.parametrize("algo", ["ppo", "ppo-hcm"])
-def test_short_run_with_the_fast_preset(tmp_path, algo):
-    args = ["--preset", "fast", "--algo", algo, *TINY, *TINY_CURIOSITY[algo], "--num-envs", "2"]
+@pytest.mark.parametrize(("preset", "algo"), [("fast", "ppo"), ("fast", "ppo-hcm"), ("fast-long", "ppo-hcm")])
+def test_short_run_with_the_fast_presets(tmp_path, preset, algo):
+    args = ["--preset", preset, "--algo", algo, *TINY, *TINY_CURIOSITY[algo], "--num-envs", "2"]
     assert train_cli([*args, "--out", str(tmp_path), "--name", "run"]) == 0
     saved = json.loads((tmp_path / "run" / "config.json").read_text())
-    assert saved["preset"] == "fast" and saved["task"]["reward_progress_z_weight"] == 5.0
+    assert saved["preset"] == preset and saved["task"]["reward_progress_z_weight"] == 5.0
+    assert saved["algo"]["net"]["range_features"] == (24 if preset == "fast-long" else 0)
     rows = list(csv.DictReader(open(tmp_path / "run" / "metrics.csv")))
     assert int(rows[-1]["env_steps"]) >= 128 and rows[-1]["reward/r_prog"] != ""  # HCM: + its lookahead
 
@@ -108,3 +127,19 @@ def test_the_fast_preset_shuffles_the_obstacle_slots_in_training_only(task):
     assert cfg.algo.net.obstacle_order == "shuffle"  # type: ignore[union-attr]
     assert isinstance(Trainer(cfg).env, ObstacleShuffle)
     assert not isinstance(build_eval_env(cfg, 2, 0), ObstacleShuffle)  # evaluation: the task's order
+
+
+def test_the_fast_long_presets_range_features_are_inert_on_hover():
+    """Hover's empty obstacle slots read (0, 0, 0): no ray meets an obstacle, every proximity is 0."""
+    import torch
+
+    from curiofly.envs import make_env
+    from curiofly.nets.obs_features import range_features
+
+    assert preset_config("fast-long", "ppo", "hover").algo.net.range_features == 24  # type: ignore[union-attr]
+    env = make_env("hover", 8, compile=False, seed=0)
+    obs, _ = env.reset(seed=0)
+    gen = torch.Generator().manual_seed(0)
+    for _ in range(30):
+        obs = env.step(torch.rand(8, 4, generator=gen) * 2 - 1)[0]
+        assert torch.equal(range_features(obs, 24), torch.zeros(8, 24))
