@@ -7,8 +7,9 @@ Two files, ``STEM.h`` and ``STEM.c``: the weights and the normaliser as ``static
 
 that computes `curiofly.export.deployable.DeployablePolicy` in float32: no heap, no globals written
 (reentrant), about 2.3 kB of stack (the normalised observation and two hidden layers), and from libm only
-``tanhf`` (the normaliser's 1/sqrt is precomputed into the array; a policy with goal-frame features,
-`curiofly.nets.obs_features`, computes them first and needs ``sqrtf`` too). The literals are printed with nine
+``tanhf`` (the normaliser's 1/sqrt is precomputed into the array; a policy with goal-frame or
+collision-course features, `curiofly.nets.obs_features`, computes them first and needs ``sqrtf`` too, one
+with range features ``sqrt``, as those are computed in double). The literals are printed with nine
 significant digits, which round-trip every float32 exactly.
 
 `run_c_policy` compiles the pair with a small test program (the system C compiler, ``cc -std=c99 -Wall
@@ -41,6 +42,7 @@ from curiofly.nets.obs_features import (
     COLLISION_MIN_SPEED_SQ,
     GOAL_FRAME_DIM,
     GOAL_FRAME_MIN_RADIUS,
+    RANGE_DTYPE,
     RANGE_FADE_RADIUS,
     RANGE_HIT_RADIUS,
     RANGE_MAX,
@@ -82,6 +84,13 @@ def _floats(values: torch.Tensor, per_line: int = 6, indent: str = "    ") -> st
     return "\n" + ",\n".join(indent + line for line in lines) + "\n"
 
 
+def _doubles(values: torch.Tensor, per_line: int = 4, indent: str = "    ") -> str:
+    """A C initialiser body of 1-D float64 ``values``, seventeen significant digits each (exact)."""
+    flat = [f"{v:.16e}" for v in values.to(torch.float64).tolist()]
+    lines = [", ".join(flat[i : i + per_line]) for i in range(0, len(flat), per_line)]
+    return "\n" + ",\n".join(indent + line for line in lines) + "\n"
+
+
 def c_sources(policy: DeployablePolicy, source: PolicySource, stem: str = DEFAULT_STEM) -> tuple[str, str]:
     """(header text, source text) of ``policy``; the source includes ``"<stem>.h"``."""
     net = policy.net
@@ -96,7 +105,8 @@ def c_sources(policy: DeployablePolicy, source: PolicySource, stem: str = DEFAUL
         )
     rays = policy.features.range_rays
     final = "tanhf(s)" if policy.squash == "tanh" else "clampf(s, -1.0f, 1.0f)"  # the command the env got
-    libm = "tanhf and sqrtf" if goal_frame or collision or rays else "tanhf"
+    needs = ["tanhf"] + ["sqrtf"] * bool(goal_frame or collision) + ["sqrt"] * bool(rays)
+    libm = ", ".join(needs[:-1]) + " and " + needs[-1] if len(needs) > 1 else needs[0]
     named = ((goal_frame, "goal-frame"), (collision, "collision-course"), (rays, "range"))
     appended = [name for on, name in named if on]
     input_is = "the observation" + (f", then its {' and '.join(appended)} features" if appended else "")
@@ -273,41 +283,42 @@ _RANGE_CALL = """    append_range_features(z, {at});\n"""
 
 
 def _range_c(rays: int) -> str:
-    """The range features in C, their rays' directions as float32 tables of the PyTorch module's own."""
-    angle = torch.arange(rays, dtype=torch.float32) * (2.0 * torch.pi / rays)
-    reach, hit_sq = f"{RANGE_MAX:.8e}f", f"{RANGE_HIT_RADIUS**2:.8e}f"
+    """The range features in C, their rays' directions as float64 tables of the PyTorch module's own."""
+    angle = torch.arange(rays, dtype=RANGE_DTYPE) * (2.0 * torch.pi / rays)
+    reach, hit_sq = f"{RANGE_MAX!r}", f"{RANGE_HIT_RADIUS**2!r}"
     return f"""
 /* The range features of in[:OBS_DIM] (curiofly.nets.obs_features), written from in[at]: along each of
  * {rays} rays evenly spaced in the goal frame (ray 0 to the goal, counter-clockwise) the proximity
  * 1 - d / reach of the first obstacle hit circle it enters, faded within {RANGE_FADE_RADIUS:g} m of
- * the goal. */
-static const float ray_cos[{rays}] = {{{_floats(torch.cos(angle))}}};
-static const float ray_sin[{rays}] = {{{_floats(torch.sin(angle))}}};
+ * the goal. In double, as the PyTorch module: where a ray grazes a circle, float rounding of the
+ * offsets moves the proximity by up to 1e-5. */
+static const double ray_cos[{rays}] = {{{_doubles(torch.cos(angle))}}};
+static const double ray_sin[{rays}] = {{{_doubles(torch.sin(angle))}}};
 static void append_range_features(float in[IN_DIM], int at) {{
-    float r, ux, uy, fade, along[{MAX_OBSTACLES}], across[{MAX_OBSTACLES}];
+    double r, ux, uy, fade, along[{MAX_OBSTACLES}], across[{MAX_OBSTACLES}];
     int i, k;
-    r = sqrtf(in[0] * in[0] + in[1] * in[1]);
-    ux = -in[0] / (r > 1e-6f ? r : 1e-6f);
-    uy = -in[1] / (r > 1e-6f ? r : 1e-6f);
-    fade = clampf(r / {RANGE_FADE_RADIUS:.8e}f, 0.0f, 1.0f);
+    r = sqrt((double)in[0] * in[0] + (double)in[1] * in[1]);
+    ux = -(double)in[0] / (r > 1e-6 ? r : 1e-6);
+    uy = -(double)in[1] / (r > 1e-6 ? r : 1e-6);
+    fade = r / {RANGE_FADE_RADIUS!r} < 1.0 ? r / {RANGE_FADE_RADIUS!r} : 1.0;
     for (i = 0; i < {MAX_OBSTACLES}; ++i) {{
-        float dx = in[{_OB} + 3 * i], dy = in[{_OB} + 3 * i + 1];
+        double dx = in[{_OB} + 3 * i], dy = in[{_OB} + 3 * i + 1];
         along[i] = dx * ux + dy * uy;
         across[i] = dy * ux - dx * uy;
     }}
     for (k = 0; k < {rays}; ++k) {{
-        float best = {reach};
+        double best = {reach};
         for (i = 0; i < {MAX_OBSTACLES}; ++i) {{
             if (!(in[{_OB} + 3 * i + 2] > 0.0f)) continue; /* an empty slot (Hover's) */
-            float t = along[i] * ray_cos[k] + across[i] * ray_sin[k];
-            float centre_sq = along[i] * along[i] + across[i] * across[i];
-            float miss_sq = centre_sq - t * t, d = {reach};
-            if (centre_sq < {hit_sq}) d = 0.0f;
-            else if (miss_sq < {hit_sq} && t > 0.0f) d = t - sqrtf({hit_sq} - miss_sq);
-            d = clampf(d, 0.0f, {reach});
+            double t = along[i] * ray_cos[k] + across[i] * ray_sin[k];
+            double centre_sq = along[i] * along[i] + across[i] * across[i];
+            double miss_sq = centre_sq - t * t, d = {reach};
+            if (centre_sq < {hit_sq}) d = 0.0;
+            else if (miss_sq < {hit_sq} && t > 0.0) d = t - sqrt({hit_sq} - miss_sq);
+            d = d < 0.0 ? 0.0 : (d > {reach} ? {reach} : d);
             if (d < best) best = d;
         }}
-        in[at + k] = (1.0f - best / {reach}) * fade;
+        in[at + k] = (float)((1.0 - best / {reach}) * fade);
     }}
 }}
 """

@@ -108,6 +108,11 @@ RANGE_HIT_RADIUS = 0.65
 """m: the collision circle the rays meet, SPEC §3's obstacle hit distance (0.25 m cylinder + 0.40 m)."""
 RANGE_FADE_RADIUS = 1.0
 """m: within this XY distance from the goal the range features fade linearly to 0 (module docstring)."""
+RANGE_DTYPE = torch.float64
+"""The range features are computed in float64 from the float32 observation, then rounded: where a ray
+grazes a collision circle the entry distance t - sqrt(r^2 - miss^2) has an infinite slope, and float32
+rounding of the obstacle offsets moved proximities by up to 1.4e-5, more than the 1e-5 the exports are
+held to (docs/export.md). The C export computes them in double too."""
 
 
 def _check_width(obs: Tensor, what: str) -> None:
@@ -261,21 +266,21 @@ def range_features(obs: Tensor, rays: int) -> Tensor:
     _check_width(obs, "range_features")
     if rays < 1:
         raise ValueError(f"range_features needs at least 1 ray, got {rays}")
+    out_dtype, obs = obs.dtype, obs.to(RANGE_DTYPE)  # float64 inside (`RANGE_DTYPE`)
     along, across, radius = _obstacle_offsets(obs, 1e-6)  # a unit x axis, swinging at the goal
-    along, across = along.unsqueeze(-1), across.unsqueeze(-1)  # (..., M, 1)
+    # Hover's empty slots read (0, 0, 0): at the centre, yet no obstacle (t = 0 there, so no ray hits)
+    present = _obstacle_slots(obs)[..., 2:3] > 0.0  # (..., M, 1)
+    centre_sq = (along.square() + across.square()).unsqueeze(-1)  # (..., M, 1)
+    inside = ((centre_sq < RANGE_HIT_RADIUS**2) & present).any(-2)  # (..., 1): a crash, every ray touches
     angle = torch.arange(rays, dtype=obs.dtype, device=obs.device) * (2.0 * torch.pi / rays)  # (R,)
-    t = along * torch.cos(angle) + across * torch.sin(angle)  # (..., M, R): centre on ray
-    centre_sq = along.square() + across.square()  # (..., M, 1)
-    miss_sq = centre_sq - t.square()  # the ray's squared miss distance from the centre
-    reach_sq = RANGE_HIT_RADIUS**2
-    present = _obstacle_slots(obs)[..., 2:3] > 0.0  # (..., M, 1): Hover's empty slots read (0, 0, 0)
-    inside = (centre_sq < reach_sq) & present  # (a crash: every ray touches)
-    hit = (miss_sq < reach_sq) & (t > 0.0) & present
-    entry = t - (reach_sq - miss_sq).clamp_min(0.0).sqrt()  # where the ray enters the circle
-    dist = torch.where(hit, entry, torch.full_like(entry, RANGE_MAX))
-    dist = torch.where(inside, torch.zeros_like(entry), dist).clamp(0.0, RANGE_MAX).amin(-2)  # (..., R)
+    directions = torch.stack((torch.cos(angle), torch.sin(angle)))  # (2, R)
+    t = torch.stack((along, across), dim=-1) @ directions  # (..., M, R): the centre's foot on each ray
+    gap = t.square() - (centre_sq - RANGE_HIT_RADIUS**2)  # r^2 - miss^2: > 0 where the line meets it
+    entry = t - gap.clamp_min(0.0).sqrt()  # where the ray enters the circle
+    dist = torch.where((gap > 0.0) & (t > 0.0), entry, RANGE_MAX).amin(-2).clamp(0.0, RANGE_MAX)  # (..., R)
+    dist = torch.where(inside, 0.0, dist)  # inside a circle every ray touches
     fade = (radius / RANGE_FADE_RADIUS).clamp_max(1.0)  # (..., 1)
-    return (1.0 - dist / RANGE_MAX) * fade
+    return ((1.0 - dist / RANGE_MAX) * fade).to(out_dtype)
 
 
 class ObservationFeatures(nn.Module):

@@ -52,7 +52,7 @@ def test_onnx_matches_pytorch_with_a_dynamic_batch_and_says_what_it_is(
     assert [i.name for i in model.graph.input] == ["obs"] and [o.name for o in model.graph.output] == [
         "action"
     ]
-    assert '"iteration": 977' in meta["source"]  # models/l2fc's checkpoint
+    assert '"iteration": 1954' in meta["source"]  # models/l2fc's checkpoint
 
 
 def test_a_failed_onnx_check_writes_nothing_and_gives_the_difference(
@@ -191,9 +191,26 @@ def test_the_turning_collision_path_travels_in_onnx_and_torchscript_and_not_in_c
         c_format.c_sources(policy, source)
 
 
+def _grazing(obs: np.ndarray, rays: int) -> np.ndarray:
+    """Copies of ``obs`` with obstacle 0 moved so that one ray passes just inside its collision circle
+    (1e-7 to 1e-6 m), where the entry distance's slope is infinite and float rounding shows most."""
+    from curiofly.nets.obs_features import RANGE_HIT_RADIUS
+
+    out = obs.astype(np.float64)
+    rng = np.random.default_rng(5)
+    for row in out:
+        bearing = np.arctan2(-row[1], -row[0]) + 2 * np.pi * rng.integers(rays) / rays  # one ray's direction
+        along, miss = rng.uniform(1.0, 3.0), RANGE_HIT_RADIUS - 10 ** rng.uniform(-7, -6)
+        dx = along * np.cos(bearing) - miss * np.sin(bearing)
+        dy = along * np.sin(bearing) + miss * np.cos(bearing)
+        row[28:31] = dx, dy, np.hypot(dx, dy)
+    return out.astype(np.float32)
+
+
 def test_the_range_features_travel_in_every_format(l2fc_observations, tmp_path):
     """`--net.range-features` (after the collision-course features): ONNX, TorchScript and C match
-    PyTorch on real flights, near obstacles too, and on observations without obstacles (Hover's)."""
+    PyTorch on real flights, near obstacles too, on observations without obstacles (Hover's) and on
+    rays that graze a circle."""
     from curiofly.nets.obs_features import COLLISION_DIM, ObservationFeatures, range_features
 
     rays = 12
@@ -202,7 +219,7 @@ def test_the_range_features_travel_in_every_format(l2fc_observations, tmp_path):
     assert (range_features(torch.as_tensor(obs), rays) > 0).any(-1).float().mean() > 0.2  # rays that see
     empty = obs[:40].copy()
     empty[:, 28:37] = 0.0  # Hover's empty obstacle slots: every ray reads 0
-    obs = np.concatenate([obs, empty])
+    obs = np.concatenate([obs, empty, _grazing(obs[:60], rays)])
     source = PolicySource("test", "ppo", "l2fc", 1, 1)
     assert onnx_format.write_onnx(policy, source, tmp_path / "p.onnx", obs) <= TOLERANCE
     assert write_torchscript(policy, source, tmp_path / "p.pt", obs) <= TOLERANCE

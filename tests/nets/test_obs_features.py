@@ -360,3 +360,18 @@ def test_range_features_read_zero_without_obstacles() -> None:
     for _ in range(30):
         obs = env.step(torch.rand((8, 4), generator=gen) * 2 - 1)[0]
         assert torch.equal(range_features(obs, 24), torch.zeros(8, 24))
+
+
+def test_range_features_of_a_float32_observation_are_its_float64_ones_rounded() -> None:
+    """Where a ray grazes a circle the entry distance has an infinite slope: computed in float32 the
+    proximity moved by 1.5e-5 here (more than the exports' 1e-5), so it is computed in float64."""
+    obs = torch.zeros(1, OBS_DIM)
+    obs[0, 0:2] = torch.tensor([6.1234567, -3.7654321])  # a generic position, far from the goal
+    ux, uy = (-obs[0, 0:2].double() / obs[0, 0:2].double().norm()).tolist()
+    along, miss = 2.0, RANGE_HIT_RADIUS - 3e-7  # ray 0 passes 3e-7 m inside the circle's edge
+    dx, dy = along * ux - miss * uy, along * uy + miss * ux  # world offset of that goal-frame point
+    obs[0, 28:31] = torch.tensor([dx, dy, math.hypot(dx, dy)])
+    exact = range_features(obs.double(), 4)
+    got = range_features(obs, 4)
+    assert got.dtype == torch.float32 and exact[0, 0] > 0.5  # the ray meets the circle
+    assert (got.double() - exact).abs().max() <= 1e-7
