@@ -120,9 +120,9 @@ def test_a_policy_distilled_into_itself_comes_out_unchanged(tmp_path):
     is 0 up to float rounding (batches of other sizes) and the few Adam steps, each ~lr per weight, leave
     the executed actions where they were."""
     out = tmp_path / "student"
-    # seed 14: the model's one flight from there crashes at step 70 (a test of seconds, not minutes)
+    # seed 34: the model's one flight from there crashes at step 94 (a test of seconds, not minutes)
     args = DistillArgs(
-        (str(MODEL),), str(out), rounds=1, spawns=1, seed=14, epochs=1, eval_episodes=1, eval_seed=14
+        (str(MODEL),), str(out), rounds=1, spawns=1, seed=34, epochs=1, eval_episodes=1, eval_seed=34
     )
     folder, record = distill(args, progress=False)
     files = {"config.json", "policy.pt", "distill.json", "eval.json"}

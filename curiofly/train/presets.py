@@ -180,11 +180,11 @@ FAST = Preset(
 )
 """The 'fast' preset: a learner and reward shaping that fly L2FC on a CPU, for every algorithm."""
 
-# "fast-long": 'fast' for runs of 24 M steps, the budget behind models/l2fc. Two learner changes that
-# learn later but higher (docs/results.md; declared in docs/paper-vs-code.md): the range features (24 rays
-# in the goal frame, each the proximity of the first obstacle along it, computed from the observation;
-# inert on Hover, whose obstacle slots are empty) and a PPO clip of 0.1. With both, PPO's ground spawns
-# learn the take-off after 6 M steps, so `make demo`'s 6 M budget keeps 'fast'.
+# "fast-long": 'fast' for runs of 24 M steps (models/l2fc is this configuration run to 32 M). Two learner
+# changes that learn later but higher (docs/results.md; declared in docs/paper-vs-code.md): the range
+# features (24 rays in the goal frame, each the proximity of the first obstacle along it, computed from
+# the observation; inert on Hover, whose obstacle slots are empty) and a PPO clip of 0.1. With both, PPO's
+# ground spawns learn the take-off after 6 M steps, so `make demo`'s 6 M budget keeps 'fast'.
 FAST_LONG = dataclasses.replace(
     FAST,
     total_steps=24_000_000,

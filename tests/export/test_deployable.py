@@ -25,7 +25,7 @@ def test_it_equals_the_eval_policy_clipped_on_real_observations(l2fc_deployable,
     assert (
         (source.iteration, source.env_steps)
         == (counters["iteration"], counters["env_steps"])
-        == (977, 16007168)
+        == (1954, 32014336)
     )
 
 
@@ -34,13 +34,15 @@ def test_the_observation_is_normalised_with_the_var_floor_and_clipped(l2fc_deplo
     state = torch.load(MODEL / "policy.pt", weights_only=False)
     var = state["obs_rms"]["var"]
     floored = var < 0.01
-    assert floored.sum() == 4  # entries 6-8 and 23 (linear and yaw "acceleration"): a missing floor shows
+    # raw entries 6-8 and 23 (linear and yaw "acceleration") and the 8 range rays that face away from the
+    # goal (entries 51-58, rarely meeting an obstacle): a missing floor shows
+    assert floored.nonzero().flatten().tolist() == [6, 7, 8, 23, *range(51, 59)]
     expected = torch.rsqrt(var.clamp_min(0.01)).float()
     assert torch.equal(policy.obs_inv_std, expected)
     far = policy.obs_mean[:38] + 1e3  # a raw observation far outside: its 38 entries clip to +5
     z = policy.normalize(far[None])
     assert torch.equal(z[:, :38], torch.full((1, 38), 5.0)) and bool((z.abs() <= 5.0).all())
-    assert z.shape == (1, 44)  # + the six collision-course features computed from it (--preset fast)
+    assert z.shape == (1, 68)  # + the 6 collision-course and 24 range features computed from it
 
 
 def test_check_outputs_names_the_difference_and_the_row() -> None:

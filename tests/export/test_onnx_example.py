@@ -70,7 +70,7 @@ def test_the_onnx_file_and_the_pytorch_policy_end_every_flight_alike(onnx_file) 
     from curiofly.train.evaluate import load_numpy_policy
 
     example = _example()
-    seed = 1_000_005  # models/l2fc's two flights here: an obstacle hit at 1.7 s and a success
+    seed = 1_000_016  # models/l2fc's two flights here: a success and a crash at 1.2 s
     by_onnx = example.fly(example.onnx_policy(str(onnx_file)), 2, seed)
     by_torch = example.fly(load_numpy_policy(MODEL), 2, seed)
     assert [r["outcome"] for r in by_onnx] == [r["outcome"] for r in by_torch]
