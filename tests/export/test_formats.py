@@ -225,6 +225,8 @@ def test_the_range_features_travel_in_every_format(l2fc_observations, tmp_path):
     assert write_torchscript(policy, source, tmp_path / "p.pt", obs) <= TOLERANCE
     _, source_text = c_format.c_sources(policy, source)
     assert f"append_range_features(z, {38 + COLLISION_DIM})" in source_text
+    calls = set(re.findall(r"\b(sqrtf?|tanhf)\(", source_text))
+    assert calls == {"sqrt", "sqrtf", "tanhf"} and "libm's tanhf, sqrtf and sqrt only" in source_text
     if c_format.c_compiler() is not None:
         _, _, worst = c_format.write_c(policy, source, tmp_path / "fw/", obs)
         assert worst is not None and worst <= TOLERANCE
