@@ -129,17 +129,8 @@ def test_the_fast_preset_shuffles_the_obstacle_slots_in_training_only(task):
     assert not isinstance(build_eval_env(cfg, 2, 0), ObstacleShuffle)  # evaluation: the task's order
 
 
-def test_the_fast_long_presets_range_features_are_inert_on_hover():
-    """Hover's empty obstacle slots read (0, 0, 0): no ray meets an obstacle, every proximity is 0."""
-    import torch
-
-    from curiofly.envs import make_env
-    from curiofly.nets.obs_features import range_features
-
-    assert preset_config("fast-long", "ppo", "hover").algo.net.range_features == 24  # type: ignore[union-attr]
-    env = make_env("hover", 8, compile=False, seed=0)
-    obs, _ = env.reset(seed=0)
-    gen = torch.Generator().manual_seed(0)
-    for _ in range(30):
-        obs = env.step(torch.rand(8, 4, generator=gen) * 2 - 1)[0]
-        assert torch.equal(range_features(obs, 24), torch.zeros(8, 24))
+def test_the_fast_long_presets_range_features_are_on_for_hover_too():
+    """One preset for both tasks: Hover gets the 24 rays as well, where they read 0 on every step
+    (its obstacle slots are empty; tests/nets/test_obs_features.py), so they change nothing it learns."""
+    for task in ("l2fc", "hover"):
+        assert preset_config("fast-long", "ppo", task).algo.net.range_features == 24  # type: ignore[union-attr]
