@@ -74,21 +74,23 @@ def c_paths(out: str | Path) -> tuple[Path, Path]:
     return path.with_name(path.name + ".h"), path.with_name(path.name + ".c")
 
 
+def _lines(literals: list[str], per_line: int, indent: str) -> str:
+    """A C initialiser body: ``literals`` comma-separated, ``per_line`` to a line."""
+    lines = [", ".join(literals[i : i + per_line]) for i in range(0, len(literals), per_line)]
+    return "\n" + ",\n".join(indent + line for line in lines) + "\n"
+
+
 def _floats(values: torch.Tensor, per_line: int = 6, indent: str = "    ") -> str:
     """A C initialiser body of float32 ``values`` (1-D or 2-D), nine significant digits each."""
     if values.dim() == 2:
         rows = [_floats(row, per_line, indent + "    ") for row in values]
         return "\n" + ",\n".join(f"{indent}{{{row}{indent}}}" for row in rows) + "\n"
-    flat = [f"{v:.8e}f" for v in values.to(torch.float32).tolist()]
-    lines = [", ".join(flat[i : i + per_line]) for i in range(0, len(flat), per_line)]
-    return "\n" + ",\n".join(indent + line for line in lines) + "\n"
+    return _lines([f"{v:.8e}f" for v in values.to(torch.float32).tolist()], per_line, indent)
 
 
 def _doubles(values: torch.Tensor, per_line: int = 4, indent: str = "    ") -> str:
     """A C initialiser body of 1-D float64 ``values``, seventeen significant digits each (exact)."""
-    flat = [f"{v:.16e}" for v in values.to(torch.float64).tolist()]
-    lines = [", ".join(flat[i : i + per_line]) for i in range(0, len(flat), per_line)]
-    return "\n" + ",\n".join(indent + line for line in lines) + "\n"
+    return _lines([f"{v:.16e}" for v in values.to(torch.float64).tolist()], per_line, indent)
 
 
 def c_sources(policy: DeployablePolicy, source: PolicySource, stem: str = DEFAULT_STEM) -> tuple[str, str]:

@@ -364,7 +364,8 @@ def test_range_features_read_zero_without_obstacles() -> None:
 
 def test_range_features_of_a_float32_observation_are_its_float64_ones_rounded() -> None:
     """Where a ray grazes a circle the entry distance has an infinite slope: computed in float32 the
-    proximity moved by 1.5e-5 here (more than the exports' 1e-5), so it is computed in float64."""
+    proximity moves by 7.7e-6 here (by up to 1.4e-5 on real flights, more than the exports' 1e-5), so it
+    is computed in float64."""
     obs = torch.zeros(1, OBS_DIM)
     obs[0, 0:2] = torch.tensor([6.1234567, -3.7654321])  # a generic position, far from the goal
     ux, uy = (-obs[0, 0:2].double() / obs[0, 0:2].double().norm()).tolist()
